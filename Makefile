@@ -1,0 +1,67 @@
+# fl-swarm: every target bootstraps what it needs (venv, pinned wheels, colcon build) and is
+# idempotent: a second run only does what changed.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+VPY := $(VENV)/bin/python
+PACKAGES := fl_swarm_msgs_py fl_swarm_agent fl_swarm_aggregator fl_swarm_sim whycode_localiser
+# Pure modules that mypy checks strictly (no rclpy, no nodes).
+PURE_MODULES := $(shell ls $(addsuffix /*/*.py,$(PACKAGES)) 2>/dev/null | grep -v '_node\.py$$')
+PACKAGE_SOURCES := $(shell find $(PACKAGES) -type f -not -path '*/__pycache__/*' -not -path '*/test/*' 2>/dev/null)
+# The local CPU build of torch lies here; without it pip would pick a CUDA build.
+FIND_LINKS := $(if $(wildcard /opt/wheels),--find-links /opt/wheels)
+# Everything the project runs stays on this machine (see tests' isolation fixture too).
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+ENV := source install/setup.bash &&
+
+VENV_STAMP := $(VENV)/.installed
+BUILD_STAMP := install/.built
+
+.PHONY: help venv build run test lint typecheck pytest bench clean
+
+help:
+	@echo "make run    - train a simulated swarm and evaluate it (bootstraps everything)"
+	@echo "make test   - ruff, mypy and the whole pytest suite (bootstraps everything)"
+	@echo "make bench  - benchmarks; results land in benchmarks/results/"
+	@echo "make build  - colcon build of the five packages into install/"
+	@echo "make clean  - remove build/, install/, log/ (keeps .venv)"
+
+$(VENV_STAMP): requirements.txt
+	@echo "==> creating $(VENV) and installing pinned requirements"
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check $(FIND_LINKS) -r requirements.txt
+	touch $@
+
+venv: $(VENV_STAMP)
+
+$(BUILD_STAMP): $(VENV_STAMP) $(PACKAGE_SOURCES)
+	@echo "==> colcon build"
+	source $(VENV)/bin/activate && colcon --log-base log build --base-paths $(PACKAGES) \
+		--event-handlers console_cohesion- summary- 2>&1 | grep -v '^$$' | tail -n 20; \
+		test $${PIPESTATUS[0]} -eq 0
+	touch $@
+
+build: $(BUILD_STAMP)
+
+lint: $(VENV_STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: $(VENV_STAMP)
+	$(VENV)/bin/mypy $(PURE_MODULES)
+
+pytest: $(BUILD_STAMP)
+	$(ENV) $(VPY) -m pytest
+
+test: lint typecheck pytest
+
+run: $(BUILD_STAMP)
+	$(ENV) $(VPY) -m fl_swarm_sim.make_run
+
+bench: $(BUILD_STAMP)
+	$(ENV) $(VPY) benchmarks/run_all.py
+
+clean:
+	rm -rf build install log

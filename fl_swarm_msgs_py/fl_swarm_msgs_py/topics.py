@@ -1,0 +1,51 @@
+"""Every topic and service name fl-swarm uses, in one place.
+
+Per-robot names are relative (``scan``, ``cmd_vel``): a node started in namespace ``/robot_3``
+resolves them to ``/robot_3/scan``, and a remap fits any robot (a Kobuki base's velocity topic,
+for instance). Swarm-wide names are absolute.
+"""
+
+from __future__ import annotations
+
+# Per robot, relative to the robot's namespace.
+SCAN = "scan"
+"""sensor_msgs/LaserScan from the lidar (or the sim node)."""
+POSE = "pose"
+"""geometry_msgs/PoseStamped of the robot in frame ``ARENA_FRAME``."""
+GOAL = "goal"
+"""geometry_msgs/PoseStamped of the current navigation goal in frame ``ARENA_FRAME``."""
+CMD_VEL = "cmd_vel"
+"""geometry_msgs/Twist velocity command to the base."""
+RESET_EPISODE = "reset_episode"
+"""std_srvs/Trigger: end this robot's episode and start a new one (new start and goal)."""
+
+# Swarm-wide federated traffic (std_msgs/UInt8MultiArray carrying fl_swarm_msgs_py payloads).
+MODEL_UPLOAD = "/fl_swarm/model_upload"
+GLOBAL_MODEL = "/fl_swarm/global_model"
+EXPERIENCE_UPLOAD = "/fl_swarm/experience_upload"
+EXPERIENCE_DOWNLOAD = "/fl_swarm/experience_download"
+ROUND_STATUS = "/fl_swarm/round_status"
+
+# Simulation time and localisation.
+CLOCK = "/clock"
+"""rosgraph_msgs/Clock published by the sim node so every node can run on ``use_sim_time``."""
+CAMERA_IMAGE = "/overhead_camera/image_raw"
+CAMERA_INFO = "/overhead_camera/camera_info"
+MARKER_DETECTIONS = "/whycode/detections"
+
+ARENA_FRAME = "arena"
+"""Frame id of poses and goals: the arena's floor frame, fixed by its four corner markers."""
+
+ROBOT_NAMESPACE_PREFIX = "robot_"
+
+
+def robot_namespace(robot_id: int) -> str:
+    """The absolute namespace of robot ``robot_id``: ``/robot_<id>``."""
+    if robot_id < 0:
+        raise ValueError(f"robot id must be >= 0, got {robot_id}")
+    return f"/{ROBOT_NAMESPACE_PREFIX}{robot_id}"
+
+
+def robot_topic(robot_id: int, name: str) -> str:
+    """The absolute name of a per-robot topic, e.g. ``robot_topic(2, SCAN) == '/robot_2/scan'``."""
+    return f"{robot_namespace(robot_id)}/{name}"
