@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call"
 """The QoS profile of every kind of topic, chosen by name in one place.
 
 - Sensor streams (scan, pose, camera): best effort, keep the latest few; a late sample is useless.

@@ -1,0 +1,206 @@
+"""The repository is a real ament_python package set: manifests, setup files, the colcon install.
+
+The install checks run in a fresh ``bash`` that sources ``install/setup.bash``, as a ROS user
+would, and resolve every node executable through the ament index the way ``ros2 run`` does.
+"""
+
+from __future__ import annotations
+
+import ast
+import configparser
+import json
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = [
+    "fl_swarm_msgs_py",
+    "fl_swarm_agent",
+    "fl_swarm_aggregator",
+    "fl_swarm_sim",
+    "whycode_localiser",
+]
+# Import name -> the package.xml key that provides it (ROS package or rosdep key).
+IMPORT_TO_DEPENDENCY = {
+    "rclpy": "rclpy",
+    "std_msgs": "std_msgs",
+    "std_srvs": "std_srvs",
+    "sensor_msgs": "sensor_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "rosgraph_msgs": "rosgraph_msgs",
+    "builtin_interfaces": "builtin_interfaces",
+    "diagnostic_msgs": "diagnostic_msgs",
+    "rcl_interfaces": "rcl_interfaces",
+    "ament_index_python": "ament_index_python",
+    "numpy": "python3-numpy",
+    "torch": "python3-torch",
+    "yaml": "python3-yaml",
+    "cv2": "python3-opencv",
+    "pybullet": "python3-pybullet",
+    "pybullet_data": "python3-pybullet",
+    "safetensors": "python3-safetensors",
+    "matplotlib": "python3-matplotlib",
+    "imageio": "python3-imageio",
+    "PIL": "python3-pil",
+    "tensorboard": "python3-tensorboard",
+    "setuptools": "python3-setuptools",
+    **{name: name for name in PACKAGES},
+}
+
+
+def manifest(package: str) -> ET.Element:
+    return ET.parse(ROOT / package / "package.xml").getroot()
+
+
+def console_scripts(package: str) -> dict[str, str]:
+    """``name -> module:function`` from the package's setup.py, read without running it."""
+    tree = ast.parse((ROOT / package / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.keyword) and node.arg == "entry_points":
+            entry_points = ast.literal_eval(node.value)
+            specs = entry_points.get("console_scripts", [])
+            return dict((part.strip() for part in spec.split("=", 1)) for spec in specs)
+    return {}
+
+
+def imported_top_level_names(package: str) -> set[str]:
+    names: set[str] = set()
+    for source in (ROOT / package / package).rglob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text())):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names - set(sys.stdlib_module_names) - {"__future__"}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_manifest_is_format3_ament_python(package):
+    root = manifest(package)
+    assert root.get("format") == "3"
+    assert root.findtext("name") == package
+    assert root.findtext("export/build_type") == "ament_python"
+    assert (ROOT / package / "resource" / package).is_file()
+    assert (ROOT / package / package / "__init__.py").is_file()
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_manifest_exec_depends_on_everything_the_code_imports(package):
+    declared = {element.text for element in manifest(package).iter("exec_depend")}
+    imported = imported_top_level_names(package) - {package}
+    unknown = sorted(name for name in imported if name not in IMPORT_TO_DEPENDENCY)
+    assert not unknown, f"{package} imports {unknown}: map them in IMPORT_TO_DEPENDENCY"
+    missing = sorted({IMPORT_TO_DEPENDENCY[name] for name in imported} - declared)
+    assert not missing, f"{package}/package.xml lacks <exec_depend> for {missing}"
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_scripts_install_where_ros2_run_looks(package):
+    config = configparser.ConfigParser()
+    config.read(ROOT / package / "setup.cfg")
+    assert config["develop"]["script_dir"] == f"$base/lib/{package}"
+    assert config["install"]["install_scripts"] == f"$base/lib/{package}"
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_every_node_module_has_one_console_script_named_after_it(package):
+    scripts = console_scripts(package)
+    targets = {target.partition(":")[0]: name for name, target in scripts.items()}
+    for module_file in sorted((ROOT / package / package).glob("*_node.py")):
+        module = f"{package}.{module_file.stem}"
+        assert module in targets, f"{module} has no console script in {package}/setup.py"
+        assert targets[module] == module_file.stem, (
+            f"{targets[module]} should be {module_file.stem}"
+        )
+    for target in scripts.values():
+        module, _, function = target.partition(":")
+        assert module.startswith(f"{package}."), target
+        assert function == "main", target
+
+
+def run_in_sourced_install(code: str) -> subprocess.CompletedProcess[str]:
+    setup = ROOT / "install" / "setup.bash"
+    assert setup.is_file(), "install/ is missing: run `make build` first"
+    env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "PYTHONPATH")}
+    return subprocess.run(
+        ["bash", "-c", f'source "{setup}" && exec "{sys.executable}" -c "$0"', code],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd="/",  # nothing from the source tree on sys.path: only the install is visible
+        timeout=120,
+    )
+
+
+def test_every_executable_is_found_through_the_ament_index():
+    expected = {package: console_scripts(package) for package in PACKAGES}
+    code = f"""
+import importlib, json, os
+from ament_index_python.packages import get_packages_with_prefixes
+from fl_swarm_msgs_py.executables import find_node_executable
+expected = {json.dumps(expected)}
+report = {{"packages": sorted(get_packages_with_prefixes()), "executables": {{}}, "files": {{}}}}
+for package, scripts in expected.items():
+    for name, target in scripts.items():
+        path = find_node_executable(package, name)
+        module, function = target.split(":")
+        assert callable(getattr(importlib.import_module(module), function)), target
+        report["executables"][f"{{package}}/{{name}}"] = str(path)
+        report["files"][package] = sorted(os.listdir(path.parent))
+print(json.dumps(report))
+"""
+    result = run_in_sourced_install(code)
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    assert set(PACKAGES) <= set(report["packages"])
+    for package, scripts in expected.items():
+        for name in scripts:
+            path = Path(report["executables"][f"{package}/{name}"])
+            assert path == ROOT / "install" / package / "lib" / package / name
+            assert path.read_text().startswith("#!"), f"{path} has no interpreter line"
+
+
+def test_installed_share_holds_manifest_and_index_marker():
+    for package in PACKAGES:
+        prefix = ROOT / "install" / package
+        assert (prefix / "share" / package / "package.xml").is_file()
+        marker = prefix / "share" / "ament_index" / "resource_index" / "packages" / package
+        assert marker.is_file()
+
+
+def test_a_missing_executable_is_reported_clearly():
+    result = run_in_sourced_install(
+        "from fl_swarm_msgs_py.executables import find_node_executable\n"
+        "find_node_executable('fl_swarm_sim', 'no_such_node')"
+    )
+    assert result.returncode != 0
+    assert "no executable 'no_such_node'" in result.stderr
+
+
+@pytest.mark.slow
+def test_the_same_tree_pip_installs(tmp_path):
+    for package in PACKAGES:
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--no-deps",
+                "--no-build-isolation",
+                "--target",
+                str(tmp_path / package),
+                str(ROOT / package),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert result.returncode == 0, result.stderr
+        assert (tmp_path / package / package / "__init__.py").is_file()
