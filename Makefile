@@ -31,7 +31,8 @@ help:
 $(VENV_STAMP): requirements.txt
 	@echo "==> creating $(VENV) and installing pinned requirements"
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --disable-pip-version-check $(FIND_LINKS) -r requirements.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check $(FIND_LINKS) -r requirements.txt \
+		2>&1 | grep -v 'is ignored: it is neither a file nor a directory'; test $${PIPESTATUS[0]} -eq 0
 	touch $@
 
 venv: $(VENV_STAMP)
