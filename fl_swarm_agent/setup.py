@@ -22,7 +22,11 @@ setup(
     zip_safe=False,
     maintainer="fl-swarm developers",
     maintainer_email="fl-swarm@example.org",
-    description="Per-robot DDPG agent of fl-swarm: observation, reward, learner, the robot side of the four training strategies, and the agent node (LaserScan + Pose in, Twist out).",
+    description=(
+        "Per-robot DDPG agent of fl-swarm: observation, reward, learner, the robot side "
+        "of the four training strategies, and the agent node (LaserScan + Pose in, Twist "
+        "out)."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -22,7 +22,10 @@ setup(
     zip_safe=False,
     maintainer="fl-swarm developers",
     maintainer_email="fl-swarm@example.org",
-    description="Server side of fl-swarm: weight averaging (FedAvg and soft update), shared memory and shared network, communication budget, and the aggregator node.",
+    description=(
+        "Server side of fl-swarm: weight averaging (FedAvg and soft update), shared "
+        "memory and shared network, communication budget, and the aggregator node."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

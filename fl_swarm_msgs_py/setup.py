@@ -22,7 +22,11 @@ setup(
     zip_safe=False,
     maintainer="fl-swarm developers",
     maintainer_email="fl-swarm@example.org",
-    description="Wire format of fl-swarm: topic names, QoS profiles and versioned safetensors payloads for federated weights and experience, carried in std_msgs/UInt8MultiArray.",
+    description=(
+        "Wire format of fl-swarm: topic names, QoS profiles and versioned safetensors "
+        "payloads for federated weights and experience, carried in "
+        "std_msgs/UInt8MultiArray."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -22,7 +22,10 @@ setup(
     zip_safe=False,
     maintainer="fl-swarm developers",
     maintainer_email="fl-swarm@example.org",
-    description="pybullet stand-in for the fl-swarm arena: differential-drive robots, vectorised lidar, YAML layouts, rendering, and the lockstep sim node.",
+    description=(
+        "pybullet stand-in for the fl-swarm arena: differential-drive robots, vectorised "
+        "lidar, YAML layouts, rendering, and the lockstep sim node."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

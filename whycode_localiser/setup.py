@@ -22,7 +22,10 @@ setup(
     zip_safe=False,
     maintainer="fl-swarm developers",
     maintainer_email="fl-swarm@example.org",
-    description="WhyCode-compatible circular marker generator, detector and localiser node that publishes robot poses in the arena frame from an overhead camera.",
+    description=(
+        "WhyCode-compatible circular marker generator, detector and localiser node that "
+        "publishes robot poses in the arena frame from an overhead camera."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,1 +1,2 @@
-"""WhyCode-compatible circular marker generator, detector and localiser node that publishes robot poses in the arena frame from an overhead camera."""
+"""WhyCode-compatible circular marker generator, detector and localiser node that publishes robot
+poses in the arena frame from an overhead camera."""
