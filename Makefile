@@ -9,7 +9,8 @@ VPY := $(VENV)/bin/python
 PACKAGES := fl_swarm_msgs_py fl_swarm_agent fl_swarm_aggregator fl_swarm_sim whycode_localiser
 # Pure modules that mypy checks strictly (no rclpy, no nodes).
 PURE_MODULES := $(shell find $(foreach p,$(PACKAGES),$(p)/$(p)) -name '*.py' -not -name '*_node.py' 2>/dev/null)
-PACKAGE_SOURCES := $(shell find $(PACKAGES) -type f -not -path '*/__pycache__/*' -not -path '*/test/*' 2>/dev/null)
+PACKAGE_SOURCES := $(shell find $(PACKAGES) -type f \
+	-not -path '*/__pycache__/*' -not -path '*/test/*' -not -path '*.egg-info/*' -not -path '*/build/*' 2>/dev/null)
 # The local CPU build of torch lies here; without it pip would pick a CUDA build.
 FIND_LINKS := $(if $(wildcard /opt/wheels),--find-links /opt/wheels)
 # Everything the project runs stays on this machine (see tests' isolation fixture too).

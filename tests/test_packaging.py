@@ -10,6 +10,7 @@ import ast
 import configparser
 import json
 import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -185,6 +186,8 @@ def test_a_missing_executable_is_reported_clearly():
 @pytest.mark.slow
 def test_the_same_tree_pip_installs(tmp_path):
     for package in PACKAGES:
+        # Build from a copy: an in-tree build would leave build/ and *.egg-info in the sources.
+        source = shutil.copytree(ROOT / package, tmp_path / "src" / package)
         result = subprocess.run(
             [
                 sys.executable,
@@ -196,7 +199,7 @@ def test_the_same_tree_pip_installs(tmp_path):
                 "--no-build-isolation",
                 "--target",
                 str(tmp_path / package),
-                str(ROOT / package),
+                str(source),
             ],
             capture_output=True,
             text=True,
