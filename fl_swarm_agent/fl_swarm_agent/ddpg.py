@@ -1,0 +1,315 @@
+"""DDPG learner of one robot, shaped for callback-driven use (no environment loop inside).
+
+A ROS node (or an in-process runner) calls, once per control step::
+
+    action = agent.act(observation, explore=True)      # on a scan/pose callback
+    agent.observe(Transition(obs, action, r, next_obs, terminated, truncated))
+    losses = agent.update()                            # trains only when due, else None
+
+Training happens every ``ddpg.train_every`` observed steps (t_train) and the target networks are
+updated every ``ddpg.target_update_every`` steps (t_target, a hard copy as in the paper's
+algorithm, or a Polyak step with ``ddpg.polyak_tau``). The TD target is
+``y = r + γ (1 - done) Q'(s', π'(s'))`` where ``done`` is 1 only for terminal transitions (goal or
+collision); a time-limit end (truncation) still bootstraps. The authors' public code bootstraps
+through terminal states; this learner does not.
+
+:meth:`DDPGAgent.get_weights` returns the federated payload: named float32 arrays
+``actor.<state_dict key>`` and ``critic.<state_dict key>``.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections import OrderedDict
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from fl_swarm_agent.config import AgentConfig, TargetMergePolicy
+from fl_swarm_agent.networks import Actor, Critic
+from fl_swarm_agent.noise import make_exploration
+from fl_swarm_agent.replay_buffer import Batch, ReplayBuffer, Transition
+
+NETWORK_PREFIXES = ("actor", "critic")
+
+
+def robot_seed(base_seed: int, robot_id: int) -> int:
+    """One seed per robot: base seed + robot id."""
+    return base_seed + robot_id
+
+
+def module_arrays(prefix: str, module: nn.Module) -> OrderedDict[str, NDArray[np.float32]]:
+    """``{prefix.key: float32 array}`` copies of a module's state_dict."""
+    return OrderedDict(
+        (f"{prefix}.{key}", value.detach().cpu().numpy().astype(np.float32, copy=True))
+        for key, value in module.state_dict().items()
+    )
+
+
+def load_module_arrays(
+    prefix: str, module: nn.Module, arrays: Mapping[str, NDArray[np.floating]]
+) -> None:
+    """Copy ``prefix.key`` arrays into ``module``; names and shapes must match exactly."""
+    state = module.state_dict()
+    expected = {f"{prefix}.{k}" for k in state}
+    given = {k for k in arrays if k.startswith(prefix + ".")}
+    if given != expected:
+        missing = sorted(expected - given)
+        extra = sorted(given - expected)
+        raise ValueError(f"{prefix} weights mismatch: missing {missing}, unexpected {extra}")
+    with torch.no_grad():
+        for key, tensor in state.items():
+            value = np.asarray(arrays[f"{prefix}.{key}"])
+            if tuple(value.shape) != tuple(tensor.shape):
+                raise ValueError(
+                    f"{prefix}.{key} has shape {tuple(value.shape)}, expected {tuple(tensor.shape)}"
+                )
+            tensor.copy_(torch.from_numpy(np.ascontiguousarray(value, dtype=np.float32)))
+
+
+@torch.no_grad()
+def hard_update(target: nn.Module, source: nn.Module) -> None:
+    """θ' ← θ (parameters and buffers)."""
+    target.load_state_dict(source.state_dict())
+
+
+@torch.no_grad()
+def polyak_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """θ' ← τθ + (1 - τ)θ' for parameters; buffers are copied."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.mul_(1.0 - tau).add_(s, alpha=tau)
+    for tb, sb in zip(target.buffers(), source.buffers(), strict=True):
+        tb.copy_(sb)
+
+
+def td_target(
+    reward: torch.Tensor, done: torch.Tensor, next_q: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """y = r + γ(1 - done)Q'(s', π'(s')); ``done`` is 1 for terminal transitions only."""
+    return reward + gamma * (1.0 - done) * next_q
+
+
+class DDPGAgent:
+    """Actor, critic, their targets, Adam optimisers, a local replay buffer and exploration."""
+
+    def __init__(self, config: AgentConfig, *, robot_id: int = 0) -> None:
+        self.config = config
+        self.robot_id = robot_id
+        self.seed = robot_seed(config.seed, robot_id)
+        self.rng = np.random.default_rng(self.seed)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            self.actor = Actor.from_config(config.network)
+            self.critic = Critic.from_config(config.network)
+        self.target_actor = copy.deepcopy(self.actor)
+        self.target_critic = copy.deepcopy(self.critic)
+        for module in (self.target_actor, self.target_critic):
+            module.requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.ddpg.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.ddpg.critic_lr)
+        self.replay = ReplayBuffer(
+            capacity=config.replay.capacity,
+            obs_dim=config.network.obs_dim,
+            action_dim=config.network.action_dim,
+        )
+        low = np.asarray(config.network.action_low, dtype=np.float64)
+        high = np.asarray(config.network.action_high, dtype=np.float64)
+        self.exploration = make_exploration(config.exploration, low, high)
+        self.steps = 0
+        """Transitions observed from this robot's own environment."""
+        self.updates = 0
+        """Gradient steps taken."""
+        self.episodes = 0
+        """Episodes ended (terminated or truncated)."""
+        self._last_train_step = -1
+        self._last_target_step = -1
+
+    # -- acting --------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def policy(self, observation: NDArray[np.floating]) -> NDArray[np.float64]:
+        """π(s) for one (obs_dim,) observation, no exploration."""
+        obs = torch.as_tensor(np.asarray(observation, dtype=np.float32)).unsqueeze(0)
+        return np.asarray(self.actor(obs).squeeze(0).numpy(), dtype=np.float64)
+
+    def act(self, observation: NDArray[np.floating], explore: bool = True) -> NDArray[np.float64]:
+        """The (action_dim,) action for ``observation``; exploration only when ``explore``."""
+        action = self.policy(observation)
+        if explore:
+            action = self.exploration.perturb(action, self.rng)
+        return action
+
+    # -- learning ------------------------------------------------------------------------------
+
+    def observe(self, transition: Transition) -> None:
+        """Store a transition of this robot and advance the step counter."""
+        self.replay.add(transition)
+        self.steps += 1
+        if transition.terminated or transition.truncated:
+            self.episodes += 1
+            self.exploration.reset()
+
+    def add_experience(self, arrays: Mapping[str, NDArray[np.floating]]) -> int:
+        """Store transitions from elsewhere (shared experience); the step counter is unchanged."""
+        return self.replay.add_batch(arrays)
+
+    def can_train(self) -> bool:
+        ddpg = self.config.ddpg
+        return len(self.replay) >= max(ddpg.learning_starts, 1)
+
+    def update_due(self) -> bool:
+        """True when :meth:`update` would take a gradient step now."""
+        ddpg = self.config.ddpg
+        return (
+            self.steps > 0
+            and self.steps % ddpg.train_every == 0
+            and self._last_train_step != self.steps
+            and self.can_train()
+        )
+
+    def update(self) -> dict[str, float] | None:
+        """Train if due (every t_train steps) and update targets if due; losses or None."""
+        ddpg = self.config.ddpg
+        losses: dict[str, float] | None = None
+        if self.update_due():
+            self._last_train_step = self.steps
+            for _ in range(ddpg.gradient_steps):
+                batch = self.replay.sample(ddpg.batch_size, self.rng)
+                losses = self.train_on_batch(batch)
+                if ddpg.target_update == "polyak":
+                    self.polyak_targets(ddpg.polyak_tau)
+        if (
+            ddpg.target_update == "hard"
+            and self.steps > 0
+            and self.steps % ddpg.target_update_every == 0
+            and self._last_target_step != self.steps
+        ):
+            self._last_target_step = self.steps
+            self.hard_update_targets()
+        return losses
+
+    def train_on_batch(self, batch: Batch) -> dict[str, float]:
+        """One critic and one actor gradient step on ``batch``."""
+        obs = torch.from_numpy(batch.obs)
+        action = torch.from_numpy(batch.action)
+        reward = torch.from_numpy(batch.reward).unsqueeze(-1)
+        next_obs = torch.from_numpy(batch.next_obs)
+        done = torch.from_numpy(batch.done).unsqueeze(-1)
+        with torch.no_grad():
+            next_q = self.target_critic(next_obs, self.target_actor(next_obs))
+            y = td_target(reward, done, next_q, self.config.ddpg.gamma)
+        q = self.critic(obs, action)
+        critic_loss = torch.nn.functional.mse_loss(q, y)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        torch.autograd.backward(critic_loss)
+        self.critic_optimizer.step()
+
+        actor_loss = -self.critic(obs, self.actor(obs)).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        torch.autograd.backward(actor_loss)
+        self.actor_optimizer.step()
+        self.updates += 1
+        return {
+            "critic_loss": float(critic_loss.item()),
+            "actor_loss": float(actor_loss.item()),
+            "q_mean": float(q.mean().item()),
+        }
+
+    def hard_update_targets(self) -> None:
+        hard_update(self.target_actor, self.actor)
+        hard_update(self.target_critic, self.critic)
+
+    def polyak_targets(self, tau: float) -> None:
+        polyak_update(self.target_actor, self.actor, tau)
+        polyak_update(self.target_critic, self.critic, tau)
+
+    # -- federated payload ---------------------------------------------------------------------
+
+    def get_weights(self) -> OrderedDict[str, NDArray[np.float32]]:
+        """Named float32 copies: ``actor.<key>`` then ``critic.<key>`` (the federated payload)."""
+        weights = module_arrays("actor", self.actor)
+        weights.update(module_arrays("critic", self.critic))
+        return weights
+
+    def get_actor_weights(self) -> OrderedDict[str, NDArray[np.float32]]:
+        return module_arrays("actor", self.actor)
+
+    def set_weights(
+        self, weights: Mapping[str, NDArray[np.floating]], *, targets_too: bool = False
+    ) -> None:
+        """Load ``actor.*`` and/or ``critic.*`` arrays (a prefix absent from ``weights`` is
+        left alone); with ``targets_too`` the targets get the same values."""
+        for prefix, module, target in self._networks():
+            if any(k.startswith(prefix + ".") for k in weights):
+                load_module_arrays(prefix, module, weights)
+                if targets_too:
+                    hard_update(target, module)
+
+    def merge_weights(
+        self,
+        average: Mapping[str, NDArray[np.floating]],
+        *,
+        tau: float,
+        targets: TargetMergePolicy = "soft_update",
+    ) -> None:
+        """Soft weight update θ ← τθ + (1 - τ)θ_avg for every network present in ``average``.
+
+        ``targets``: 'soft_update' applies the same map to the target network (so the lag
+        θ' - θ shrinks by τ and targets stay consistent with the merged critic), 'copy_online'
+        sets θ' ← θ_new, 'keep' leaves targets. Optimiser moments stay local.
+        """
+        for prefix, module, target in self._networks():
+            if not any(k.startswith(prefix + ".") for k in average):
+                continue
+            mine = module_arrays(prefix, module)
+            if set(mine) != {k for k in average if k.startswith(prefix + ".")}:
+                raise ValueError(f"averaged {prefix} weights do not match this agent's names")
+            merged = {k: tau * v + (1.0 - tau) * np.asarray(average[k]) for k, v in mine.items()}
+            if targets == "soft_update":
+                theirs = module_arrays(prefix, target)
+                soft = {
+                    k: tau * v + (1.0 - tau) * np.asarray(average[k]) for k, v in theirs.items()
+                }
+                load_module_arrays(prefix, target, soft)
+            load_module_arrays(prefix, module, merged)
+            if targets == "copy_online":
+                hard_update(target, module)
+
+    def _networks(self) -> list[tuple[str, nn.Module, nn.Module]]:
+        return [
+            ("actor", self.actor, self.target_actor),
+            ("critic", self.critic, self.target_critic),
+        ]
+
+    # -- checkpoints ---------------------------------------------------------------------------
+
+    def save(self, path: str, *, include_replay: bool = True) -> None:
+        """Everything needed to resume exactly: see :mod:`fl_swarm_agent.checkpoint`."""
+        from fl_swarm_agent.checkpoint import save_agent
+
+        save_agent(self, path, include_replay=include_replay)
+
+    def load(self, path: str, *, restore_global_rng: bool = True) -> None:
+        from fl_swarm_agent.checkpoint import load_agent
+
+        load_agent(self, path, restore_global_rng=restore_global_rng)
+
+    def counters(self) -> dict[str, Any]:
+        return {
+            "steps": self.steps,
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "last_train_step": self._last_train_step,
+            "last_target_step": self._last_target_step,
+        }
+
+    def set_counters(self, counters: Mapping[str, Any]) -> None:
+        self.steps = int(counters["steps"])
+        self.updates = int(counters["updates"])
+        self.episodes = int(counters["episodes"])
+        self._last_train_step = int(counters["last_train_step"])
+        self._last_target_step = int(counters["last_target_step"])
