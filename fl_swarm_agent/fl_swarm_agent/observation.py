@@ -1,0 +1,129 @@
+"""Observation of the paper's navigation task from a LaserScan-like array and poses.
+
+Observation (26,) float32 = 24 laser sectors + goal distance [m] + goal angle [rad].
+
+Laser sectors, for any beam count (360 in sim, 720 on an RPLidar A2) and any angle range:
+
+- Beam i points at ``angle_min + i * angle_increment`` (scan frame, counter-clockwise, 0 ahead).
+  Sectors split ``[sector_angle_min, sector_angle_max)`` (default: the full circle starting
+  behind the robot at -π) into equal parts; beam angles are wrapped into that span.
+- Each sector reads the **minimum** range of its beams, so a thin obstacle seen by one beam is
+  not skipped (taking every 15th beam, as a naive subsampling does, would miss it).
+- Invalid readings per REP 117: ``+inf`` (no return in range) → far; ``-inf`` (too close to
+  measure) → 0 m, i.e. nearest; ``NaN`` (erroneous) → ignored in the minimum. Finite values
+  above ``range_max`` are treated as no return (far); finite values below ``range_min`` are
+  invalid and ignored (several drivers, the RPLidar's among them, report 0.0 for "no return").
+  A sector without any valid beam reads far.
+- Ranges are clipped at ``clip_range`` (0.8 m), normalised to [0, 1] and inverted:
+  ``s = 1 - min(r, clip) / clip``, so an obstacle at 0 m reads 1 and anything beyond 0.8 m reads 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fl_swarm_agent.config import ObservationConfig
+
+FloatArray = NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class ScanGeometry:
+    """The LaserScan fields that say where beams point and which ranges are valid."""
+
+    angle_min: float
+    """Angle of the first beam [rad]."""
+    angle_increment: float
+    """Angle between consecutive beams [rad] (may be negative for clockwise scans)."""
+    range_min: float
+    """Smallest valid range [m]."""
+    range_max: float
+    """Largest valid range [m]."""
+
+
+def wrap_angle(angle: float) -> float:
+    """``angle`` wrapped to [-π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def clean_ranges(ranges: NDArray[np.floating], geometry: ScanGeometry) -> NDArray[np.float64]:
+    """(B,) ranges [m] with REP 117 applied: +inf/too-far → +inf, -inf → 0, invalid → NaN."""
+    r = np.asarray(ranges, dtype=np.float64).copy()
+    with np.errstate(invalid="ignore"):
+        too_far = np.isposinf(r) | (np.isfinite(r) & (r > geometry.range_max))
+        too_close = np.isneginf(r)
+        below_min = np.isfinite(r) & (r < geometry.range_min)
+    r[too_far] = np.inf
+    r[too_close] = 0.0
+    r[below_min] = np.nan
+    return r
+
+
+def min_valid_range(ranges: NDArray[np.floating], geometry: ScanGeometry) -> float:
+    """The nearest obstacle distance [m] over all beams (REP 117 as above); inf if none."""
+    r = clean_ranges(ranges, geometry)
+    valid = r[~np.isnan(r)]
+    return float(valid.min()) if valid.size else math.inf
+
+
+def sector_minima(
+    ranges: NDArray[np.floating],
+    geometry: ScanGeometry,
+    *,
+    num_sectors: int = 24,
+    sector_angle_min: float = -math.pi,
+    sector_angle_max: float = math.pi,
+) -> NDArray[np.float64]:
+    """(num_sectors,) minimum cleaned range [m] per sector; inf where no valid beam falls."""
+    r = clean_ranges(ranges, geometry)
+    span = sector_angle_max - sector_angle_min
+    if not 0.0 < span <= 2.0 * math.pi + 1e-9:
+        raise ValueError(f"sector span must be in (0, 2π], got {span}")
+    angles = geometry.angle_min + geometry.angle_increment * np.arange(r.shape[0])
+    relative = np.mod(angles - sector_angle_min, 2.0 * math.pi)
+    width = span / num_sectors
+    index = np.floor(relative / width).astype(np.int64)
+    keep = (index >= 0) & (index < num_sectors) & ~np.isnan(r)
+    minima = np.full(num_sectors, np.inf)
+    np.minimum.at(minima, index[keep], r[keep])
+    return minima
+
+
+def laser_features(
+    ranges: NDArray[np.floating], geometry: ScanGeometry, config: ObservationConfig
+) -> FloatArray:
+    """(num_sectors,) inverted normalised readings in [0, 1]: 1 = touching, 0 = ≥ clip_range."""
+    minima = sector_minima(
+        ranges,
+        geometry,
+        num_sectors=config.num_sectors,
+        sector_angle_min=config.sector_angle_min,
+        sector_angle_max=config.sector_angle_max,
+    )
+    clipped = np.minimum(minima, config.clip_range)
+    return (1.0 - clipped / config.clip_range).astype(np.float32)
+
+
+def goal_polar(pose: tuple[float, float, float], goal: tuple[float, float]) -> tuple[float, float]:
+    """(distance [m], relative angle [rad] in [-π, π)) of ``goal`` (x, y) seen from ``pose``
+    (x, y, yaw) in the same frame."""
+    x, y, yaw = pose
+    dx, dy = goal[0] - x, goal[1] - y
+    return math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - yaw)
+
+
+def build_observation(
+    ranges: NDArray[np.floating],
+    geometry: ScanGeometry,
+    pose: tuple[float, float, float],
+    goal: tuple[float, float],
+    config: ObservationConfig,
+) -> FloatArray:
+    """(num_sectors + 2,) float32: laser features, goal distance [m], goal angle [rad]."""
+    distance, angle = goal_polar(pose, goal)
+    laser = laser_features(ranges, geometry, config)
+    return np.concatenate([laser, np.array([distance, angle], dtype=np.float32)])

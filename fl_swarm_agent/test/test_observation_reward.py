@@ -1,0 +1,186 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fl_swarm_agent.config import ObservationConfig, RewardConfig
+from fl_swarm_agent.observation import (
+    ScanGeometry,
+    build_observation,
+    goal_polar,
+    laser_features,
+    min_valid_range,
+    sector_minima,
+)
+from fl_swarm_agent.reward import StepOutcome, compute_reward, step_outcome
+
+SIM = ScanGeometry(angle_min=0.0, angle_increment=2 * math.pi / 360, range_min=0.12, range_max=3.5)
+RPLIDAR = ScanGeometry(
+    angle_min=-math.pi, angle_increment=2 * math.pi / 720, range_min=0.2, range_max=10.0
+)
+
+
+def _sector_of(angle: float) -> int:
+    """Sector index of a direction with the default 24 sectors over [-π, π)."""
+    return int(((angle + math.pi) % (2 * math.pi)) // (2 * math.pi / 24))
+
+
+@pytest.mark.parametrize("geometry", [SIM, RPLIDAR], ids=["360 beams", "720 beams"])
+def test_a_single_thin_obstacle_beam_is_kept(geometry: ScanGeometry) -> None:
+    # Prepare: free space everywhere, one beam at +50° sees an obstacle at 0.4 m.
+    beams = round(2 * math.pi / geometry.angle_increment)
+    ranges = np.full(beams, 3.0)
+    beam = round((math.radians(50) - geometry.angle_min) / geometry.angle_increment) % beams
+    ranges[beam] = 0.4
+
+    # Execute
+    features = laser_features(ranges, geometry, ObservationConfig())
+
+    # Assert: exactly that sector reads 1 - 0.4/0.8 = 0.5, the others 0.
+    expected = np.zeros(24, dtype=np.float32)
+    expected[_sector_of(math.radians(50))] = 0.5
+    np.testing.assert_allclose(features, expected, atol=1e-6)
+
+
+def test_rep117_special_values() -> None:
+    # Prepare: 24 beams over the circle, one per sector, starting at -π.
+    geometry = ScanGeometry(
+        angle_min=-math.pi, angle_increment=2 * math.pi / 24, range_min=0.2, range_max=3.5
+    )
+    ranges = np.full(24, 0.4)
+    ranges[0] = np.inf  # no return → far → 0
+    ranges[1] = -np.inf  # too close → 0 m → 1
+    ranges[2] = np.nan  # invalid, sector has no other beam → far → 0
+    ranges[3] = 0.0  # below range_min: invalid (driver's "no return") → 0
+    ranges[4] = 12.0  # above range_max → no return → 0
+    ranges[5] = 0.2  # exactly range_min is valid → 0.75
+
+    # Execute
+    features = laser_features(ranges, geometry, ObservationConfig())
+
+    # Assert
+    np.testing.assert_allclose(features[:6], [0.0, 1.0, 0.0, 0.0, 0.0, 0.75], atol=1e-6)
+    np.testing.assert_allclose(features[6:], 0.5, atol=1e-6)
+    assert min_valid_range(ranges, geometry) == 0.0
+
+
+def test_nan_is_ignored_in_the_minimum() -> None:
+    geometry = ScanGeometry(
+        angle_min=-math.pi, angle_increment=2 * math.pi / 48, range_min=0.1, range_max=3.5
+    )
+    ranges = np.full(48, 1.0)
+    ranges[0], ranges[1] = np.nan, 0.6  # same sector
+    assert sector_minima(ranges, geometry)[0] == pytest.approx(0.6)
+
+
+def test_odd_angle_range_and_clockwise_scan() -> None:
+    # Prepare: a 270° scan from -135°, clockwise listed (negative increment, starts at +135°).
+    beams = 271
+    clockwise = ScanGeometry(
+        angle_min=math.radians(135), angle_increment=-math.radians(1), range_min=0.05, range_max=4.0
+    )
+    ranges = np.full(beams, 2.0)
+    ranges[135] = 0.2  # beam 135 points at 0° (straight ahead)
+
+    # Execute
+    minima = sector_minima(ranges, clockwise)
+
+    # Assert: straight ahead (0 rad) is the start of sector 12; the 90° behind have no beams.
+    assert minima[12] == pytest.approx(0.2)
+    behind = [_sector_of(math.radians(a)) for a in (-179, -150, 150, 179)]
+    assert all(math.isinf(minima[i]) for i in behind)
+    # Beams cover [-135°, +135°] inclusive: sectors 3 ([-135°, -120°)) to 21 ([135°, 150°)).
+    assert np.flatnonzero(np.isfinite(minima)).tolist() == list(range(3, 22))
+
+
+def test_scan_starting_at_zero_maps_back_half_to_negative_angles() -> None:
+    ranges = np.full(360, 3.0)
+    ranges[270] = 0.3  # 270° = -90° (right side)
+    minima = sector_minima(ranges, SIM)
+    assert int(np.argmin(minima)) == _sector_of(-math.pi / 2) == 6
+
+
+def test_goal_polar_and_wrapping() -> None:
+    # Execute
+    ahead = goal_polar((1.0, 1.0, 0.0), (4.0, 5.0))
+    behind_left = goal_polar((0.0, 0.0, -3.0), (-1.0, 0.1))
+
+    # Assert
+    assert ahead == pytest.approx((5.0, math.atan2(4, 3)))
+    assert behind_left[0] == pytest.approx(math.hypot(1.0, 0.1))
+    assert behind_left[1] == pytest.approx(math.atan2(0.1, -1.0) + 3.0 - 2 * math.pi)
+    assert -math.pi <= behind_left[1] < math.pi
+
+
+def test_observation_layout() -> None:
+    obs = build_observation(
+        np.full(360, 3.0), SIM, (0.0, 0.0, math.pi / 2), (0.0, 2.0), ObservationConfig()
+    )
+    assert obs.shape == (26,) and obs.dtype == np.float32
+    np.testing.assert_allclose(obs[24:], [2.0, 0.0], atol=1e-6)
+
+
+def test_reward_free_space_approaching() -> None:
+    # Prepare: 5 cm closer, nothing within 0.8 m.
+    laser = np.zeros(24)
+
+    # Execute
+    terms = compute_reward(
+        previous_goal_distance=1.00,
+        goal_distance=0.95,
+        laser=laser,
+        outcome=StepOutcome(False, False),
+        config=RewardConfig(),
+    )
+
+    # Assert: r_p = 4.0 × 0.05 = 0.2, no other term.
+    assert terms.progress == pytest.approx(0.2)
+    assert (terms.goal, terms.collision, terms.approach) == (0.0, 0.0, 0.0)
+    assert terms.total == pytest.approx(0.2)
+
+
+def test_reward_moving_away_near_an_obstacle() -> None:
+    # Prepare: 2.5 cm farther; nearest sector reads 0.5 (obstacle at 0.4 m).
+    laser = np.zeros(24)
+    laser[3] = 0.5
+    laser[4] = 0.25
+
+    # Execute
+    terms = compute_reward(
+        previous_goal_distance=1.0,
+        goal_distance=1.025,
+        laser=laser,
+        outcome=StepOutcome(False, False),
+        config=RewardConfig(),
+    )
+
+    # Assert: r_p = -4 × 0.025 = -0.1; r_a = -exp(0.5 log 2) = -√2.
+    assert terms.progress == pytest.approx(-0.1)
+    assert terms.approach == pytest.approx(-math.sqrt(2.0))
+    assert terms.total == pytest.approx(-0.1 - math.sqrt(2.0))
+
+
+def test_reward_goal_and_collision_terms() -> None:
+    config = RewardConfig()
+    touching = np.zeros(24)
+    touching[0] = 1.0
+    goal = compute_reward(
+        previous_goal_distance=0.25,
+        goal_distance=0.15,
+        laser=np.zeros(24),
+        outcome=step_outcome(0.15, 2.0, config),
+        config=config,
+    )
+    crash = compute_reward(
+        previous_goal_distance=1.0,
+        goal_distance=1.0,
+        laser=touching,
+        outcome=step_outcome(1.0, 0.1, config),
+        config=config,
+    )
+    assert goal.total == pytest.approx(100.0 + 0.4)
+    assert crash.total == pytest.approx(-100.0 - 2.0)
+    assert step_outcome(0.15, 2.0, config).terminated and step_outcome(1.0, 0.1, config).terminated
+    assert not step_outcome(0.25, 0.2, config).terminated
