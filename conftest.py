@@ -6,12 +6,25 @@ ROS, so no traffic of this suite ever leaves the machine or meets another run's 
 
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import Iterator
 
 import pytest
 
 from fl_swarm_msgs_py.isolation import isolate_ros_environment
+
+# With --import-mode=importlib, pytest names a test module after its path (fl_swarm_sim/test/...)
+# and would register the outer ament folder as a namespace package shadowing the real one.
+# Importing the five real packages first keeps the names bound to the source packages.
+for _package in (
+    "fl_swarm_msgs_py",
+    "fl_swarm_agent",
+    "fl_swarm_aggregator",
+    "fl_swarm_sim",
+    "whycode_localiser",
+):
+    importlib.import_module(_package)
 
 _DOMAIN_CLAIM = isolate_ros_environment()
 os.environ.setdefault("OMP_NUM_THREADS", "1")
