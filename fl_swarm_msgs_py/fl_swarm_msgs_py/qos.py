@@ -10,6 +10,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
+
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -17,6 +20,8 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+
+from fl_swarm_msgs_py import topics
 
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
 """scan, pose, camera image and info: best effort, volatile, keep last 5."""
@@ -60,3 +65,14 @@ CLOCK_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 """/clock, as rclpy's own time source subscribes to it."""
+
+FEDERATED_TOPIC_QOS: Mapping[str, QoSProfile] = MappingProxyType(
+    {
+        topics.MODEL_UPLOAD: FEDERATED_QOS,
+        topics.EXPERIENCE_UPLOAD: FEDERATED_QOS,
+        topics.GLOBAL_MODEL: GLOBAL_MODEL_QOS,
+        topics.EXPERIENCE_DOWNLOAD: GLOBAL_MODEL_QOS,
+        topics.ROUND_STATUS: LATEST_STATE_QOS,
+    }
+)
+"""The profile of each swarm-wide federated topic; publishers and subscribers both use it."""
