@@ -7,6 +7,7 @@ coordinates at z = 1. A conic is a symmetric 3 × 3 matrix ``Q`` with ``x^T Q x 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -67,8 +68,25 @@ class CameraModel:
     def project(self, pts_cam: FloatArray) -> FloatArray:
         """(N, 3) points in the camera frame → (N, 2) distorted pixels."""
         pts_cam = np.asarray(pts_cam, dtype=np.float64).reshape(-1, 3)
-        img, _ = cv2.projectPoints(pts_cam, np.zeros(3), np.zeros(3), self.k, self.dist)
-        return np.asarray(img, dtype=np.float64).reshape(-1, 2)
+        if self.dist.size > 5:  # rational / thin-prism models: let OpenCV do it
+            img, _ = cv2.projectPoints(pts_cam, np.zeros(3), np.zeros(3), self.k, self.dist)
+            return np.asarray(img, dtype=np.float64).reshape(-1, 2)
+        # The 5-parameter Brown-Conrady model, vectorised (projectPoints costs ~80 µs a call).
+        d = np.zeros(5)
+        d[: self.dist.size] = self.dist
+        k1, k2, p1, p2, k3 = d
+        x = pts_cam[:, 0] / pts_cam[:, 2]
+        y = pts_cam[:, 1] / pts_cam[:, 2]
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xy = x * y
+        xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+        k = self.k
+        out = np.empty((len(x), 2))
+        out[:, 0] = k[0, 0] * xd + k[0, 2]  # OpenCV ignores the skew term too
+        out[:, 1] = k[1, 1] * yd + k[1, 2]
+        return out
 
     def project_directions(self, dirs: FloatArray) -> FloatArray:
         """(N, 3) ray directions (z > 0) → (N, 2) distorted pixels."""
@@ -168,13 +186,13 @@ def _oriented(centre: FloatArray, normal: FloatArray) -> CirclePose:
 
 def _plane_basis(normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     """A right-handed in-plane basis (e1, e2) with e1 × e2 = normal, e1 near camera +x."""
-    ref = np.array([1.0, 0.0, 0.0])
-    e1 = ref - (ref @ normal) * normal
-    if np.linalg.norm(e1) < 1e-6:
-        ref = np.array([0.0, 1.0, 0.0])
-        e1 = ref - (ref @ normal) * normal
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
+    nx, ny, nz = (float(v) for v in normal)
+    e1 = np.array([1.0 - nx * nx, -nx * ny, -nx * nz])  # camera +x minus its normal part
+    if e1 @ e1 < 1e-12:
+        e1 = np.array([-ny * nx, 1.0 - ny * ny, -ny * nz])
+    e1 /= math.sqrt(float(e1 @ e1))
+    a, b, c = (float(v) for v in e1)
+    e2 = np.array([ny * c - nz * b, nz * a - nx * c, nx * b - ny * a])  # normal × e1
     return e1, e2
 
 

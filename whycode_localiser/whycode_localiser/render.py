@@ -289,3 +289,16 @@ def overhead_pose(
     target = np.array([cx, cy, 0.0])
     # Image up (−y) should point along +y of the arena.
     return CameraPose.look_at(eye, target, up=[0.0, 1.0, 0.0])
+
+
+def corner_markers(
+    codes: Sequence[int], bits: int, arena_size: tuple[float, float], diameter: float,
+    height: float = 0.0,
+) -> list[MarkerSpec]:
+    """Markers printing ``codes`` at arena corners (0,0), (W,0), (W,H), (0,H), bit 0 along +x."""
+    w, h = arena_size
+    pos = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)]
+    return [
+        MarkerSpec(code, bits, diameter, np.array([x, y, height]))
+        for code, (x, y) in zip(codes, pos, strict=True)
+    ]
