@@ -14,6 +14,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>fl_swarm_msgs_py</exec_depend>
+  <exec_depend>fl_swarm_agent</exec_depend>
+  <exec_depend>fl_swarm_aggregator</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pybullet</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

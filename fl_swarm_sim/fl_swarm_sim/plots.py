@@ -1,0 +1,138 @@
+"""Pictures of a run for people who would rather look than read (matplotlib, Agg backend).
+
+Every function takes plain arrays or records and writes one PNG; nothing here knows about ROS.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # the backend is chosen above, before pyplot loads
+import numpy as np
+import numpy.typing as npt
+from matplotlib.figure import Figure
+
+from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
+
+OUTCOME_COLOURS = {"goal": "tab:green", "collision": "tab:red", "timeout": "tab:grey"}
+
+
+def rewards_by_robot(records: Sequence[EpisodeRecord]) -> dict[int, npt.NDArray[np.float64]]:
+    """Episode rewards per robot, in episode order."""
+    by_robot: dict[int, list[tuple[int, float]]] = defaultdict(list)
+    for record in records:
+        by_robot[record.robot_id].append((record.episode, record.reward))
+    return {
+        robot: np.array([reward for _, reward in sorted(rows)])
+        for robot, rows in sorted(by_robot.items())
+    }
+
+
+def average_over_agents(rewards: Mapping[int, npt.NDArray[np.float64]]) -> npt.NDArray[np.float64]:
+    """The paper's r_avg: episode k's reward averaged over the agents that finished episode k."""
+    if not rewards:
+        return np.zeros(0)
+    common = min(len(r) for r in rewards.values())
+    stacked = np.stack([r[:common] for r in rewards.values()])
+    return np.asarray(stacked.mean(axis=0), dtype=np.float64)
+
+
+def rolling_mean(values: npt.NDArray[np.float64], window: int) -> npt.NDArray[np.float64]:
+    """Trailing mean over up to ``window`` values (shorter at the start)."""
+    cumulative = np.cumsum(np.insert(values, 0, 0.0))
+    counts = np.minimum(np.arange(1, len(values) + 1), window)
+    return (cumulative[1:] - cumulative[np.arange(1, len(values) + 1) - counts]) / counts
+
+
+def plot_reward_curve(records: Sequence[EpisodeRecord], path: Path, title: str = "") -> Path:
+    """Average reward over agents per episode (bold), its rolling mean, each robot faintly."""
+    rewards = rewards_by_robot(records)
+    average = average_over_agents(rewards)
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    for robot, curve in rewards.items():
+        axes.plot(curve, alpha=0.25, linewidth=0.8, label=f"robot {robot}")
+    axes.plot(average, color="black", linewidth=1.2, label="average over agents")
+    if len(average) >= 3:
+        window = max(3, len(average) // 10)
+        smooth = rolling_mean(average, window)
+        axes.plot(smooth, color="tab:blue", linewidth=2.2, label=f"rolling mean ({window})")
+    axes.set(xlabel="episode", ylabel="episode reward", title=title or "Average reward")
+    axes.grid(alpha=0.3)
+    axes.legend(loc="lower right", fontsize="small")
+    return _save(figure, path)
+
+
+def plot_robot_rewards(records: Sequence[EpisodeRecord], path: Path) -> Path:
+    """One panel per robot: its reward per episode, each point coloured by the outcome."""
+    robots = sorted({r.robot_id for r in records})
+    columns = min(2, max(1, len(robots)))
+    rows = max(1, (len(robots) + columns - 1) // columns)
+    figure, axes_grid = plt.subplots(
+        rows, columns, figsize=(6 * columns, 3.2 * rows), squeeze=False, sharex=True
+    )
+    for index, robot in enumerate(robots):
+        axes = axes_grid[index // columns][index % columns]
+        mine = sorted((r for r in records if r.robot_id == robot), key=lambda r: r.episode)
+        axes.plot([r.episode for r in mine], [r.reward for r in mine], color="black", lw=0.7)
+        for outcome, colour in OUTCOME_COLOURS.items():
+            points = [(r.episode, r.reward) for r in mine if r.outcome == outcome]
+            if points:
+                xs, ys = zip(*points, strict=True)
+                axes.scatter(xs, ys, s=10, color=colour, label=outcome, zorder=3)
+        axes.set(title=f"robot {robot}", xlabel="episode", ylabel="reward")
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize="x-small", loc="lower right")
+    for index in range(len(robots), rows * columns):
+        axes_grid[index // columns][index % columns].set_visible(False)
+    return _save(figure, path)
+
+
+def plot_bytes(transfers: Sequence[TransferRecord], path: Path, budget_bytes: float = 0) -> Path:
+    """Cumulative federated bytes over wall time, per robot and direction, with the budget."""
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    series: dict[tuple[int, str], list[tuple[float, int]]] = defaultdict(list)
+    for t in sorted(transfers, key=lambda t: t.wall_time_s):
+        series[(t.robot_id, t.direction)].append((t.wall_time_s, t.bytes))
+    total = sorted((t.wall_time_s, t.bytes) for t in transfers)
+    for (robot, direction), points in sorted(series.items()):
+        times, sizes = zip(*points, strict=True)
+        style = "-" if direction == "up" else "--"
+        axes.step(times, np.cumsum(sizes) / 1e6, style, where="post", label=f"{robot} {direction}")
+    if total:
+        times, sizes = zip(*total, strict=True)
+        axes.step(times, np.cumsum(sizes) / 1e6, color="black", lw=2, where="post", label="total")
+    if budget_bytes > 0:
+        axes.axhline(budget_bytes / 1e6, color="tab:red", linestyle=":", label="budget")
+    axes.set(xlabel="wall time [s]", ylabel="cumulative MB", title="Communication")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize="x-small", ncol=2)
+    return _save(figure, path)
+
+
+def plot_outcomes(records: Sequence[EpisodeRecord], path: Path, window: int = 10) -> Path:
+    """Share of goal / collision / timeout endings over a rolling window of episodes."""
+    ordered = sorted(records, key=lambda r: (r.episode, r.robot_id))
+    figure, axes = plt.subplots(figsize=(8, 3.5))
+    if ordered:
+        episodes = np.array([r.episode for r in ordered], dtype=np.float64)
+        for outcome, colour in OUTCOME_COLOURS.items():
+            hits = np.array([r.outcome == outcome for r in ordered], dtype=np.float64)
+            axes.plot(episodes, rolling_mean(hits, window * 4), color=colour, label=outcome)
+    axes.set(xlabel="episode", ylabel="share", ylim=(0, 1), title="Episode outcomes (rolling)")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def _save(figure: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
