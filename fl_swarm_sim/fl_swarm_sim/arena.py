@@ -1,0 +1,443 @@
+"""The simulated arena: N Turtlebot3 Burgers in YAML-described rooms, stepped all at once.
+
+Design (fast and physically honest for a 10 Hz navigation policy):
+
+- **Motion** is the Burger's unicycle kinematics (:mod:`fl_swarm_sim.kinematics`): commands are
+  clamped to the hardware limits and tracked within acceleration limits, integrated exactly at
+  the physics rate (default 50 Hz, 5 sub-steps per 10 Hz control step). There is no wheel
+  slip, no mass and no friction: at ≤ 0.22 m/s on a flat floor a Burger's wheels follow their
+  commands, and what the policy must learn is where the obstacles are.
+- **Contacts** come from pybullet (DIRECT mode, its own ``physicsClientId``): walls and boxes are
+  static box shapes, robots are cylinders of the footprint radius moved with
+  ``resetBasePositionAndOrientation`` after every physics sub-step; ``performCollisionDetection``
+  plus ``getContactPoints`` flag any contact at distance ≤ 0 (robot–obstacle or robot–robot).
+  A robot that touches something stops where it touched (≤ ``v_max / physics_rate`` deep) and
+  its episode ends with ``collided``; it stays there, an obstacle to others, until reset.
+- **Lidar** is :mod:`fl_swarm_sim.lidar`: one ``rayTestBatch`` for all robots in a second
+  pybullet world that holds only the static solids, plus an exact ray–circle test for robots.
+- **Arenas**: each :class:`~fl_swarm_sim.layouts.ArenaSpec` is placed in the world at
+  ``x = k * arena_spacing``, far enough apart that no ray or robot crosses from one to another;
+  robot ``i`` lives in arena ``i % len(arenas)``. Poses and goals are reported in the robot's
+  own arena frame (origin at the inner lower-left corner), exactly what the real arena's
+  overhead localiser reports.
+- **Episodes** end per robot: ``collided``, ``reached_goal`` (within ``goal_radius`` of the
+  goal) or ``timed_out`` (``max_episode_steps`` control steps). A finished robot ignores its
+  commands and stands still until :meth:`Arena.reset_robots` gives it a new start and goal.
+
+Randomness: each robot has its own generator derived from ``seed`` and its id, so its sequence
+of starts and goals does not depend on when the other robots reset; lidar noise has its own.
+Resets are applied in robot-id order, so the same seed and the same calls give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import numpy as np
+import numpy.typing as npt
+import pybullet
+
+from fl_swarm_sim.kinematics import (
+    BURGER_HEIGHT_M,
+    BURGER_RADIUS_M,
+    DiffDriveLimits,
+    accelerate,
+    clamp_commands,
+    integrate_unicycle,
+    wrap_angle,
+)
+from fl_swarm_sim.layouts import Layout, load_layout
+from fl_swarm_sim.lidar import LDS_01, Lidar, LidarConfig, RayWorld
+from fl_swarm_sim.sampling import sample_clear_point
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """Everything that defines a simulated run; validated on construction."""
+
+    num_robots: int = 4
+    """Robots in the world; robot ``i`` lives in arena ``i % len(layout.arenas)``."""
+    layout: str | Layout = "train_4x4"
+    """A packaged layout name, a YAML path, or a parsed :class:`Layout`."""
+    seed: int = 0
+    """Seeds start/goal sampling and lidar noise."""
+    control_rate_hz: float = 10.0
+    """Rate of :meth:`Arena.step` in simulated time (the LDS-01 spins at 5–10 Hz)."""
+    physics_rate_hz: float = 50.0
+    """Kinematic integration and contact checks; a whole multiple of ``control_rate_hz``."""
+    lidar: LidarConfig = LDS_01
+    """Beam count, range limits, noise, mounting."""
+    limits: DiffDriveLimits = field(default_factory=DiffDriveLimits)
+    """Velocity and acceleration limits of every base."""
+    robot_radius: float = BURGER_RADIUS_M
+    """Footprint radius [m] used for contacts, clearances and how other robots are seen."""
+    goal_radius: float = 0.2
+    """A robot whose centre comes within this distance [m] of its goal has reached it."""
+    spawn_margin: float = 0.1
+    """Starts and goals keep ``robot_radius + spawn_margin`` [m] from every solid."""
+    min_start_goal_distance: float = 1.0
+    """Smallest straight-line distance [m] between a start and its goal."""
+    max_episode_steps: int = 1024
+    """Control steps after which an episode ends with ``timed_out``; 0 disables the limit."""
+    arena_spacing: float = 50.0
+    """Distance [m] between the arenas' origins in the shared world."""
+
+    def __post_init__(self) -> None:
+        if self.num_robots < 1:
+            raise ValueError(f"num_robots must be >= 1, got {self.num_robots}")
+        for name in ("control_rate_hz", "physics_rate_hz", "robot_radius", "goal_radius"):
+            value = getattr(self, name)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                f"physics_rate_hz ({self.physics_rate_hz}) must be a whole multiple of "
+                f"control_rate_hz ({self.control_rate_hz})"
+            )
+        if self.spawn_margin < 0.0 or self.min_start_goal_distance < 0.0:
+            raise ValueError("spawn_margin and min_start_goal_distance must be >= 0")
+        if self.max_episode_steps < 0:
+            raise ValueError(f"max_episode_steps must be >= 0, got {self.max_episode_steps}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics sub-steps per control step."""
+        return round(self.physics_rate_hz / self.control_rate_hz)
+
+    @property
+    def control_period(self) -> float:
+        """Simulated seconds per control step."""
+        return 1.0 / self.control_rate_hz
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The state of all N robots after a reset or a step. Arrays are copies the caller owns."""
+
+    ranges: npt.NDArray[np.float32]
+    """(N, B) float32 lidar ranges [m] from each sensor origin, REP 117 (``±inf``)."""
+    poses: FloatArray
+    """(N, 3) float64 ``[x m, y m, yaw rad]`` in each robot's arena frame, yaw in [-π, π)."""
+    velocities: FloatArray
+    """(N, 2) float64 executed ``[v m/s, ω rad/s]`` at the end of the step."""
+    goals: FloatArray
+    """(N, 2) float64 goal positions [m] in each robot's arena frame."""
+    collided: BoolArray
+    """(N,) this episode ended in contact with a wall, box or robot."""
+    reached_goal: BoolArray
+    """(N,) this episode ended within ``goal_radius`` of the goal."""
+    timed_out: BoolArray
+    """(N,) this episode ran ``max_episode_steps`` steps without either."""
+    episode_steps: IntArray
+    """(N,) control steps since each robot's episode began."""
+    episode_ids: IntArray
+    """(N,) how many episodes each robot has started since :meth:`Arena.reset` (0-based)."""
+    step_index: int
+    """World steps since :meth:`Arena.reset`."""
+    time: float
+    """Simulated time [s] since :meth:`Arena.reset`."""
+
+    @property
+    def done(self) -> BoolArray:
+        """(N,) the robot's episode is over (collided, reached its goal or timed out)."""
+        return np.asarray(self.collided | self.reached_goal | self.timed_out)
+
+
+class Arena:
+    """N robots in one pybullet contact world and one lidar ray world; see the module docstring.
+
+    Typical runner loop::
+
+        with Arena(ArenaConfig(num_robots=4)) as arena:
+            obs = arena.reset()
+            for _ in range(steps):
+                obs = arena.step(policy(obs))         # (N, 2) [v m/s, ω rad/s]
+                if obs.done.any():
+                    obs = arena.reset_robots(np.flatnonzero(obs.done))
+    """
+
+    def __init__(self, config: ArenaConfig | None = None) -> None:
+        self.config = cfg = config or ArenaConfig()
+        self.layout = cfg.layout if isinstance(cfg.layout, Layout) else load_layout(cfg.layout)
+        n = cfg.num_robots
+        self.arena_index = np.array([self.layout.arena_of_robot(i) for i in range(n)])
+        self._arena_origin = np.array(
+            [[k * cfg.arena_spacing, 0.0] for k in range(len(self.layout.arenas))]
+        )
+        self._robot_origin = self._arena_origin[self.arena_index]
+        same_arena = self.arena_index[:, None] == self.arena_index[None, :]
+        self._visible = same_arena & ~np.eye(n, dtype=bool)
+        self._ray_world = RayWorld(
+            [
+                (spec.solids, spec.obstacle_height, (float(o[0]), float(o[1])))
+                for spec, o in zip(self.layout.arenas, self._arena_origin, strict=True)
+            ]
+        )
+        self.lidar = Lidar(cfg.lidar, self._ray_world)
+        self._client = pybullet.connect(pybullet.DIRECT)
+        self._build_contact_world()
+        self._poses = np.full((n, 3), np.nan)  # arena frame; NaN = not placed yet
+        self._velocity = np.zeros((n, 2))
+        self._goals = np.zeros((n, 2))
+        self._collided = np.zeros(n, dtype=bool)
+        self._reached = np.zeros(n, dtype=bool)
+        self._timed_out = np.zeros(n, dtype=bool)
+        self._episode_steps = np.zeros(n, dtype=np.int64)
+        self._episode_ids = np.full(n, -1, dtype=np.int64)
+        self._step_index = 0
+        self._seed_generators(cfg.seed)
+
+    # ---------------------------------------------------------------- construction
+    def _build_contact_world(self) -> None:
+        cid = self._client
+        for spec, origin in zip(self.layout.arenas, self._arena_origin, strict=True):
+            height = spec.obstacle_height
+            for box in spec.solids:
+                shape = pybullet.createCollisionShape(
+                    pybullet.GEOM_BOX,
+                    halfExtents=[box.size[0] / 2.0, box.size[1] / 2.0, height / 2.0],
+                    physicsClientId=cid,
+                )
+                pybullet.createMultiBody(
+                    0.0,
+                    shape,
+                    -1,
+                    [box.center[0] + origin[0], box.center[1] + origin[1], height / 2.0],
+                    pybullet.getQuaternionFromEuler([0.0, 0.0, box.yaw]),
+                    physicsClientId=cid,
+                )
+        shape = pybullet.createCollisionShape(
+            pybullet.GEOM_CYLINDER,
+            radius=self.config.robot_radius,
+            height=BURGER_HEIGHT_M,
+            physicsClientId=cid,
+        )
+        # Mass > 0 so Bullet generates robot–static contacts; the world is never stepped.
+        self._robot_bodies = [
+            pybullet.createMultiBody(
+                1.0, shape, -1, [0.0, 0.0, -10.0 - 10.0 * i], physicsClientId=cid
+            )
+            for i in range(self.config.num_robots)
+        ]
+        self._robot_body_index = {body: i for i, body in enumerate(self._robot_bodies)}
+
+    def _seed_generators(self, seed: int) -> None:
+        children = np.random.SeedSequence(seed).spawn(self.config.num_robots + 1)
+        self._robot_rngs = [np.random.default_rng(c) for c in children[:-1]]
+        self._noise_rng = np.random.default_rng(children[-1])
+
+    # ---------------------------------------------------------------- public API
+    @property
+    def num_robots(self) -> int:
+        return self.config.num_robots
+
+    @property
+    def num_beams(self) -> int:
+        return self.config.lidar.num_beams
+
+    @property
+    def poses(self) -> FloatArray:
+        """(N, 3) current ``[x m, y m, yaw rad]`` in each robot's arena frame (a copy)."""
+        return self._poses.copy()
+
+    @property
+    def goals(self) -> FloatArray:
+        """(N, 2) current goals [m] in each robot's arena frame (a copy)."""
+        return self._goals.copy()
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Start a new episode for every robot (in id order); reseed first if ``seed`` is given."""
+        if seed is not None:
+            self._seed_generators(seed)
+        self._episode_ids[:] = -1
+        self._step_index = 0
+        self._poses[:] = np.nan  # nobody placed yet: no robot blocks another's start
+        self._place(range(self.num_robots))
+        return self.observe()
+
+    def reset_robots(self, robot_ids: Iterable[int] | BoolArray) -> Observation:
+        """Start a new episode for the given robots (ids or an (N,) mask), in id order."""
+        ids = np.asarray(list(robot_ids) if not isinstance(robot_ids, np.ndarray) else robot_ids)
+        if ids.dtype == np.bool_:
+            ids = np.flatnonzero(ids)
+        ids = np.unique(ids.astype(np.int64))
+        if len(ids) and (ids.min() < 0 or ids.max() >= self.num_robots):
+            raise IndexError(f"robot ids must be in [0, {self.num_robots}), got {ids.tolist()}")
+        if len(ids):
+            self._poses[ids] = np.nan
+            self._place(int(i) for i in ids)
+        return self.observe()
+
+    def set_episode(
+        self, robot_id: int, start: tuple[float, float, float], goal: tuple[float, float]
+    ) -> None:
+        """Start a new episode for one robot from a given ``start`` ``(x m, y m, yaw rad)`` to
+        ``goal`` ``(x m, y m)``, both in its arena frame, without sampling or clearance checks
+        (fixed evaluation routes, tests). A start touching something is flagged ``collided``.
+        Call :meth:`observe` for the resulting scan."""
+        if not 0 <= robot_id < self.num_robots:
+            raise IndexError(f"robot id must be in [0, {self.num_robots}), got {robot_id}")
+        self._poses[robot_id] = (start[0], start[1], float(wrap_angle(np.array(start[2]))))
+        self._goals[robot_id] = goal
+        self._velocity[robot_id] = 0.0
+        self._reached[robot_id] = self._timed_out[robot_id] = False
+        self._episode_steps[robot_id] = 0
+        self._episode_ids[robot_id] += 1
+        placed = ~np.isnan(self._poses[:, 0])
+        self._collided[robot_id] = self._contacts(placed)[robot_id]
+
+    def step(self, commands: npt.ArrayLike) -> Observation:
+        """Advance one control step with (N, 2) ``[v m/s, ω rad/s]`` commands for all robots.
+
+        Commands of robots whose episode is over are ignored. Returns the new observation.
+        """
+        cmd = np.asarray(commands, dtype=np.float64)
+        if cmd.shape != (self.num_robots, 2):
+            raise ValueError(f"commands must have shape ({self.num_robots}, 2), got {cmd.shape}")
+        self._require_placed()
+        cfg = self.config
+        target = clamp_commands(cmd, cfg.limits)
+        dt = 1.0 / cfg.physics_rate_hz
+        goal_r2 = cfg.goal_radius**2
+        for _ in range(cfg.substeps):
+            active = ~(self._collided | self._reached | self._timed_out)
+            if active.all():
+                self._velocity = accelerate(self._velocity, target, cfg.limits, dt)
+                self._poses = integrate_unicycle(self._poses, self._velocity, dt)
+            elif active.any():
+                self._velocity[~active] = 0.0
+                self._velocity[active] = accelerate(
+                    self._velocity[active], target[active], cfg.limits, dt
+                )
+                self._poses[active] = integrate_unicycle(
+                    self._poses[active], self._velocity[active], dt
+                )
+            else:
+                break
+            self._collided |= self._contacts(active)
+            gap = self._poses[:, :2] - self._goals
+            near_goal = (gap[:, 0] ** 2 + gap[:, 1] ** 2) <= goal_r2
+            self._reached |= active & ~self._collided & near_goal
+        active = ~(self._collided | self._reached | self._timed_out)
+        self._velocity[~active] = 0.0
+        self._episode_steps[active] += 1
+        if cfg.max_episode_steps:
+            self._timed_out |= active & (self._episode_steps >= cfg.max_episode_steps)
+        self._step_index += 1
+        return self.observe()
+
+    def observe(self) -> Observation:
+        """The current state with a fresh lidar scan (what :meth:`step` returns)."""
+        self._require_placed()
+        world = self._world_poses()
+        distances = self.lidar.true_distances(world, self.config.robot_radius, self._visible)
+        return Observation(
+            ranges=self.lidar.to_ranges(distances, self._noise_rng),
+            poses=self._poses.copy(),
+            velocities=self._velocity.copy(),
+            goals=self._goals.copy(),
+            collided=self._collided.copy(),
+            reached_goal=self._reached.copy(),
+            timed_out=self._timed_out.copy(),
+            episode_steps=self._episode_steps.copy(),
+            episode_ids=self._episode_ids.copy(),
+            step_index=self._step_index,
+            time=self._step_index * self.config.control_period,
+        )
+
+    def close(self) -> None:
+        """Disconnect both pybullet worlds (idempotent)."""
+        if self._client >= 0 and pybullet.isConnected(physicsClientId=self._client):
+            pybullet.disconnect(physicsClientId=self._client)
+        self._client = -1
+        self._ray_world.close()
+
+    def __enter__(self) -> Arena:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- internals
+    def _require_placed(self) -> None:
+        if np.isnan(self._poses).any():
+            unplaced = np.flatnonzero(np.isnan(self._poses[:, 0])).tolist()
+            raise RuntimeError(f"robots {unplaced} have no pose yet: call reset() first")
+
+    def _world_poses(self) -> FloatArray:
+        world = self._poses.copy()
+        world[:, :2] += self._robot_origin
+        return world
+
+    def _contacts(self, moved: BoolArray) -> BoolArray:
+        """(N,) robots touching anything, after moving the ``moved`` robots' bodies."""
+        cid = self._client
+        world = self._world_poses()
+        z = BURGER_HEIGHT_M / 2.0
+        for i in np.flatnonzero(moved):
+            half = 0.5 * world[i, 2]
+            pybullet.resetBasePositionAndOrientation(
+                self._robot_bodies[i],
+                [world[i, 0], world[i, 1], z],
+                [0.0, 0.0, math.sin(half), math.cos(half)],
+                physicsClientId=cid,
+            )
+        pybullet.performCollisionDetection(physicsClientId=cid)
+        touching = np.zeros(self.num_robots, dtype=bool)
+        for i in np.flatnonzero(moved):
+            for contact in pybullet.getContactPoints(
+                bodyA=self._robot_bodies[i], physicsClientId=cid
+            ):
+                if contact[8] <= 0.0:
+                    touching[i] = True
+                    other = self._robot_body_index.get(contact[2])
+                    if other is not None and moved[other]:
+                        touching[other] = True
+                    break
+        return touching
+
+    def _place(self, robot_ids: Iterable[int]) -> None:
+        """New start, yaw and goal for each robot in ``robot_ids`` (ascending), then sync bodies."""
+        cfg = self.config
+        clearance = cfg.robot_radius + cfg.spawn_margin
+        for i in robot_ids:
+            k = self.arena_index[i]
+            spec = self.layout.arenas[k]
+            rng = self._robot_rngs[i]
+            others = [
+                (float(p[0]), float(p[1]))
+                for j, p in enumerate(self._poses)
+                if j != i and self.arena_index[j] == k and not np.isnan(p[0])
+            ]
+            start = sample_clear_point(
+                spec,
+                rng,
+                clearance,
+                avoid=others,
+                avoid_distance=2 * cfg.robot_radius + cfg.spawn_margin,
+            )
+            goal = sample_clear_point(
+                spec, rng, clearance, far_from=start, min_distance=cfg.min_start_goal_distance
+            )
+            yaw = float(wrap_angle(np.array(rng.uniform(-math.pi, math.pi))))
+            self._poses[i] = (start[0], start[1], yaw)
+            self._goals[i] = goal
+            self._velocity[i] = 0.0
+            self._collided[i] = self._reached[i] = self._timed_out[i] = False
+            self._episode_steps[i] = 0
+            self._episode_ids[i] += 1
+        placed = ~np.isnan(self._poses[:, 0])
+        self._contacts(placed)
