@@ -16,6 +16,9 @@ GOAL = "goal"
 """geometry_msgs/PoseStamped of the current navigation goal in frame ``ARENA_FRAME``."""
 CMD_VEL = "cmd_vel"
 """geometry_msgs/Twist velocity command to the base."""
+CMD_VEL_STAMPED = "cmd_vel_stamped"
+"""geometry_msgs/TwistStamped answer to the sim node in lockstep mode: the command for the
+observation whose ``scan`` stamp equals ``header.stamp`` (see ``fl_swarm_sim.sim_node``)."""
 RESET_EPISODE = "reset_episode"
 """std_srvs/Trigger: end this robot's episode and start a new one (new start and goal)."""
 
