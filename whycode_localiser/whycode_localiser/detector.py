@@ -66,7 +66,7 @@ class DetectorConfig:
     """Rays along which the outer edge is located with sub-pixel precision."""
     max_edge_rms_px: float = 0.6
     """Largest RMS distance of edge inliers to the fitted ellipse [px]."""
-    min_manchester_margin: float = 0.25
+    min_manchester_margin: float = 0.15
     """Smallest half-cell contrast, relative to black-white contrast, for a valid code."""
 
     def __post_init__(self) -> None:
@@ -185,7 +185,7 @@ class MarkerDetector:
         self._n_ring = bits * 16
         th = np.linspace(0, 2 * np.pi, self._n_ring, endpoint=False)
         self._ring_theta = th
-        radii = np.array([0.40, 0.47, 0.54]) * mf.OUTER_RADIUS
+        radii = np.array([0.44, 0.49, 0.54]) * mf.OUTER_RADIUS
         self._ring_radii = radii
 
     # ------------------------------------------------------------------ full-frame search
@@ -570,3 +570,35 @@ class MarkerDetector:
             if det is not None:
                 out.append(det)
         return out
+
+
+SUPPORTED_ENCODINGS = ("mono8", "bgr8", "rgb8", "bgra8", "rgba8", "mono16")
+
+
+def image_to_gray(image: npt.NDArray[np.generic], encoding: str) -> UInt8Array:
+    """A mono8 view/copy of an (H, W[, C]) image in a ROS ``encoding``; ValueError otherwise."""
+    enc = encoding.lower()
+    if image.size == 0:
+        raise ValueError("empty image")
+    if enc == "mono8":
+        if image.ndim != 2 or image.dtype != np.uint8:
+            raise ValueError(f"mono8 needs an (H, W) uint8 array, got {image.shape} {image.dtype}")
+        return np.asarray(image, dtype=np.uint8)
+    if enc == "mono16":
+        if image.ndim != 2:
+            raise ValueError(f"mono16 needs an (H, W) array, got {image.shape}")
+        return np.asarray(np.asarray(image, dtype=np.uint16) >> 8, dtype=np.uint8)
+    codes = {
+        "bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
+        "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY),
+    }
+    if enc not in codes:
+        raise ValueError(
+            f"unsupported image encoding {encoding!r}; use one of {', '.join(SUPPORTED_ENCODINGS)}"
+        )
+    channels, code = codes[enc]
+    if image.ndim != 3 or image.shape[2] != channels or image.dtype != np.uint8:
+        raise ValueError(
+            f"{enc} needs an (H, W, {channels}) uint8 array, got {image.shape} {image.dtype}"
+        )
+    return np.asarray(cv2.cvtColor(image, code), dtype=np.uint8)

@@ -302,3 +302,68 @@ def corner_markers(
         MarkerSpec(code, bits, diameter, np.array([x, y, height]))
         for code, (x, y) in zip(codes, pos, strict=True)
     ]
+
+
+@dataclass(frozen=True)
+class CropScene:
+    """A marker rendered into a window of a bigger camera's frame (for fast tests).
+
+    ``camera`` is the window's camera: the full camera's intrinsics and distortion with the
+    principal point shifted by the window offset, so the window behaves exactly like that part
+    of the full frame. World frame = camera frame.
+    """
+
+    image: UInt8Array
+    camera: CameraModel
+    spec: MarkerSpec
+    centre_px: FloatArray
+    """(2,) true projected centre in window pixels."""
+    normal: FloatArray
+    """(3,) true printed-face normal in the camera frame."""
+    tilt_deg: float
+    """Angle between the marker normal and the camera's optical axis."""
+
+
+def random_crop_scene(
+    rng: np.random.Generator,
+    code: int,
+    bits: int,
+    *,
+    full_camera: CameraModel | None = None,
+    diameter: float = 0.12,
+    distance: tuple[float, float] = (2.5, 3.5),
+    max_tilt_deg: float = 30.0,
+    yaw: float | None = None,
+    options: RenderOptions | None = None,
+    mirrored: bool = False,
+    negative: bool = False,
+    margin: float = 1.8,
+) -> CropScene:
+    """One marker at a random image position, distance, tilt and yaw, rendered in a window."""
+    cam = full_camera or default_camera()
+    u = rng.uniform(0.1, 0.9) * cam.width
+    v = rng.uniform(0.1, 0.9) * cam.height
+    ray = cam.pixel_rays(np.array([[u, v]]))[0]
+    dist = rng.uniform(*distance)
+    centre = ray * dist / ray[2]
+    tilt = np.radians(rng.uniform(0.0, max_tilt_deg))
+    axis_angle = rng.uniform(0, 2 * np.pi)
+    yaw_v = rng.uniform(-np.pi, np.pi) if yaw is None else yaw
+    # Marker frame: face normal towards the camera (−z of the camera), tilted, then yawed.
+    base = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # x → x, normal → −z
+    rot = base @ tilted_rotation(yaw_v, tilt, axis_angle)
+    spec = MarkerSpec(code, bits, diameter, centre, rot, mirrored=mirrored, negative=negative)
+    pose = CameraPose(np.eye(3), np.zeros(3))
+    c_px = cam.project(centre[None, :])[0]
+    f = float(cam.k[0, 0])
+    half = int(np.ceil(margin * 0.5 * diameter * f / centre[2] * mf.CUT_RADIUS)) + 4
+    x0, y0 = int(np.floor(c_px[0])) - half, int(np.floor(c_px[1])) - half
+    k = cam.k.copy()
+    k[0, 2] -= x0
+    k[1, 2] -= y0
+    win = CameraModel.create(k, cam.dist, 2 * half, 2 * half)
+    img = render_scene(win, pose, [spec], options or RenderOptions(), rng)
+    return CropScene(
+        img, win, spec, win.project(centre[None, :])[0], rot[:, 2], float(np.degrees(
+            np.arccos(np.clip(-rot[2, 2], -1, 1))))
+    )
