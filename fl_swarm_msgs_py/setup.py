@@ -31,6 +31,7 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            "wire_monitor = fl_swarm_msgs_py.wire_monitor_node:main",
         ],
     },
 )

@@ -427,7 +427,8 @@ def _header_bytes(message: Message, encoding: Encoding, authenticated: bool) -> 
 
 
 def _finite_float32(name: str, array: Array) -> Array:
-    values = np.ascontiguousarray(array, dtype="<f4")
+    with np.errstate(over="ignore"):  # float64 beyond the float32 range becomes inf, refused
+        values = np.asarray(array, dtype="<f4", order="C")  # keeps 0-d arrays 0-d
     if not np.isfinite(values).all():
         raise ValueError(
             f"tensor {name!r} has {int(np.count_nonzero(~np.isfinite(values)))} non-finite "
@@ -455,13 +456,14 @@ def _wire_tensors(message: Message, encoding: Encoding) -> dict[str, Array]:
     wire: dict[str, Array] = {}
     for name, array in _as_tensors(message.tensors).items():
         if array.dtype.newbyteorder("=") in _EXACT_DTYPES:
-            wire[name] = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<"))
+            wire[name] = np.asarray(array, dtype=array.dtype.newbyteorder("<"), order="C")
             continue
         values = _finite_float32(name, array)
         if encoding is Encoding.FLOAT32:
             wire[name] = values
         elif encoding is Encoding.FLOAT16:
-            halves = values.astype("<f2")
+            with np.errstate(over="ignore"):
+                halves = values.astype("<f2")
             if not np.isfinite(halves).all():
                 raise ValueError(
                     f"tensor {name!r} exceeds the float16 range (max |x| = "
@@ -760,10 +762,16 @@ def _load_tensors(blob: bytes, encoding: Encoding) -> dict[str, Array]:
                     f"scale {scale_name!r} is {scale} for a {array.dtype} tensor",
                 )
             values = array.astype(np.float32)
-            values *= scale
+            with np.errstate(over="ignore"):  # a corrupt huge scale overflows: refused below
+                values *= scale
         elif array.dtype == wire_float and encoding is not Encoding.INT8:
             values = array.astype(np.float32, copy=False)
         elif array.dtype in _EXACT_DTYPES:
+            if array.dtype == np.bool_ and np.any(array.view(np.uint8) > 1):
+                raise WireFormatError(
+                    RejectReason.MALFORMED_TENSORS,
+                    f"bool tensor {name!r} holds bytes other than 0/1",
+                )
             tensors[name] = array
             continue
         else:
