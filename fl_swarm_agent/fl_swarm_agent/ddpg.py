@@ -157,6 +157,15 @@ class DDPGAgent:
         """Store transitions from elsewhere (shared experience); the step counter is unchanged."""
         return self.replay.add_batch(arrays)
 
+    def advance(self, steps: int) -> int:
+        """Run the training schedule for ``steps`` environment steps observed elsewhere (the
+        SNDDPG server learns from transitions other robots collected); returns updates taken."""
+        before = self.updates
+        for _ in range(steps):
+            self.steps += 1
+            self.update()
+        return self.updates - before
+
     def can_train(self) -> bool:
         ddpg = self.config.ddpg
         return len(self.replay) >= max(ddpg.learning_starts, 1)

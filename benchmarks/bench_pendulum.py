@@ -1,0 +1,159 @@
+"""Proof that the DDPG learner learns: gymnasium Pendulum-v1 with the unchanged learner classes.
+
+Same ``DDPGAgent`` / ``Actor`` / ``Critic`` / ``ReplayBuffer`` as the robots, another
+configuration: 3 observations, 1 action in [-2, 2] with a tanh head, Gaussian exploration noise,
+Polyak targets (τ = 0.005), batch 256, a training step every environment step. Published DDPG
+results on Pendulum-v1 (CleanRL, SB3 zoo) reach a mean episodic return of about -150 to -200
+within 20k-50k steps.
+
+Writes benchmarks/results/pendulum.json and pendulum.png. Runs on one torch thread; on a loaded
+shared machine wall time is pessimistic.
+
+    python benchmarks/bench_pendulum.py [--steps 20000] [--seed 0] [overrides ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from fl_swarm_agent.config import AgentConfig, apply_overrides, from_dict, to_dict
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.replay_buffer import Transition
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PUBLISHED_RANGE = (-200.0, -150.0)
+"""Mean episodic return DDPG reaches on Pendulum-v1 in the CleanRL / SB3 reports."""
+
+PENDULUM = {
+    "network": {
+        "obs_dim": 3,
+        "action_dim": 1,
+        "hidden_sizes": [256, 256],
+        "action_low": [-2.0],
+        "action_high": [2.0],
+        "head": ["tanh"],
+    },
+    "ddpg": {
+        "gamma": 0.99,
+        "actor_lr": 3e-4,
+        "critic_lr": 3e-4,
+        "batch_size": 256,
+        "train_every": 1,
+        "target_update": "polyak",
+        "polyak_tau": 0.005,
+        "learning_starts": 1000,
+    },
+    "replay": {"capacity": 100_000},
+    "exploration": {"kind": "gaussian", "sigma": 0.1},
+    "training": {"steps_per_episode": 200},
+}
+
+
+def pendulum_config(overrides: list[str]) -> AgentConfig:
+    return apply_overrides(from_dict(PENDULUM), overrides)
+
+
+def evaluate(agent: DDPGAgent, episodes: int, seed: int) -> list[float]:
+    env = gym.make("Pendulum-v1")
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, total = False, 0.0
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return returns
+
+
+def main(argv: list[str] | None = None) -> dict[str, object]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    config = pendulum_config([f"seed={args.seed}", *args.overrides])
+    agent = DDPGAgent(config)
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=args.seed)
+    env.action_space.seed(args.seed)
+    returns: list[float] = []
+    episode_return = 0.0
+    start = time.perf_counter()
+    for _ in range(args.steps):
+        action = agent.act(obs, explore=True)
+        next_obs, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
+        agent.observe(Transition(obs, action, float(reward), next_obs, terminated, truncated))
+        agent.update()
+        episode_return += float(reward)
+        obs = next_obs
+        if terminated or truncated:
+            returns.append(episode_return)
+            episode_return = 0.0
+            obs, _ = env.reset()
+    wall = time.perf_counter() - start
+    env.close()
+    evaluation = evaluate(agent, args.eval_episodes, seed=10_000 + args.seed)
+    final_train = float(np.mean(returns[-10:]))
+    result: dict[str, object] = {
+        "env": "Pendulum-v1",
+        "steps": args.steps,
+        "episodes": len(returns),
+        "updates": agent.updates,
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round(args.steps / wall, 1),
+        "final_train_return_last10": round(final_train, 1),
+        "eval_return_mean": round(float(np.mean(evaluation)), 1),
+        "eval_return_std": round(float(np.std(evaluation)), 1),
+        "eval_episodes": args.eval_episodes,
+        "published_ddpg_range": PUBLISHED_RANGE,
+        "within_or_better_than_published": bool(np.mean(evaluation) >= PUBLISHED_RANGE[0]),
+        "torch_threads": torch.get_num_threads(),
+        "note": "measured on a shared 2-core machine under load: wall time is pessimistic",
+        "episode_returns": [round(r, 1) for r in returns],
+        "config": to_dict(config),
+    }
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "pendulum.json").write_text(json.dumps(result, indent=1), encoding="utf-8")
+    _plot(returns, evaluation, RESULTS / "pendulum.png")
+    summary = {k: v for k, v in result.items() if k not in ("episode_returns", "config")}
+    print(json.dumps(summary, indent=1))
+    return result
+
+
+def _plot(returns: list[float], evaluation: list[float], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.arange(1, len(returns) + 1) * 200
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, returns, lw=0.8, alpha=0.5, label="episodic return")
+    if len(returns) >= 10:
+        smooth = np.convolve(returns, np.ones(10) / 10, mode="valid")
+        ax.plot(steps[9:], smooth, lw=2, label="mean of 10")
+    ax.axhspan(*PUBLISHED_RANGE, color="green", alpha=0.15, label="published DDPG (-200..-150)")
+    ax.axhline(float(np.mean(evaluation)), color="k", ls="--", label="final greedy evaluation")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("return")
+    ax.set_title("fl-swarm DDPG on Pendulum-v1")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fl_swarm_agent.budget import (
+    CommLedger,
+    cycle_bytes,
+    experience_tensors,
+    model_tensors,
+    plan,
+    sync_period,
+)
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_msgs_py.wire import (
+    Encoding,
+    ExperienceUpload,
+    GlobalModel,
+    ModelUpload,
+    encode,
+)
+
+MB = 1_000_000
+
+
+@pytest.mark.parametrize(
+    ("cycle_mb", "expected"),
+    [(1.1, 1), (2.95, 3), (4.8, 5)],
+    ids=["FLDDPG 1.1 MB", "SNDDPG 2.95 MB", "SEDDPG 4.8 MB"],
+)
+def test_paper_sizes_give_the_paper_periods(cycle_mb: float, expected: int) -> None:
+    # 120 × 1.1 = 132 ≤ 132; 40 × 2.95 = 118 (p = 2: 177); 24 × 4.8 = 115.2 (p = 4: 144)
+    assert sync_period(132 * MB, 120, lambda p: round(cycle_mb * MB)) == expected
+
+
+def test_unaffordable_and_unlimited() -> None:
+    assert sync_period(1000, 120, lambda p: 10**9) is None
+    assert sync_period(0, 120, lambda p: 10**9) == 1
+
+
+@pytest.mark.parametrize("encoding", list(Encoding))
+def test_cycle_sizes_are_the_encoded_lengths(encoding: Encoding) -> None:
+    # Prepare
+    config = AgentConfig()
+    model = model_tensors(config)
+    up = ModelUpload(
+        robot_id=3,
+        round=9,
+        strategy="flddpg",
+        tensors=model,
+        num_samples=1024,
+        metrics={"episodic_return": -123.456},
+    )
+    down = GlobalModel(round=9, strategy="flddpg", tensors=model, contributors=(0,))
+    experience = ExperienceUpload(robot_id=3, round=9, tensors=experience_tensors(2048, 26, 2))
+
+    # Execute
+    fl = cycle_bytes("flddpg", 1, config, encoding)
+    sn = cycle_bytes("snddpg", 2, config, encoding)
+
+    # Assert
+    assert fl.up == len(encode(up, encoding)) and fl.down == len(encode(down, encoding))
+    assert sn.up == len(encode(experience, encoding)) and sn.down == fl.down
+    assert cycle_bytes("iddpg", 1, config, encoding).total == 0
+
+
+def test_float32_model_is_four_bytes_per_parameter() -> None:
+    parameters = sum(v.size for v in model_tensors(AgentConfig()).values())
+    size = cycle_bytes("flddpg", 1, AgentConfig(), Encoding.FLOAT32).down
+    assert parameters == 555_523 + 6  # actor + critic + action-scaling buffers
+    assert 4 * parameters < size < 4 * parameters + 10_000
+
+
+def test_plan_under_132_mb_float32() -> None:
+    # Our float32 actor + critic (2.22 MB one way) cannot sync every episode under 132 MB.
+    config = AgentConfig()
+    fl = plan("flddpg", config, Encoding.FLOAT32)
+    assert fl.period == 5 and fl.total_bytes <= 132 * MB
+    assert (120 // 4) * cycle_bytes("flddpg", 4, config, Encoding.FLOAT32).total > 132 * MB
+
+
+def test_ledger_budget_rows_and_csv(tmp_path: Path) -> None:
+    # Prepare
+    ledger = CommLedger(budget_bytes=10_000)
+    small = GlobalModel(
+        round=1, strategy="flddpg", tensors={"w": np.zeros(100, np.float32)}, contributors=(0, 1)
+    )
+    size = len(encode(small))
+
+    # Execute
+    ledger.charge(0, "down", "flddpg", small)
+    ledger.charge(1, "down", "flddpg", small)
+    ledger.charge(0, "down", "flddpg", small)
+    ledger.write_csv(tmp_path / "ledger.csv")
+
+    # Assert
+    assert ledger.spent(0) == 2 * size and ledger.spent() == 3 * size
+    assert ledger.remaining(0) == 10_000 - 2 * size
+    assert ledger.can_afford(1, 10_000 - size) and not ledger.can_afford(1, 10_001 - size)
+    assert ledger.totals()[0] == {
+        "robot_id": 0,
+        "direction": "down",
+        "strategy": "flddpg",
+        "bytes": 2 * size,
+        "messages": 2,
+    }
+    with open(tmp_path / "ledger.csv", encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    assert [int(r["robot_cumulative"]) for r in rows] == [size, size, 2 * size]
+    assert rows[-1]["total_cumulative"] == str(3 * size)
+
+
+def test_total_scope_shares_one_budget() -> None:
+    ledger = CommLedger(budget_bytes=5000, scope="total")
+    msg = GlobalModel(
+        round=1, strategy="x", tensors={"w": np.zeros(10, np.float32)}, contributors=()
+    )
+    ledger.charge(0, "up", "x", msg)
+    assert ledger.remaining(1) == 5000 - len(encode(msg))

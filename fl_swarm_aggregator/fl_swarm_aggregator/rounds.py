@@ -1,0 +1,184 @@
+"""Partial participation: one round of uploads at a time, closed on a quorum or a timeout.
+
+The collector never reads a clock: every call that depends on time takes ``now`` (seconds, any
+monotonic origin), so the ROS node passes its clock and tests pass numbers.
+
+A round opens with its first accepted upload and closes when ``min_count`` robots have uploaded
+or ``timeout_s`` has passed since it opened (with at least one upload). Uploads are checked, and
+a bad one is counted under a reason and dropped, never raised:
+
+- ``unknown_robot``: the robot id is not in the expected set;
+- ``late``: the upload is for a round already closed;
+- ``future_round``: the upload is for a round after the one being collected;
+- ``duplicate``: this robot already uploaded for this round (the first upload counts);
+- ``bad_tensors``: tensor names or shapes differ from the reference (when one is given).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Generic, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fl_swarm_msgs_py.wire import RoundStatus
+
+P = TypeVar("P")
+
+
+class Verdict(StrEnum):
+    ACCEPTED = "accepted"
+    UNKNOWN_ROBOT = "unknown_robot"
+    LATE = "late"
+    FUTURE_ROUND = "future_round"
+    DUPLICATE = "duplicate"
+    BAD_TENSORS = "bad_tensors"
+
+
+class CloseReason(StrEnum):
+    QUORUM = "quorum"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class ClosedRound(Generic[P]):
+    """What a round produced: the payloads by robot and who contributed."""
+
+    round: int
+    payloads: Mapping[int, P]
+    contributors: tuple[int, ...]
+    missing: tuple[int, ...]
+    reason: CloseReason
+    closed_at: float
+
+
+def tensor_problems(
+    tensors: Mapping[str, NDArray[np.generic]], reference: Mapping[str, tuple[int, ...]]
+) -> list[str]:
+    """Differences in names and shapes between ``tensors`` and ``reference`` (empty if none)."""
+    problems = []
+    if missing := sorted(set(reference) - set(tensors)):
+        problems.append(f"missing {missing[:3]}{'...' if len(missing) > 3 else ''}")
+    if extra := sorted(set(tensors) - set(reference)):
+        problems.append(f"unexpected {extra[:3]}{'...' if len(extra) > 3 else ''}")
+    for name in sorted(set(reference) & set(tensors)):
+        if tuple(np.shape(tensors[name])) != tuple(reference[name]):
+            problems.append(f"{name} {np.shape(tensors[name])} != {tuple(reference[name])}")
+    return problems
+
+
+@dataclass
+class RoundCollector(Generic[P]):
+    """Collects one payload per robot for the current round (see the module docstring)."""
+
+    expected: tuple[int, ...]
+    """Robot ids that may upload."""
+    min_count: int
+    """Close as soon as this many robots have uploaded (capped at len(expected))."""
+    timeout_s: float
+    """Close this long after the round opened, with whatever arrived."""
+    check: Callable[[P], list[str]] | None = None
+    """Returns the problems of a payload (e.g. :func:`tensor_problems`); empty means fine."""
+    current_round: int = 1
+    """The round being collected."""
+    opened_at: float | None = None
+    """When the first upload of the current round was accepted."""
+    payloads: dict[int, P] = field(default_factory=dict)
+    counts: Counter[str] = field(default_factory=Counter)
+    """Uploads per :class:`Verdict` value since start."""
+    last_problem: str = ""
+    """Description of the last rejected upload, for logs."""
+
+    def __post_init__(self) -> None:
+        self.expected = tuple(sorted(set(self.expected)))
+        if not self.expected:
+            raise ValueError("expected must name at least one robot")
+        if self.min_count < 1:
+            raise ValueError(f"min_count must be >= 1, got {self.min_count}")
+
+    @property
+    def quorum(self) -> int:
+        return min(self.min_count, len(self.expected))
+
+    def offer(self, robot_id: int, round_: int, payload: P, now: float) -> Verdict:
+        """Accept or reject one upload; the verdict is also counted in :attr:`counts`."""
+        verdict = self._judge(robot_id, round_, payload)
+        self.counts[verdict.value] += 1
+        if verdict is Verdict.ACCEPTED:
+            self.payloads[robot_id] = payload
+            if self.opened_at is None:
+                self.opened_at = now
+        return verdict
+
+    def _judge(self, robot_id: int, round_: int, payload: P) -> Verdict:
+        if robot_id not in self.expected:
+            self.last_problem = f"robot {robot_id} not in {list(self.expected)}"
+            return Verdict.UNKNOWN_ROBOT
+        if round_ < self.current_round:
+            self.last_problem = f"robot {robot_id}: round {round_} is closed"
+            return Verdict.LATE
+        if round_ > self.current_round:
+            self.last_problem = f"robot {robot_id}: round {round_}, collecting {self.current_round}"
+            return Verdict.FUTURE_ROUND
+        if robot_id in self.payloads:
+            self.last_problem = f"robot {robot_id}: second upload for round {round_}"
+            return Verdict.DUPLICATE
+        if self.check is not None and (problems := self.check(payload)):
+            self.last_problem = f"robot {robot_id}: " + "; ".join(problems)
+            return Verdict.BAD_TENSORS
+        return Verdict.ACCEPTED
+
+    def due(self, now: float) -> CloseReason | None:
+        """Why the current round should close now, or None."""
+        if len(self.payloads) >= self.quorum:
+            return CloseReason.QUORUM
+        if self.opened_at is not None and now - self.opened_at >= self.timeout_s:
+            return CloseReason.TIMEOUT
+        return None
+
+    def close_if_due(self, now: float) -> ClosedRound[P] | None:
+        """Close and return the current round if it is due; the next round starts collecting."""
+        reason = self.due(now)
+        if reason is None:
+            return None
+        contributors = tuple(sorted(self.payloads))
+        closed = ClosedRound(
+            round=self.current_round,
+            payloads=dict(self.payloads),
+            contributors=contributors,
+            missing=tuple(r for r in self.expected if r not in self.payloads),
+            reason=reason,
+            closed_at=now,
+        )
+        self.current_round += 1
+        self.payloads = {}
+        self.opened_at = None
+        return closed
+
+    def status(self, state: str = "collecting", message: str = "") -> RoundStatus:
+        """The wire status of the current round."""
+        return RoundStatus(
+            round=self.current_round,
+            state=state,
+            expected=self.expected,
+            received=tuple(sorted(self.payloads)),
+            message=message,
+        )
+
+    def rejected(self) -> dict[str, int]:
+        """Counts of every non-accepted verdict."""
+        return {k: v for k, v in self.counts.items() if k != Verdict.ACCEPTED.value}
+
+
+def reference_shapes(tensors: Mapping[str, NDArray[np.generic]]) -> dict[str, tuple[int, ...]]:
+    """name → shape of ``tensors`` (a reference for :func:`tensor_problems`)."""
+    return {name: tuple(np.shape(value)) for name, value in tensors.items()}
+
+
+def expected_ids(num_robots: int) -> Sequence[int]:
+    """Robot ids 0 .. num_robots - 1."""
+    return tuple(range(num_robots))
