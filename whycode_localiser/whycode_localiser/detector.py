@@ -199,6 +199,21 @@ class MarkerDetector:
             small = gray
         return self._candidates(small, scale, offset=(0, 0))
 
+    def search_window(
+        self, gray: UInt8Array, centre: FloatArray, half: float
+    ) -> list[Candidate]:
+        """Candidates in a square window of half-size ``half`` around ``centre`` (full res)."""
+        h_img, w_img = gray.shape
+        x0 = max(int(centre[0] - half), 0)
+        y0 = max(int(centre[1] - half), 0)
+        x1 = min(int(centre[0] + half) + 1, w_img)
+        y1 = min(int(centre[1] + half) + 1, h_img)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return []
+        roi = gray[y0:y1, x0:x1]
+        cands = self._candidates(roi, 1.0, offset=(x0, y0))
+        return sorted(cands, key=lambda c: float(np.hypot(*(c.centre - centre))))
+
     def _candidates(
         self, small: UInt8Array, scale: float, offset: tuple[int, int]
     ) -> list[Candidate]:

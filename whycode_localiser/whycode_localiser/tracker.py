@@ -156,7 +156,15 @@ class MarkerTracker:
             tr.detection = None
             d = det_.refine(gray, camera, tr.predicted, tr.radius, plane_normal)
             if d is None:
+                # Not where predicted: look for it in a wider window before counting a miss.
+                half = 3.0 * tr.radius + 2.0 * float(np.hypot(*tr.velocity)) + 8.0
+                for cand in det_.search_window(gray, tr.predicted, half)[:2]:
+                    d = det_.refine(gray, camera, cand.centre, cand.radius, plane_normal)
+                    if d is not None:
+                        break
+            if d is None:
                 tr.misses += 1
+                tr.centre = tr.predicted  # coast
                 continue
             new_centre = d.centre_px
             vel = new_centre - tr.centre
