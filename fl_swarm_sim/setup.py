@@ -30,6 +30,8 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            "sim_node = fl_swarm_sim.sim_node:main",
+            "responder_node = fl_swarm_sim.responder_node:main",
         ],
     },
 )

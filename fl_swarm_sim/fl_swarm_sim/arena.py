@@ -11,8 +11,9 @@ Design (fast and physically honest for a 10 Hz navigation policy):
   static box shapes, robots are cylinders of the footprint radius moved with
   ``resetBasePositionAndOrientation`` after every physics sub-step; ``performCollisionDetection``
   plus ``getContactPoints`` flag any contact at distance ≤ 0 (robot–obstacle or robot–robot).
-  A robot that touches something stops where it touched (≤ ``v_max / physics_rate`` deep) and
-  its episode ends with ``collided``; it stays there, an obstacle to others, until reset.
+  A sub-step that would bring a robot into contact is undone (the robot stops just short of
+  the obstacle, < ``v_max / physics_rate`` away, and its velocity drops to 0) and its episode
+  ends with ``collided``; it stays there, an obstacle to others, until reset.
 - **Lidar** is :mod:`fl_swarm_sim.lidar`: one ``rayTestBatch`` for all robots in a second
   pybullet world that holds only the static solids, plus an exact ray–circle test for robots.
 - **Arenas**: each :class:`~fl_swarm_sim.layouts.ArenaSpec` is placed in the world at
@@ -22,7 +23,8 @@ Design (fast and physically honest for a 10 Hz navigation policy):
   overhead localiser reports.
 - **Episodes** end per robot: ``collided``, ``reached_goal`` (within ``goal_radius`` of the
   goal) or ``timed_out`` (``max_episode_steps`` control steps). A finished robot ignores its
-  commands and stands still until :meth:`Arena.reset_robots` gives it a new start and goal.
+  commands and stands still until :meth:`Arena.reset_robots` gives it a new start and goal
+  (unless ``freeze_done_robots=False``: then it keeps driving and the flags stay latched).
 
 Randomness: each robot has its own generator derived from ``seed`` and its id, so its sequence
 of starts and goals does not depend on when the other robots reset; lidar noise has its own.
@@ -88,6 +90,10 @@ class ArenaConfig:
     """Control steps after which an episode ends with ``timed_out``; 0 disables the limit."""
     arena_spacing: float = 50.0
     """Distance [m] between the arenas' origins in the shared world."""
+    freeze_done_robots: bool = True
+    """A robot whose episode is over ignores commands until reset (the in-process runner's
+    contract). False: it keeps driving (contacts still block it) and the flags stay latched
+    until reset, which suits a node whose agent decides when to reset."""
 
     def __post_init__(self) -> None:
         if self.num_robots < 1:
@@ -297,7 +303,8 @@ class Arena:
     def step(self, commands: npt.ArrayLike) -> Observation:
         """Advance one control step with (N, 2) ``[v m/s, ω rad/s]`` commands for all robots.
 
-        Commands of robots whose episode is over are ignored. Returns the new observation.
+        Commands of robots whose episode is over are ignored (unless ``freeze_done_robots`` is
+        False). Returns the new observation.
         """
         cmd = np.asarray(commands, dtype=np.float64)
         if cmd.shape != (self.num_robots, 2):
@@ -308,29 +315,40 @@ class Arena:
         dt = 1.0 / cfg.physics_rate_hz
         goal_r2 = cfg.goal_radius**2
         for _ in range(cfg.substeps):
-            active = ~(self._collided | self._reached | self._timed_out)
-            if active.all():
+            moving = ~self._frozen()
+            if not moving.any():
+                break
+            previous = self._poses.copy()
+            if moving.all():
                 self._velocity = accelerate(self._velocity, target, cfg.limits, dt)
                 self._poses = integrate_unicycle(self._poses, self._velocity, dt)
-            elif active.any():
-                self._velocity[~active] = 0.0
-                self._velocity[active] = accelerate(
-                    self._velocity[active], target[active], cfg.limits, dt
-                )
-                self._poses[active] = integrate_unicycle(
-                    self._poses[active], self._velocity[active], dt
-                )
             else:
-                break
-            self._collided |= self._contacts(active)
+                self._velocity[~moving] = 0.0
+                self._velocity[moving] = accelerate(
+                    self._velocity[moving], target[moving], cfg.limits, dt
+                )
+                self._poses[moving] = integrate_unicycle(
+                    self._poses[moving], self._velocity[moving], dt
+                )
+            hit = self._contacts(moving)
+            if hit.any():
+                # Blocked: the robot stays where it was before the sub-step that touched.
+                self._poses[hit] = previous[hit]
+                self._velocity[hit] = 0.0
+                self._sync_bodies(hit)
+                self._collided |= hit
             gap = self._poses[:, :2] - self._goals
             near_goal = (gap[:, 0] ** 2 + gap[:, 1] ** 2) <= goal_r2
-            self._reached |= active & ~self._collided & near_goal
-        active = ~(self._collided | self._reached | self._timed_out)
-        self._velocity[~active] = 0.0
-        self._episode_steps[active] += 1
+            self._reached |= moving & ~hit & near_goal
+        counting = ~(self._collided | self._reached | self._timed_out)
+        if cfg.freeze_done_robots:
+            self._velocity[~counting] = 0.0
+        else:
+            counting[:] = True
+        self._episode_steps[counting] += 1
         if cfg.max_episode_steps:
-            self._timed_out |= active & (self._episode_steps >= cfg.max_episode_steps)
+            over = self._episode_steps >= cfg.max_episode_steps
+            self._timed_out |= over & ~(self._collided | self._reached)
         self._step_index += 1
         return self.observe()
 
@@ -382,19 +400,33 @@ class Arena:
         world[:, :2] += self._robot_origin
         return world
 
-    def _contacts(self, moved: BoolArray) -> BoolArray:
-        """(N,) robots touching anything, after moving the ``moved`` robots' bodies."""
+    def _frozen(self) -> BoolArray:
+        """(N,) robots that ignore commands: finished episodes when ``freeze_done_robots``."""
+        if not self.config.freeze_done_robots:
+            return np.zeros(self.num_robots, dtype=bool)
+        return np.asarray(self._collided | self._reached | self._timed_out)
+
+    def _sync_bodies(self, robots: BoolArray) -> None:
+        """Move the contact-world cylinders of ``robots`` to their current poses."""
         cid = self._client
-        world = self._world_poses()
         z = BURGER_HEIGHT_M / 2.0
-        for i in np.flatnonzero(moved):
-            half = 0.5 * world[i, 2]
+        for i in np.flatnonzero(robots):
+            x = self._poses[i, 0] + self._robot_origin[i, 0]
+            y = self._poses[i, 1] + self._robot_origin[i, 1]
+            half = 0.5 * self._poses[i, 2]
             pybullet.resetBasePositionAndOrientation(
                 self._robot_bodies[i],
-                [world[i, 0], world[i, 1], z],
+                [x, y, z],
                 [0.0, 0.0, math.sin(half), math.cos(half)],
                 physicsClientId=cid,
             )
+
+    def _contacts(self, moved: BoolArray) -> BoolArray:
+        """(N,) robots touching anything (distance ≤ 0), after syncing the ``moved`` ones.
+
+        A robot that did not move is flagged only if a moving robot touched it."""
+        cid = self._client
+        self._sync_bodies(moved)
         pybullet.performCollisionDetection(physicsClientId=cid)
         touching = np.zeros(self.num_robots, dtype=bool)
         for i in np.flatnonzero(moved):

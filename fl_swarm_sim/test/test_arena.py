@@ -76,11 +76,11 @@ def test_driving_into_a_wall_is_a_collision_at_the_wall() -> None:
             steps += 1
         after = arena.step([[0.2, 0.0]])
 
-    # Assert: 0.99 m at 0.2 m/s = 4.95 s → step 50; stopped ≤ one physics step (4 mm) deep.
+    # Assert: 0.99 m at 0.2 m/s = 4.95 s → step 50; stopped < one physics step (4 mm) short.
     assert obs.collided[0] and not obs.reached_goal[0]
     assert steps == 50
     front = obs.poses[0, 0] + BURGER_RADIUS_M
-    assert 4.0 <= front <= 4.0 + 0.2 / 50 + 1e-9
+    assert 4.0 - 0.2 / 50 - 1e-9 <= front < 4.0
     np.testing.assert_array_equal(after.poses, obs.poses)  # finished robots ignore commands
     assert after.velocities[0, 0] == 0.0
     assert after.episode_steps[0] == obs.episode_steps[0]
@@ -100,8 +100,27 @@ def test_robots_in_a_shared_arena_collide_with_each_other_but_not_across_arenas(
     # Assert: the 0.79 m gap closes at 0.4 m/s in < 2 s; in separate rooms nothing is hit.
     assert results[1].collided.tolist() == [True, True]
     gap = results[1].poses[1, 0] - results[1].poses[0, 0]
-    assert 2 * BURGER_RADIUS_M - 0.01 <= gap <= 2 * BURGER_RADIUS_M
+    assert 2 * BURGER_RADIUS_M < gap <= 2 * BURGER_RADIUS_M + 2 * 0.2 / 50 + 1e-9
     assert results[2].collided.tolist() == [False, False]
+
+
+def test_unfrozen_robot_is_blocked_by_a_wall_but_can_back_away() -> None:
+    # Prepare
+    cfg = ArenaConfig(num_robots=1, layout=empty_rooms(1), freeze_done_robots=False)
+    with Arena(cfg) as arena:
+        arena.set_episode(0, (3.8, 2.0, 0.0), (0.5, 0.5))
+
+        # Execute
+        pushing = [arena.step([[0.22, 0.0]]) for _ in range(20)]
+        backing = [arena.step([[-0.22, 0.0]]) for _ in range(10)]
+
+    # Assert: pressed against the wall for many steps without getting through it.
+    assert pushing[-1].collided[0]
+    assert pushing[-1].poses[0, 0] + BURGER_RADIUS_M < 4.0
+    assert pushing[-1].poses[0, 0] == pytest.approx(pushing[-5].poses[0, 0], abs=0.005)
+    assert backing[-1].poses[0, 0] < pushing[-1].poses[0, 0] - 0.1
+    assert backing[-1].collided[0]  # latched until reset
+    assert backing[-1].episode_steps[0] == 30
 
 
 def test_box_obstacle_collision() -> None:
