@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import partial
 
 import rclpy
+import rclpy.logging
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -96,7 +97,14 @@ class WireMonitorNode(Node):
         return f"accepted {self.accepted}, rejected {self.rejected.total()} ({reasons or 'none'})"
 
     def destroy_node(self) -> None:
-        self.get_logger().info(f"stopping: {self.summary()}")
+        # After Ctrl-C the context is already shut down and the node's logger (or any child of
+        # it) would fail to publish to /rosout; a logger outside the node's tree writes to the
+        # console only.
+        if self.context.ok():
+            logger = self.get_logger()
+        else:
+            logger = rclpy.logging.get_logger(f"{self.get_logger().name}_summary")
+        logger.info(f"stopped: {self.summary()}")
         super().destroy_node()
 
 
