@@ -217,9 +217,15 @@ class DDPGAgent:
         torch.autograd.backward(critic_loss)
         self.critic_optimizer.step()
 
-        actor_loss = -self.critic(obs, self.actor(obs)).mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        torch.autograd.backward(actor_loss)
+        # The critic is a constant in the actor's loss: no gradients for its weights (saves a
+        # third of the critic's backward pass; the critic step zeroes them anyway).
+        self.critic.requires_grad_(False)
+        try:
+            actor_loss = -self.critic(obs, self.actor(obs)).mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            torch.autograd.backward(actor_loss)
+        finally:
+            self.critic.requires_grad_(True)
         self.actor_optimizer.step()
         self.updates += 1
         return {
