@@ -30,6 +30,8 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            "localiser_node = whycode_localiser.localiser_node:main",
+            "generate_markers = whycode_localiser.generate_markers:main",
         ],
     },
 )

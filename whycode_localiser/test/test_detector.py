@@ -69,7 +69,9 @@ def test_centre_yaw_and_ambiguity_accuracy_over_random_renders() -> None:
         cand = [d.normal, d.alternative_normal]
         resolved += int(cand[0] @ scene.normal > cand[1] @ scene.normal)
         if d0 is not None:
-            resolved_no_prior += int(d0.normal @ scene.normal > d0.alternative_normal @ scene.normal)
+            resolved_no_prior += int(
+                d0.normal @ scene.normal > d0.alternative_normal @ scene.normal
+            )
         if d.has_yaw and scene.tilt_deg <= 20:
             yaw_errs.append(_yaw_error_deg(d.rotation[:, 0], scene.spec.rotation, scene.normal))
     errs_a = np.array(errs)
@@ -92,8 +94,13 @@ def test_every_rotation_of_every_id_decodes() -> None:
         for k in range(12):
             yaw = k * sector + rng.uniform(0, sector)
             scene = random_crop_scene(
-                rng, TABLE.code_for_id(marker_id), 12, yaw=yaw, max_tilt_deg=20,
-                distance=(2.0, 2.8), options=opts,
+                rng,
+                TABLE.code_for_id(marker_id),
+                12,
+                yaw=yaw,
+                max_tilt_deg=20,
+                distance=(2.0, 2.8),
+                options=opts,
             )
             d = _refine(det, scene, scene.normal)
             assert d is not None and d.marker_id == marker_id, (marker_id, k)
@@ -107,8 +114,9 @@ def test_mirrored_prints_never_read_as_their_own_id(correct: bool) -> None:
     rejected = 0
     for marker_id in range(1, TABLE.num_ids + 1):
         code = TABLE.code_for_id(marker_id)
-        scene = random_crop_scene(rng, code, 12, max_tilt_deg=15, distance=(2.0, 2.5),
-                                  mirrored=True)
+        scene = random_crop_scene(
+            rng, code, 12, max_tilt_deg=15, distance=(2.0, 2.5), mirrored=True
+        )
         d = _refine(det, scene, scene.normal)
         assert d is not None
         # The mirror image reads as sectors reversed and inverted, never as the printed ID…
@@ -123,8 +131,9 @@ def test_negative_markers_are_rejected() -> None:
     rng = np.random.default_rng(9)
     det = MarkerDetector()
     for marker_id in range(1, TABLE.num_ids + 1):
-        scene = random_crop_scene(rng, TABLE.code_for_id(marker_id), 12, negative=True,
-                                  max_tilt_deg=15)
+        scene = random_crop_scene(
+            rng, TABLE.code_for_id(marker_id), 12, negative=True, max_tilt_deg=15
+        )
         found = [d for d in det.detect(scene.image, scene.camera) if d.marker_id]
         assert found == []
 
@@ -135,12 +144,22 @@ def test_full_frame_search_finds_all_markers_among_clutter() -> None:
     cam = default_camera()
     pose = overhead_pose((4.0, 3.0), 3.6, 10.0)
     specs = [
-        MarkerSpec(TABLE.code_for_id(i), 12, 0.12, np.array([0.4 + 0.5 * i, 0.5 + 0.15 * i, 0.0]),
-                   rotation_z(0.7 * i))
+        MarkerSpec(
+            TABLE.code_for_id(i),
+            12,
+            0.12,
+            np.array([0.4 + 0.5 * i, 0.5 + 0.15 * i, 0.0]),
+            rotation_z(0.7 * i),
+        )
         for i in range(1, 7)
     ]
-    img = render_scene(cam, pose, specs, RenderOptions(clutter=40, noise_sigma=2,
-                                                       blur_sigma=0.7, gradient=0.4), rng)
+    img = render_scene(
+        cam,
+        pose,
+        specs,
+        RenderOptions(clutter=40, noise_sigma=2, blur_sigma=0.7, gradient=0.4),
+        rng,
+    )
     # Execute
     dets = MarkerDetector().detect(img, cam, pose.r @ np.array([0.0, 0.0, 1.0]))
     # Assert
@@ -178,8 +197,13 @@ def test_image_encodings() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"marker_diameter": 0.0}, {"min_radius_px": 50, "max_radius_px": 40}, {"search_scale": 2},
-     {"bits": 20}, {"edge_rays": 4}],
+    [
+        {"marker_diameter": 0.0},
+        {"min_radius_px": 50, "max_radius_px": 40},
+        {"search_scale": 2},
+        {"bits": 20},
+        {"edge_rays": 4},
+    ],
 )
 def test_bad_detector_config_rejected(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="invalid detector config"):

@@ -1,4 +1,4 @@
-"""The marker generator: files, physical size, pattern facts, and round trip through the detector."""
+"""The marker generator: files, physical size, pattern facts, detector round trip."""
 
 from __future__ import annotations
 
@@ -42,8 +42,20 @@ def test_cli_writes_svg_png_pdf_and_corner_sheet(tmp_path: Path) -> None:
 
 
 def test_png_has_the_requested_physical_size(tmp_path: Path) -> None:
-    gm.main(["--ids", "2", "--diameter-mm", "155.6", "--dpi", "100", "--formats", "png",
-             "--out", str(tmp_path)])
+    gm.main(
+        [
+            "--ids",
+            "2",
+            "--diameter-mm",
+            "155.6",
+            "--dpi",
+            "100",
+            "--formats",
+            "png",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     img = Image.open(tmp_path / "whycode_b12_h3_id002.png")
     # 155.6 mm disc → 200 mm sheet, as the format file says.
     assert img.width / 100 * 25.4 == pytest.approx(200.0, abs=0.5)
@@ -71,7 +83,20 @@ def test_printed_pattern_follows_the_format_facts() -> None:
 @pytest.mark.parametrize("marker_id", [1, 2, 7, 16])
 def test_generated_png_decodes_to_its_id(tmp_path: Path, marker_id: int) -> None:
     # Prepare: the PNG seen frontally by an undistorted camera.
-    gm.main(["--ids", str(marker_id), "--dpi", "50", "--diameter-mm", "80", "--formats", "png", "--out", str(tmp_path)])
+    gm.main(
+        [
+            "--ids",
+            str(marker_id),
+            "--dpi",
+            "50",
+            "--diameter-mm",
+            "80",
+            "--formats",
+            "png",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     img = np.asarray(Image.open(tmp_path / f"whycode_b12_h3_id{marker_id:03d}.png").convert("L"))
     h, w = img.shape
     cam = CameraModel.create([[1000, 0, w / 2], [0, 1000, h / 2], [0, 0, 1]], None, w, h)
@@ -97,7 +122,8 @@ def test_every_table_code_is_drawn_with_the_right_half_cells() -> None:
     "argv",
     [["--ids", "17"], ["--ids", "1", "--bits", "2"], ["--ids", "1", "--diameter-mm", "0"], []],
 )
-def test_bad_arguments_fail_clearly(tmp_path: Path, argv: list[str],
-                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_arguments_fail_clearly(
+    tmp_path: Path, argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
     assert gm.main([*argv, "--out", str(tmp_path)]) == 2
     assert "generate_markers:" in capsys.readouterr().err

@@ -34,8 +34,9 @@ def test_arena_poses_of_floor_and_raised_markers(seed: int, tilt: float) -> None
     # Prepare: 1080p, barrel distortion, camera tilted, 3 robots on the floor and 3 at 0.4 m.
     rng = np.random.default_rng(seed)
     scene = arena_scene(rng, table=TABLE, tilt_deg=tilt, camera_height=3.6 if tilt < 15 else 3.8)
-    loc = Localiser(DetectorConfig(marker_diameter=0.12), TrackerConfig(expected_markers=10),
-                    scene.arena)
+    loc = Localiser(
+        DetectorConfig(marker_diameter=0.12), TrackerConfig(expected_markers=10), scene.arena
+    )
     # Execute: a few frames (fresh noise each) to confirm IDs and calibrate.
     result = None
     for f in range(8):
@@ -93,8 +94,12 @@ def test_recalibration_on_demand_and_bad_arena_warns() -> None:
     res = loc.process(img, scene.camera)
     assert not res.calibrated and res.robot_poses == {}
     # A wrongly configured arena size cannot be fitted: the residual warning fires.
-    wrong = ArenaConfig(size=(4.5, 3.0), robots=dict(scene.arena.robots),
-                        heights=dict(scene.arena.heights), max_residual_px=1.0)
+    wrong = ArenaConfig(
+        size=(4.5, 3.0),
+        robots=dict(scene.arena.robots),
+        heights=dict(scene.arena.heights),
+        max_residual_px=1.0,
+    )
     loc = Localiser(DetectorConfig(), TrackerConfig(), wrong)
     for _ in range(7):
         res = loc.process(img, scene.camera)
@@ -106,8 +111,9 @@ def test_marker_leaving_and_reentering_the_view_keeps_its_id() -> None:
     rng = np.random.default_rng(6)
     cam = default_camera(480, 320, hfov_deg=50)
     pose = CameraPose.look_at([0, 0, 1.6], [0, 0, 0], [0, 1, 0])
-    loc = Localiser(DetectorConfig(), TrackerConfig(expected_markers=2, reacquire_period=2),
-                    ArenaConfig())
+    loc = Localiser(
+        DetectorConfig(), TrackerConfig(expected_markers=2, reacquire_period=2), ArenaConfig()
+    )
     xs = list(np.linspace(-0.3, 1.0, 14)) + list(np.linspace(1.0, -0.2, 14))
     seen, wrong, frames_missing = [], 0, 0
     for f, x in enumerate(xs):
@@ -158,8 +164,14 @@ def test_soak_no_wrong_id_is_ever_published() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"size": (0.0, 3.0)}, {"corner_ids": (1, 1, 2, 3)}, {"robots": {1: 0}},
-     {"robots": {5: 0, 6: 0}}, {"calibration_frames": 0}, {"heights": {5: float("nan")}}],
+    [
+        {"size": (0.0, 3.0)},
+        {"corner_ids": (1, 1, 2, 3)},
+        {"robots": {1: 0}},
+        {"robots": {5: 0, 6: 0}},
+        {"calibration_frames": 0},
+        {"heights": {5: float("nan")}},
+    ],
 )
 def test_bad_arena_config_rejected(kwargs: dict[str, object]) -> None:
     with pytest.raises(ValueError, match="invalid arena config"):

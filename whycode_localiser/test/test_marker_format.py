@@ -112,5 +112,5 @@ def test_bad_table_parameters_are_rejected(kwargs: dict[str, int]) -> None:
 
 
 def test_unknown_id_is_rejected() -> None:
-    with pytest.raises(ValueError, match="not in 1..16"):
+    with pytest.raises(ValueError, match=r"not in 1\.\.16"):
         mf.CodeTable().code_for_id(17)

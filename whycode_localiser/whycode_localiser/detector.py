@@ -164,7 +164,10 @@ def ellipse_from_conic(q: FloatArray) -> Ellipse | None:
     i_major = int(np.argmax(axes))
     v = evecs[:, i_major]
     return Ellipse(
-        float(c[0]), float(c[1]), float(axes.max()), float(axes.min()),
+        float(c[0]),
+        float(c[1]),
+        float(axes.max()),
+        float(axes.min()),
         float(np.degrees(np.arctan2(v[1], v[0]))),
     )
 
@@ -194,14 +197,15 @@ class MarkerDetector:
         cfg = self.config
         scale = cfg.search_scale
         if scale < 1.0:
-            small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            small = np.asarray(
+                cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA),
+                dtype=np.uint8,
+            )
         else:
             small = gray
         return self._candidates(small, scale, offset=(0, 0))
 
-    def search_window(
-        self, gray: UInt8Array, centre: FloatArray, half: float
-    ) -> list[Candidate]:
+    def search_window(self, gray: UInt8Array, centre: FloatArray, half: float) -> list[Candidate]:
         """Candidates in a square window of half-size ``half`` around ``centre`` (full res)."""
         h_img, w_img = gray.shape
         x0 = max(int(centre[0] - half), 0)
@@ -220,7 +224,7 @@ class MarkerDetector:
         cfg = self.config
         min_r = cfg.min_radius_px * scale
         max_r = cfg.max_radius_px * scale
-        win = int(min(max(4 * max_r, 15), 2 * max(small.shape)) ) | 1
+        win = int(min(max(4 * max_r, 15), 2 * max(small.shape))) | 1
         win = min(win, 2 * (min(small.shape) // 2) - 1) if min(small.shape) > 3 else 3
         mean = cv2.blur(small, (win, win))
         thr_off = max(2, int(cfg.min_contrast / 3))
@@ -255,7 +259,9 @@ class MarkerDetector:
         by = st[idx, cv2.CC_STAT_TOP] + 0.5 * (h[idx] - 1)
         out = []
         for x, y, r in zip(bx, by, 0.5 * big[idx], strict=True):
-            centre = np.array([(x + 0.5) / scale - 0.5 + offset[0], (y + 0.5) / scale - 0.5 + offset[1]])
+            centre = np.array(
+                [(x + 0.5) / scale - 0.5 + offset[0], (y + 0.5) / scale - 0.5 + offset[1]]
+            )
             out.append(Candidate(centre, float(r / scale)))
         return out
 
@@ -275,15 +281,15 @@ class MarkerDetector:
         """
         cfg = self.config
         h_img, w_img = gray.shape
-        half = int(math.ceil(radius * 1.6 + 4))
-        gx, gy = int(round(float(guess[0]))), int(round(float(guess[1])))
+        half = math.ceil(radius * 1.6 + 4)
+        gx, gy = round(float(guess[0])), round(float(guess[1]))
         x0, y0 = max(gx - half, 0), max(gy - half, 0)
         x1, y1 = min(gx + half + 1, w_img), min(gy + half + 1, h_img)
         if x1 - x0 < 8 or y1 - y0 < 8:
             return None
         roi = gray[y0:y1, x0:x1]
-        thr, mask = cv2.threshold(roi, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
-        n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        _thr, mask = cv2.threshold(roi, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+        n, labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n <= 1:
             return None
         st = stats[1:]
@@ -319,7 +325,7 @@ class MarkerDetector:
         if not 0.55 < frac < 0.95:
             return None
         # The white centre must not belong to the dark component.
-        icx, icy = int(round(ecx)), int(round(ecy))
+        icx, icy = round(ecx), round(ecy)
         if not (0 <= icy < comp.shape[0] and 0 <= icx < comp.shape[1]) or comp[icy, icx]:
             return None
         ellipse0 = ((ecx + x0, ecy + y0), (ew, eh), eang)
@@ -377,8 +383,10 @@ class MarkerDetector:
         # Reject rays leaving the image.
         h_img, w_img = gray.shape
         inside = (
-            (mx.min(axis=1) >= 0) & (my.min(axis=1) >= 0)
-            & (mx.max(axis=1) <= w_img - 1) & (my.max(axis=1) <= h_img - 1)
+            (mx.min(axis=1) >= 0)
+            & (my.min(axis=1) >= 0)
+            & (mx.max(axis=1) <= w_img - 1)
+            & (my.max(axis=1) <= h_img - 1)
         )
         lo = prof[:, :3].mean(axis=1)
         hi = prof[:, -3:].mean(axis=1)
@@ -462,8 +470,12 @@ class MarkerDetector:
         return det
 
     def _sample_ring(
-        self, gray: UInt8Array, camera: CameraModel, pose: CirclePose,
-        e1: FloatArray, e2: FloatArray,
+        self,
+        gray: UInt8Array,
+        camera: CameraModel,
+        pose: CirclePose,
+        e1: FloatArray,
+        e2: FloatArray,
     ) -> FloatArray:
         radius_m = 0.5 * self.config.marker_diameter
         th = self._ring_theta
@@ -474,7 +486,10 @@ class MarkerDetector:
         ).reshape(-1, 3)
         px = camera.project(pts).astype(np.float32).reshape(len(self._ring_radii), -1, 2)
         vals = cv2.remap(
-            gray, px[:, :, 0].copy(), px[:, :, 1].copy(), cv2.INTER_LINEAR,
+            gray,
+            px[:, :, 0].copy(),
+            px[:, :, 1].copy(),
+            cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         ).astype(np.float64)
         return np.asarray(vals.mean(axis=0), dtype=np.float64)
@@ -604,8 +619,10 @@ def image_to_gray(image: npt.NDArray[np.generic], encoding: str) -> UInt8Array:
             raise ValueError(f"mono16 needs an (H, W) array, got {image.shape}")
         return np.asarray(np.asarray(image, dtype=np.uint16) >> 8, dtype=np.uint8)
     codes = {
-        "bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
-        "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY),
+        "bgr8": (3, cv2.COLOR_BGR2GRAY),
+        "rgb8": (3, cv2.COLOR_RGB2GRAY),
+        "bgra8": (4, cv2.COLOR_BGRA2GRAY),
+        "rgba8": (4, cv2.COLOR_RGBA2GRAY),
     }
     if enc not in codes:
         raise ValueError(
@@ -616,4 +633,4 @@ def image_to_gray(image: npt.NDArray[np.generic], encoding: str) -> UInt8Array:
         raise ValueError(
             f"{enc} needs an (H, W, {channels}) uint8 array, got {image.shape} {image.dtype}"
         )
-    return np.asarray(cv2.cvtColor(image, code), dtype=np.uint8)
+    return np.asarray(cv2.cvtColor(np.asarray(image, dtype=np.uint8), code), dtype=np.uint8)

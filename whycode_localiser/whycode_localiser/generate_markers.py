@@ -70,34 +70,35 @@ def marker_svg_elements(code: int, bits: int, cx: float, cy: float) -> list[str]
     for a0, a1, white in half_cells(code, bits):
         if not white:
             el.append(f'<path d="{_wedge_path(cx, cy, r_code, a0, a1)}" fill="black"/>')
-    el.append(
-        f'<circle cx="{cx}" cy="{cy}" r="{mf.CODE_INNER_RADIUS * r_out:.3f}" fill="white"/>'
-    )
+    el.append(f'<circle cx="{cx}" cy="{cy}" r="{mf.CODE_INNER_RADIUS * r_out:.3f}" fill="white"/>')
     h = SHEET / 2
     tick = 30.0
     for x0, y0, x1, y1 in (
-        (cx, cy - h, cx, cy - h + tick), (cx, cy + h - tick, cx, cy + h),
-        (cx - h, cy, cx - h + tick, cy), (cx + h - tick, cy, cx + h, cy),
+        (cx, cy - h, cx, cy - h + tick),
+        (cx, cy + h - tick, cx, cy + h),
+        (cx - h, cy, cx - h + tick, cy),
+        (cx + h - tick, cy, cx + h, cy),
     ):
-        el.append(f'<line x1="{x0}" y1="{y0}" x2="{x1}" y2="{y1}" stroke="black" '
-                  f'stroke-width="3"/>')
+        el.append(
+            f'<line x1="{x0}" y1="{y0}" x2="{x1}" y2="{y1}" stroke="black" stroke-width="3"/>'
+        )
     return el
 
 
-def marker_svg(
-    marker_id: int, code: int, bits: int, hamming: int, diameter_mm: float
-) -> str:
+def marker_svg(marker_id: int, code: int, bits: int, hamming: int, diameter_mm: float) -> str:
     """A whole SVG document: one sheet plus its label strip, at physical size."""
     upm = units_per_mm(diameter_mm)
     w, h = SHEET, SHEET + LABEL
     body = marker_svg_elements(code, bits, SHEET / 2, SHEET / 2)
     text = label_text(marker_id, code, bits, hamming, diameter_mm)
-    return _svg_doc(w, h, upm, body + [_svg_text(SHEET / 2, SHEET + 0.62 * LABEL, text)])
+    return _svg_doc(w, h, upm, [*body, _svg_text(SHEET / 2, SHEET + 0.62 * LABEL, text)])
 
 
 def _svg_text(x: float, y: float, text: str) -> str:
-    return (f'<text x="{x}" y="{y}" font-family="DejaVu Sans, Arial, sans-serif" '
-            f'font-size="{0.45 * LABEL:.1f}" text-anchor="middle">{text}</text>')
+    return (
+        f'<text x="{x}" y="{y}" font-family="DejaVu Sans, Arial, sans-serif" '
+        f'font-size="{0.45 * LABEL:.1f}" text-anchor="middle">{text}</text>'
+    )
 
 
 def _svg_doc(w: float, h: float, upm: float, body: Sequence[str]) -> str:
@@ -118,8 +119,9 @@ def _font(px: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
         return ImageFont.load_default(px)
 
 
-def draw_marker(draw: ImageDraw.ImageDraw, code: int, bits: int, cx: float, cy: float,
-                s: float) -> None:
+def draw_marker(
+    draw: ImageDraw.ImageDraw, code: int, bits: int, cx: float, cy: float, s: float
+) -> None:
     """Draw one sheet centred at (cx, cy) px with ``s`` px per generator unit."""
     r_out = mf.SHEET_UNITS_OUTER_RADIUS * s
 
@@ -127,8 +129,9 @@ def draw_marker(draw: ImageDraw.ImageDraw, code: int, bits: int, cx: float, cy: 
         draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=fill)
 
     rc = mf.CUT_RADIUS * r_out
-    draw.ellipse([cx - rc, cy - rc, cx + rc, cy + rc], fill=255, outline=0,
-                 width=max(1, round(2 * s)))
+    draw.ellipse(
+        [cx - rc, cy - rc, cx + rc, cy + rc], fill=255, outline=0, width=max(1, round(2 * s))
+    )
     disc(r_out, 0)
     r_code = mf.RING_INNER_RADIUS * r_out
     disc(r_code, 255)
@@ -139,13 +142,22 @@ def draw_marker(draw: ImageDraw.ImageDraw, code: int, bits: int, cx: float, cy: 
     disc(mf.CODE_INNER_RADIUS * r_out, 255)
     h, t = SHEET / 2 * s, 30 * s
     lw = max(1, round(3 * s))
-    for x0, y0, x1, y1 in ((cx, cy - h, cx, cy - h + t), (cx, cy + h - t, cx, cy + h),
-                           (cx - h, cy, cx - h + t, cy), (cx + h - t, cy, cx + h, cy)):
+    for x0, y0, x1, y1 in (
+        (cx, cy - h, cx, cy - h + t),
+        (cx, cy + h - t, cx, cy + h),
+        (cx - h, cy, cx - h + t, cy),
+        (cx + h - t, cy, cx + h, cy),
+    ):
         draw.line([x0, y0, x1, y1], fill=0, width=lw)
 
 
 def marker_image(
-    marker_id: int, code: int, bits: int, hamming: int, diameter_mm: float, dpi: float,
+    marker_id: int,
+    code: int,
+    bits: int,
+    hamming: int,
+    diameter_mm: float,
+    dpi: float,
     supersample: int = 3,
 ) -> Image.Image:
     """A mono8 image of one sheet and its label at ``dpi`` (antialiased by supersampling)."""
@@ -156,8 +168,13 @@ def marker_image(
     draw = ImageDraw.Draw(img)
     draw_marker(draw, code, bits, SHEET / 2 * s - 0.5, SHEET / 2 * s - 0.5, s)
     text = label_text(marker_id, code, bits, hamming, diameter_mm)
-    draw.text((w / 2, (SHEET + 0.5 * LABEL) * s), text, fill=0, anchor="mm",
-              font=_font(max(8, round(0.4 * LABEL * s))))
+    draw.text(
+        (w / 2, (SHEET + 0.5 * LABEL) * s),
+        text,
+        fill=0,
+        anchor="mm",
+        font=_font(max(8, round(0.4 * LABEL * s))),
+    )
     return img.resize((round(w / supersample), round(h / supersample)), Image.Resampling.BOX)
 
 
@@ -167,11 +184,16 @@ def corner_sheet_image(
     """One page with the four corner markers in a 2 × 2 grid, each labelled with its corner."""
     tiles = []
     for marker_id, name in zip(corner_ids, CORNER_NAMES, strict=True):
-        tile = marker_image(marker_id, table.code_for_id(marker_id), table.bits, table.hamming,
-                            diameter_mm, dpi)
+        tile = marker_image(
+            marker_id, table.code_for_id(marker_id), table.bits, table.hamming, diameter_mm, dpi
+        )
         draw = ImageDraw.Draw(tile)
-        draw.text((tile.width * 0.03, tile.width * 0.03), f"corner {name}", fill=0,
-                  font=_font(max(8, round(tile.width * 0.035))))
+        draw.text(
+            (tile.width * 0.03, tile.width * 0.03),
+            f"corner {name}",
+            fill=0,
+            font=_font(max(8, round(tile.width * 0.035))),
+        )
         tiles.append(tile)
     tw, th = tiles[0].size
     page = Image.new("L", (2 * tw, 2 * th), 255)
@@ -193,8 +215,10 @@ def corner_sheet_svg(table: mf.CodeTable, corner_ids: Sequence[int], diameter_mm
         body += marker_svg_elements(code, table.bits, ox + SHEET / 2, oy + SHEET / 2)
         text = label_text(marker_id, code, table.bits, table.hamming, diameter_mm)
         body.append(_svg_text(ox + SHEET / 2, oy + SHEET + 0.62 * LABEL, text))
-        body.append(f'<text x="{ox + 60}" y="{oy + 110}" font-family="DejaVu Sans, Arial" '
-                    f'font-size="64">corner {name}</text>')
+        body.append(
+            f'<text x="{ox + 60}" y="{oy + 110}" font-family="DejaVu Sans, Arial" '
+            f'font-size="64">corner {name}</text>'
+        )
     return _svg_doc(2 * tw, 2 * th, upm, body)
 
 
@@ -220,18 +244,35 @@ def build_parser() -> argparse.ArgumentParser:
     sel = p.add_mutually_exclusive_group()
     sel.add_argument("--ids", type=int, nargs="+", help="marker IDs to draw")
     sel.add_argument("--all", action="store_true", help="every ID of the table")
-    p.add_argument("--diameter-mm", type=float, default=120.0,
-                   help="outer black disc diameter [mm] (default 120)")
+    p.add_argument(
+        "--diameter-mm",
+        type=float,
+        default=120.0,
+        help="outer black disc diameter [mm] (default 120)",
+    )
     p.add_argument("--bits", type=int, default=mf.DEFAULT_BITS, help="code bits (default 12)")
-    p.add_argument("--hamming", type=int, default=mf.DEFAULT_HAMMING,
-                   help="minimum Hamming distance of the ID table (default 3)")
+    p.add_argument(
+        "--hamming",
+        type=int,
+        default=mf.DEFAULT_HAMMING,
+        help="minimum Hamming distance of the ID table (default 3)",
+    )
     p.add_argument("--dpi", type=float, default=300.0, help="raster resolution (default 300)")
-    p.add_argument("--formats", nargs="+", default=["svg", "png", "pdf"],
-                   choices=["svg", "png", "pdf"])
-    p.add_argument("--corner-sheet", action="store_true",
-                   help="also write corner_sheet.* with the four corner markers")
-    p.add_argument("--corner-ids", type=int, nargs=4, default=[1, 2, 3, 4],
-                   help="IDs at arena corners (0,0) (W,0) (W,H) (0,H) (default 1 2 3 4)")
+    p.add_argument(
+        "--formats", nargs="+", default=["svg", "png", "pdf"], choices=["svg", "png", "pdf"]
+    )
+    p.add_argument(
+        "--corner-sheet",
+        action="store_true",
+        help="also write corner_sheet.* with the four corner markers",
+    )
+    p.add_argument(
+        "--corner-ids",
+        type=int,
+        nargs=4,
+        default=[1, 2, 3, 4],
+        help="IDs at arena corners (0,0) (W,0) (W,H) (0,H) (default 1 2 3 4)",
+    )
     p.add_argument("--out", type=Path, default=Path("markers"), help="output directory")
     p.add_argument("--list", action="store_true", help="print the ID table and exit")
     return p
@@ -249,19 +290,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{i:4d}  {code:6d}  {code:0{args.bits}b}")
         return 0
     if not (5.0 <= args.diameter_mm <= 2000.0) or not (50.0 <= args.dpi <= 2400.0):
-        print("generate_markers: --diameter-mm must be in 5..2000 and --dpi in 50..2400",
-              file=sys.stderr)
+        print(
+            "generate_markers: --diameter-mm must be in 5..2000 and --dpi in 50..2400",
+            file=sys.stderr,
+        )
         return 2
     ids = list(range(1, table.num_ids + 1)) if args.all else (args.ids or [])
     wanted = [*ids, *(args.corner_ids if args.corner_sheet else [])]
     bad = [i for i in wanted if not 1 <= i <= table.num_ids]
     if bad:
-        print(f"generate_markers: IDs {bad} not in 1..{table.num_ids} for {args.bits} bits, "
-              f"hamming {args.hamming}", file=sys.stderr)
+        print(
+            f"generate_markers: IDs {bad} not in 1..{table.num_ids} for {args.bits} bits, "
+            f"hamming {args.hamming}",
+            file=sys.stderr,
+        )
         return 2
     if not ids and not args.corner_sheet:
-        print("generate_markers: nothing to do (give --ids, --all or --corner-sheet)",
-              file=sys.stderr)
+        print(
+            "generate_markers: nothing to do (give --ids, --all or --corner-sheet)", file=sys.stderr
+        )
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []

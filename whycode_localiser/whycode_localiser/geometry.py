@@ -97,7 +97,7 @@ class CameraModel:
         """(N, 2) distorted pixels → (N, 3) unit rays in the camera frame."""
         n = self.normalise(pts)
         rays = np.column_stack([n, np.ones(len(n))])
-        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        return np.asarray(rays / np.linalg.norm(rays, axis=1, keepdims=True), dtype=np.float64)
 
 
 def fit_conic(pts: FloatArray) -> FloatArray | None:
@@ -127,7 +127,7 @@ def fit_conic(pts: FloatArray) -> FloatArray | None:
     m = s1 + s2 @ t
     m = np.array([m[2] / 2.0, -m[1], m[0] / 2.0])
     try:
-        evals, evecs = np.linalg.eig(m)
+        _evals, evecs = np.linalg.eig(m)
     except np.linalg.LinAlgError:
         return None
     evecs = np.real(evecs)

@@ -298,9 +298,7 @@ class Localiser:
             if cal is not None and tr.detection is not None:
                 h = self.arena.height_of(tr.confirmed_id)
                 ray_cam = pole_direction(d.conic, cal.floor_normal_cam)
-                p = ray_plane(
-                    cal.camera_centre, cal.r.T @ ray_cam, np.array([0.0, 0.0, 1.0]), h
-                )
+                p = ray_plane(cal.camera_centre, cal.r.T @ ray_cam, np.array([0.0, 0.0, 1.0]), h)
                 if p is not None:
                     obs.arena_xyz = p
                     if d.has_yaw:

@@ -37,7 +37,9 @@ CUT_RADIUS = 899.0 / 700.0
 """Thin cutting circle of the printed sheet (r = 899): paper is white out to here."""
 SHEET_HALF_SIZE = 900.0 / 700.0
 """Half the square sheet (1800 × 1800 units): sheet side = 9/7 × disc diameter."""
-DARK_AREA_FRACTION = (1.0 - RING_INNER_RADIUS**2) + 0.5 * (RING_INNER_RADIUS**2 - CODE_INNER_RADIUS**2)
+DARK_AREA_FRACTION = (1.0 - RING_INNER_RADIUS**2) + 0.5 * (
+    RING_INNER_RADIUS**2 - CODE_INNER_RADIUS**2
+)
 """Fraction of the outer disc that is black: the ring plus half of the code annulus (≈ 0.76)."""
 
 DEFAULT_BITS = 12
@@ -130,8 +132,10 @@ class CodeTable:
 
     def code_for_id(self, marker_id: int) -> int:
         if not 1 <= marker_id <= self.num_ids:
-            raise ValueError(f"ID {marker_id} not in 1..{self.num_ids} for {self.bits} bits, "
-                             f"hamming {self.hamming}")
+            raise ValueError(
+                f"ID {marker_id} not in 1..{self.num_ids} for {self.bits} bits, "
+                f"hamming {self.hamming}"
+            )
         return self.codes[marker_id - 1]
 
     def _build(self) -> None:
@@ -140,7 +144,7 @@ class CodeTable:
         # rotations[c, s] = rotate_left(c, s)
         shifts = np.arange(self.bits, dtype=np.int64)
         mask = n - 1
-        rotations = ((all_codes[:, None] << shifts) | (all_codes[:, None] >> (self.bits - shifts)))
+        rotations = (all_codes[:, None] << shifts) | (all_codes[:, None] >> (self.bits - shifts))
         rotations &= mask
         symmetric = (rotations[:, 1:] == all_codes[:, None]).any(axis=1)
         exact = np.zeros(n, dtype=np.int64)

@@ -140,7 +140,7 @@ def marker_reflectance(
 
 def project_marker_centre(camera: CameraModel, pose: CameraPose, spec: MarkerSpec) -> FloatArray:
     """(2,) distorted pixel of the marker's true centre (the ground truth of detection)."""
-    return camera.project((pose.r @ spec.position + pose.t)[None, :])[0]
+    return np.asarray(camera.project((pose.r @ spec.position + pose.t)[None, :])[0])
 
 
 def _marker_bbox(
@@ -176,7 +176,7 @@ def _illumination(camera: CameraModel, options: RenderOptions) -> FloatArray:
     )
     if options.vignetting:
         illum *= 1.0 - options.vignetting * (u * u + v * v) / 0.5
-    return illum
+    return np.asarray(illum, dtype=np.float64)
 
 
 def _draw_clutter(img: FloatArray, n: int, rng: np.random.Generator, scale_px: float) -> None:
@@ -197,8 +197,15 @@ def _draw_clutter(img: FloatArray, n: int, rng: np.random.Generator, scale_px: f
             cv2.line(img, (cx, cy), (ex, ey), val, max(1, size // 8), cv2.LINE_AA)
         else:  # ellipse
             cv2.ellipse(
-                img, (cx, cy), (size, max(2, size // 2)), float(rng.uniform(0, 180)), 0, 360,
-                val, -1, cv2.LINE_AA,
+                img,
+                (cx, cy),
+                (size, max(2, size // 2)),
+                float(rng.uniform(0, 180)),
+                0,
+                360,
+                val,
+                -1,
+                cv2.LINE_AA,
             )
 
 
@@ -263,7 +270,7 @@ def render_scene(
         refl = refl * _illumination(camera, options)
     img = refl * options.exposure
     if options.blur_sigma > 0:
-        img = cv2.GaussianBlur(img, (0, 0), options.blur_sigma)
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), options.blur_sigma), dtype=np.float64)
     if options.noise_sigma > 0:
         img = img + rng.normal(0.0, options.noise_sigma, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -292,7 +299,10 @@ def overhead_pose(
 
 
 def corner_markers(
-    codes: Sequence[int], bits: int, arena_size: tuple[float, float], diameter: float,
+    codes: Sequence[int],
+    bits: int,
+    arena_size: tuple[float, float],
+    diameter: float,
     height: float = 0.0,
 ) -> list[MarkerSpec]:
     """Markers printing ``codes`` at arena corners (0,0), (W,0), (W,H), (0,H), bit 0 along +x."""
@@ -364,6 +374,10 @@ def random_crop_scene(
     win = CameraModel.create(k, cam.dist, 2 * half, 2 * half)
     img = render_scene(win, pose, [spec], options or RenderOptions(), rng)
     return CropScene(
-        img, win, spec, win.project(centre[None, :])[0], rot[:, 2], float(np.degrees(
-            np.arccos(np.clip(-rot[2, 2], -1, 1))))
+        img,
+        win,
+        spec,
+        win.project(centre[None, :])[0],
+        rot[:, 2],
+        float(np.degrees(np.arccos(np.clip(-rot[2, 2], -1, 1)))),
     )

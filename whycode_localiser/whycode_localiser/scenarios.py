@@ -60,13 +60,17 @@ def arena_scene(
     """Four corner markers (IDs 1–4) and ``n_robots`` robots (IDs 5…), every other one raised."""
     cam = camera or default_camera()
     pose = overhead_pose(arena_size, camera_height, tilt_deg)
-    corners = corner_markers([table.code_for_id(i) for i in (1, 2, 3, 4)], table.bits,
-                             arena_size, diameter)
-    robots, truth = [], []
+    corners = corner_markers(
+        [table.code_for_id(i) for i in (1, 2, 3, 4)], table.bits, arena_size, diameter
+    )
+    robots: list[MarkerSpec] = []
+    truth: list[RobotTruth] = []
     placed: list[FloatArray] = []
     heights: dict[int, float] = {}
     while len(robots) < n_robots:
-        xy = np.array([rng.uniform(0.3, arena_size[0] - 0.3), rng.uniform(0.3, arena_size[1] - 0.3)])
+        xy = np.array(
+            [rng.uniform(0.3, arena_size[0] - 0.3), rng.uniform(0.3, arena_size[1] - 0.3)]
+        )
         if any(np.linalg.norm(xy - p) < 3 * diameter for p in placed):
             continue
         k = len(robots)
@@ -74,13 +78,15 @@ def arena_scene(
         z = raised_height if k % 2 else 0.0
         yaw = float(rng.uniform(-np.pi, np.pi))
         pos = np.array([xy[0], xy[1], z])
-        robots.append(MarkerSpec(table.code_for_id(marker_id), table.bits, diameter, pos,
-                                 rotation_z(yaw)))
+        robots.append(
+            MarkerSpec(table.code_for_id(marker_id), table.bits, diameter, pos, rotation_z(yaw))
+        )
         truth.append(RobotTruth(marker_id, k, pos, yaw))
         heights[marker_id] = z
         placed.append(xy)
-    arena = ArenaConfig(size=arena_size, robots={t.marker_id: t.robot for t in truth},
-                        heights=heights)
+    arena = ArenaConfig(
+        size=arena_size, robots={t.marker_id: t.robot for t in truth}, heights=heights
+    )
     return ArenaScene(cam, pose, arena, corners, robots, truth)
 
 
@@ -114,9 +120,12 @@ def soak_sequence(
     axes = rng.uniform(0, 2 * np.pi, n)
     diameter = float(rng.uniform(0.10, 0.14))  # 17–50 px across
     opts = RenderOptions(
-        blur_sigma=float(rng.uniform(0.3, 1.2)), noise_sigma=float(rng.uniform(1, 5)),
-        gradient=float(rng.uniform(0, 0.5)), gradient_angle=float(rng.uniform(0, 6.3)),
-        clutter=int(rng.integers(0, 15)), supersample=3,
+        blur_sigma=float(rng.uniform(0.3, 1.2)),
+        noise_sigma=float(rng.uniform(1, 5)),
+        gradient=float(rng.uniform(0, 0.5)),
+        gradient_angle=float(rng.uniform(0, 6.3)),
+        clutter=int(rng.integers(0, 15)),
+        supersample=3,
     )
     from whycode_localiser.render import tilted_rotation
 
@@ -125,8 +134,14 @@ def soak_sequence(
         for i in range(n):
             xy = starts[i] + f * vel[i]
             yaw = yaws[i] + 0.02 * f
-            specs.append(MarkerSpec(table.code_for_id(ids[i]), table.bits, diameter,
-                                    np.array([xy[0], xy[1], 0.0]),
-                                    tilted_rotation(yaw, tilts[i], axes[i])))
+            specs.append(
+                MarkerSpec(
+                    table.code_for_id(ids[i]),
+                    table.bits,
+                    diameter,
+                    np.array([xy[0], xy[1], 0.0]),
+                    tilted_rotation(yaw, tilts[i], axes[i]),
+                )
+            )
         img = render_scene(cam, pose, specs, opts, rng)
         yield SoakFrame(img, cam, ids, [project_marker_centre(cam, pose, s) for s in specs])

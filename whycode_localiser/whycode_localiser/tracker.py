@@ -180,7 +180,8 @@ class MarkerTracker:
         self._dedupe()
         lost = before - len(self.tracks)
         self.total_lost += lost
-        searched = self._want_search() or lost > 0 and self.frame_index % cfg.reacquire_period == 0
+        relost = lost > 0 and self.frame_index % cfg.reacquire_period == 0
+        searched = self._want_search() or relost
         if lost:
             self._force_search = True
         if searched:

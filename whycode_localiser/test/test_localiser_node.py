@@ -1,0 +1,252 @@
+"""The localiser node on an isolated domain: real Image and CameraInfo in, poses out."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
+from fl_swarm_msgs_py.qos import SENSOR_QOS
+from whycode_localiser import marker_format as mf
+from whycode_localiser.render import RenderOptions, default_camera
+from whycode_localiser.scenarios import arena_scene
+
+pytestmark = pytest.mark.ros
+
+
+def _info(cam) -> CameraInfo:  # type: ignore[no-untyped-def]
+    msg = CameraInfo()
+    msg.width, msg.height = cam.width, cam.height
+    msg.distortion_model = "plumb_bob"
+    msg.k = [float(v) for v in cam.k.reshape(-1)]
+    msg.d = [float(v) for v in cam.dist]
+    return msg
+
+
+def _image(img: np.ndarray, stamp_ns: int, encoding: str = "mono8") -> Image:
+    msg = Image()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    msg.header.frame_id = "overhead_camera"
+    msg.height, msg.width = img.shape[:2]
+    msg.encoding = encoding
+    msg.step = img.shape[1] * (1 if img.ndim == 2 else img.shape[2])
+    msg.data = img.tobytes()
+    return msg
+
+
+@pytest.fixture
+def scene():  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(21)
+    cam = default_camera(960, 540, hfov_deg=70)
+    sc = arena_scene(
+        rng,
+        table=mf.CodeTable(),
+        n_robots=2,
+        arena_size=(2.0, 1.5),
+        camera_height=2.0,
+        tilt_deg=5.0,
+        diameter=0.1,
+        camera=cam,
+    )
+    return sc, sc.render(RenderOptions(noise_sigma=2.0, blur_sigma=0.6), rng)
+
+
+def _node(rclpy_context, scene, **extra):  # type: ignore[no-untyped-def]
+    from whycode_localiser.localiser_node import LocaliserNode
+
+    sc = scene[0]
+    params = {
+        "arena_size": [2.0, 1.5],
+        "marker_diameter": 0.1,
+        "robot_ids": [0, 1],
+        "robot_marker_ids": [5, 6],
+        "heights_marker_ids": [5, 6],
+        "heights_m": [sc.arena.heights[5], sc.arena.heights[6]],
+        "debug_image_period": 0.0,
+        **extra,
+    }
+    return LocaliserNode(
+        context=rclpy_context,
+        parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+    )
+
+
+def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    from rclpy.executors import SingleThreadedExecutor
+
+    # Prepare
+    sc, img = scene
+    node = _node(rclpy_context, scene)
+    peer = make_node("camera_and_agent")
+    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
+    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+    poses: dict[int, list[PoseStamped]] = {0: [], 1: []}
+    for r in poses:
+        peer.create_subscription(
+            PoseStamped, topics.robot_topic(r, topics.POSE), poses[r].append, SENSOR_QOS
+        )
+    summaries: list[dict] = []
+    peer.create_subscription(
+        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
+    )
+    diags: list[DiagnosticArray] = []
+    peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    sent = [0]
+    stamps: set[tuple[int, int]] = set()
+
+    def spin_and_send(timeout: float) -> None:
+        # A camera at ~20 Hz; between frames every node's callbacks get their turn.
+        sent[0] += 1
+        if sent[0] % 3 == 1:
+            info_pub.publish(_info(sc.camera))
+            msg = _image(img, 10**9 * 100 + sent[0] * 10**7)
+            stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            img_pub.publish(msg)
+        executor.spin_once(timeout_sec=timeout)
+
+    try:
+        wait_for_subscribers(img_pub)
+        wait_for_subscribers(info_pub)
+        # Execute
+        wait_until(
+            lambda: poses[0] and poses[1] and diags,
+            timeout_s=60,
+            what="poses of both robots and diagnostics",
+            spin_once=spin_and_send,
+        )
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    # Assert: pose in the arena frame, stamped with an image's time, close to the truth.
+    truth = {t.robot: t for t in sc.truth}
+    for r in (0, 1):
+        msg = poses[r][-1]
+        assert msg.header.frame_id == topics.ARENA_FRAME
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) in stamps  # the image's time
+        assert (
+            math.hypot(msg.pose.position.x - truth[r].xyz[0], msg.pose.position.y - truth[r].xyz[1])
+            < 0.005
+        )
+        yaw = 2 * math.atan2(msg.pose.orientation.z, msg.pose.orientation.w)
+        assert abs((yaw - truth[r].yaw + math.pi) % (2 * math.pi) - math.pi) < math.radians(1)
+    last = [s for s in summaries if "markers" in s][-1]
+    assert last["calibrated"] and {m["id"] for m in last["markers"]} >= {1, 2, 3, 4, 5, 6}
+    keys = {kv.key for kv in diags[-1].status[0].values}
+    assert {"fps", "processing_ms_p95", "lost_tracks_total", "calibrated"} <= keys
+
+
+def test_bad_frames_are_reported_not_fatal(make_node, rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    from rclpy.executors import SingleThreadedExecutor
+
+    sc, img = scene
+    node = _node(rclpy_context, scene)
+    peer = make_node("bad_camera")
+    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
+    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+    summaries: list[dict] = []
+    peer.create_subscription(
+        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
+    )
+    client = peer.create_client(Trigger, "/whycode_localiser/recalibrate")
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+
+    def send_until(msg: Image, expect: str, info: bool) -> None:
+        calls = [0]
+
+        def step(timeout: float) -> None:
+            calls[0] += 1
+            if calls[0] % 3 == 1:
+                if info:
+                    info_pub.publish(_info(sc.camera))
+                img_pub.publish(msg)
+            executor.spin_once(timeout_sec=timeout)
+
+        summaries.clear()
+        wait_until(
+            lambda: any(expect in s.get("error", "") for s in summaries),
+            timeout_s=30,
+            what=f"error summary {expect!r}",
+            spin_once=step,
+        )
+
+    try:
+        wait_for_subscribers(img_pub)
+        # Execute / Assert: no camera info, wrong encoding, empty, truncated data.
+        send_until(_image(img, 1), "no usable camera_info", info=False)
+        send_until(_image(img, 2, "yuv422"), "unsupported image encoding", info=True)
+        empty = _image(img, 3)
+        empty.height = empty.width = 0
+        empty.data = b""
+        send_until(empty, "empty image", info=True)
+        short = _image(img, 4)
+        short.data = bytes(short.data[:1000])
+        send_until(short, "bytes", info=True)
+        # The node still works: a good bgr8 frame yields a normal summary.
+        bgr = np.repeat(img[:, :, None], 3, axis=2)
+        good = _image(bgr, 5, "bgr8")
+
+        calls = [0]
+
+        def step_good(timeout: float) -> None:
+            calls[0] += 1
+            if calls[0] % 3 == 1:
+                info_pub.publish(_info(sc.camera))
+                img_pub.publish(good)
+            executor.spin_once(timeout_sec=timeout)
+
+        summaries.clear()
+        wait_until(
+            lambda: any("markers" in s and s["markers"] for s in summaries),
+            timeout_s=30,
+            what="a normal summary",
+            spin_once=step_good,
+        )
+        wait_until(
+            client.service_is_ready,
+            timeout_s=15,
+            what="recalibrate service",
+            spin_once=lambda t: executor.spin_once(timeout_sec=t),
+        )
+        future = client.call_async(Trigger.Request())
+        wait_until(
+            future.done,
+            timeout_s=15,
+            what="recalibrate reply",
+            spin_once=lambda t: executor.spin_once(timeout_sec=t),
+        )
+        assert future.result().success
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ({"bits": 2}, "bits must be"),
+        ({"robot_ids": [0, 1, 2]}, "same length"),
+        ({"arena_size": [4.0]}, "arena_size needs 2"),
+        ({"robot_marker_ids": [1, 6]}, "both corners and robots"),
+        ({"marker_diameter": -0.1}, "marker_diameter"),
+        ({"heights_marker_ids": [5], "heights_m": [0.1, 0.2]}, "heights"),
+        ({"robot_marker_ids": [5, 99]}, "do not exist"),
+    ],
+)
+def test_bad_parameters_rejected_clearly(rclpy_context, scene, extra, message) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match=message):
+        _node(rclpy_context, scene, **extra)
