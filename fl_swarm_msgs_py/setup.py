@@ -31,7 +31,9 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            # wire_monitor is the short name users type; wire_monitor_node follows the rule above.
             "wire_monitor = fl_swarm_msgs_py.wire_monitor_node:main",
+            "wire_monitor_node = fl_swarm_msgs_py.wire_monitor_node:main",
         ],
     },
 )

@@ -1,10 +1,12 @@
 """Payload bytes to and from std_msgs/UInt8MultiArray, the message every federated topic uses.
 
-Measured on a 2.2 MB payload (benchmarks/bench_wire.py prints the current numbers):
-``msg.data = ndarray`` iterates element by element in the generated setter (~130 ms), and
-``msg.data = bytes`` is as slow once ``ROS_PYTHON_CHECK_FIELDS=1`` turns field checks on;
-an ``array.array('B')`` is a memcpy and takes the setter's fast path either way (<1 ms).
-Received messages hold an ``array.array('B')``, so ``bytes(msg.data)`` is one memcpy too.
+Measured on a 2.2 MB payload (benchmarks/bench_wire.py measures it again): the generated
+setter iterates element by element over an ndarray (``msg.data = ndarray``: 130-400 ms,
+depending on load), and over bytes too once ``ROS_PYTHON_CHECK_FIELDS=1`` turns field checks on
+(~300 ms). An ``array.array('B')`` is built by one memcpy and stored as is with checks on, so
+``to_ros`` costs < 1 ms either way. Received messages hold an ``array.array('B')``, so
+``bytes(msg.data)`` is one memcpy (~0.2 ms); ``np.frombuffer(msg.data)`` is a zero-copy view,
+but safetensors parses only ``bytes``, so ``from_ros`` makes the one copy.
 """
 
 from __future__ import annotations

@@ -282,10 +282,15 @@ def test_float16_error_is_relative_2_to_minus_11():
 
 
 def test_float16_overflow_is_refused_at_encode():
-    message = ExperienceDownload(round=0, tensors={"x": np.array([1.0, 70000.0], np.float32)})
-    with pytest.raises(ValueError, match="float16 range"):
-        encode(message, Encoding.FLOAT16)
-    assert decode(encode(message, Encoding.INT8)).tensors["x"][1] == 70000.0
+    for big in (70000.0, -65520.0, 65520.0):
+        message = ExperienceDownload(round=0, tensors={"x": np.array([1.0, big], np.float32)})
+        with pytest.raises(ValueError, match="float16 range"):
+            encode(message, Encoding.FLOAT16)
+        assert decode(encode(message, Encoding.INT8)).tensors["x"][1] == big
+    # Just below the limit rounds to the largest finite float16.
+    edge = np.array([-65519.996, 65519.996, 65504.0], np.float32)
+    decoded = decode(encode(ExperienceDownload(round=0, tensors={"x": edge}), Encoding.FLOAT16))
+    np.testing.assert_array_equal(decoded.tensors["x"], [-65504.0, 65504.0, 65504.0])
 
 
 # ------------------------------------------------------------------------------ exact sizes
