@@ -28,6 +28,7 @@ from whycode_localiser.geometry import (
     CirclePose,
     FloatArray,
     _plane_basis,
+    circle_normals,
     circle_pose_given_normal,
     circle_poses,
     conic_centre,
@@ -38,6 +39,8 @@ from whycode_localiser.geometry import (
 )
 
 UInt8Array = npt.NDArray[np.uint8]
+RoughEllipse = tuple[tuple[float, float], tuple[float, float], float]
+"""OpenCV ``fitEllipse`` form in distorted pixels: ((cx, cy), (width, height), angle_deg)."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,8 @@ class Detection:
     radius_px: float = 0.0
     edge_rms_px: float = 0.0
     extras: dict[str, float] = field(default_factory=dict)
+    rough_ellipse: RoughEllipse | None = None
+    """Ellipse of the edge points in distorted pixels (the tracker's next-frame hint)."""
 
     @property
     def normal(self) -> FloatArray:
@@ -170,6 +175,12 @@ def ellipse_from_conic(q: FloatArray) -> Ellipse | None:
         float(axes.min()),
         float(np.degrees(np.arctan2(v[1], v[0]))),
     )
+
+
+def _median(values: FloatArray) -> float:
+    """Median without np.median's overhead (upper median for even sizes)."""
+    k = len(values) // 2
+    return float(np.partition(values, k)[k])
 
 
 class MarkerDetector:
@@ -328,7 +339,22 @@ class MarkerDetector:
         icx, icy = round(ecx), round(ecy)
         if not (0 <= icy < comp.shape[0] and 0 <= icx < comp.shape[1]) or comp[icy, icx]:
             return None
-        ellipse0 = ((ecx + x0, ecy + y0), (ew, eh), eang)
+        ellipse0: RoughEllipse = ((ecx + x0, ecy + y0), (ew, eh), eang)
+        return self.refine_from_ellipse(gray, camera, ellipse0, plane_normal)
+
+    def refine_from_ellipse(
+        self,
+        gray: UInt8Array,
+        camera: CameraModel,
+        ellipse0: RoughEllipse,
+        plane_normal: FloatArray | None = None,
+    ) -> Detection | None:
+        """The edge stage alone, from a rough image ellipse (e.g. last frame's, moved on).
+
+        This is the tracking fast path: no thresholding or contours; the edge fit, its RMS,
+        the contrast and the Manchester check decide whether the marker is still there.
+        """
+        cfg = self.config
         edges = self._edge_points(gray, ellipse0)
         if edges is None:
             return None
@@ -340,13 +366,15 @@ class MarkerDetector:
         if q_pix is None:
             return None
         res = conic_residuals(q_pix, ideal)
-        inl = res < max(3.0 * float(np.median(res)) + 0.05, 0.3)
-        if inl.sum() < 0.6 * len(ideal):
+        inl = res < max(3.0 * float(np.sqrt(np.mean(res**2))) + 0.05, 0.3)
+        n_inl = int(inl.sum())
+        if n_inl < 0.6 * len(ideal):
             return None
-        q_pix = fit_conic(ideal[inl])
-        if q_pix is None:
-            return None
-        res = conic_residuals(q_pix, ideal[inl])
+        if n_inl < len(ideal):
+            q_pix = fit_conic(ideal[inl])
+            if q_pix is None:
+                return None
+            res = conic_residuals(q_pix, ideal[inl])
         rms = float(np.sqrt(np.mean(res**2)))
         if rms > cfg.max_edge_rms_px:
             return None
@@ -355,12 +383,15 @@ class MarkerDetector:
             return None
         q = conic_to_normalised(q_pix, camera.k)
         det = self._pose_and_code(
-            gray, camera, q, ell, plane_normal, black, white, coverage * inl.mean(), rms
+            gray, camera, q, ell, plane_normal, black, white, coverage * n_inl / len(ideal), rms
         )
+        if det is not None:
+            (cx, cy), (w, h), ang = cv2.fitEllipse(edge_px[inl].astype(np.float32))
+            det.rough_ellipse = ((float(cx), float(cy)), (float(w), float(h)), float(ang))
         return det
 
     def _edge_points(
-        self, gray: UInt8Array, ellipse: tuple[tuple[float, float], tuple[float, float], float]
+        self, gray: UInt8Array, ellipse: RoughEllipse
     ) -> tuple[FloatArray, float, float, float] | None:
         (cx, cy), (ew, eh), ang = ellipse
         ca, sa = math.cos(math.radians(ang)), math.sin(math.radians(ang))
@@ -390,8 +421,10 @@ class MarkerDetector:
         )
         lo = prof[:, :3].mean(axis=1)
         hi = prof[:, -3:].mean(axis=1)
-        black = float(np.median(lo[inside])) if inside.any() else 0.0
-        white = float(np.median(hi[inside])) if inside.any() else 0.0
+        if not inside.any():
+            return None
+        black = _median(lo[inside])
+        white = _median(hi[inside])
         contrast = hi - lo
         good = inside & (contrast > 0.5 * (white - black)) & (contrast > self.config.min_contrast)
         if good.sum() < 0.5 * len(good):
@@ -420,31 +453,30 @@ class MarkerDetector:
     ) -> Detection | None:
         radius_m = 0.5 * self.config.marker_diameter
         try:
-            cand = circle_poses(q, radius_m)
+            if plane_normal is not None:
+                # The known plane normal picks one of the two poses and is used as the normal.
+                normals = circle_normals(q)
+                prior = np.asarray(plane_normal, dtype=np.float64)
+                prior = prior / np.linalg.norm(prior)
+                best = 0 if float(normals[0] @ prior) >= float(normals[1] @ prior) else 1
+                other_normal = normals[1 - best]
+                pose = circle_pose_given_normal(q, prior, radius_m)
+                from_prior = True
+            else:
+                # No prior: the pose that reads the code ring more cleanly, else the frontal one.
+                cand = circle_poses(q, radius_m)
+                margins = [self._ring_margin(gray, camera, c, black, white) for c in cand]
+                if abs(margins[0] - margins[1]) > 0.02:
+                    best = int(np.argmax(margins))
+                else:
+                    best = int(np.argmax([-c.normal[2] for c in cand]))
+                pose = cand[best]
+                other_normal = cand[1 - best].normal
+                from_prior = False
         except (np.linalg.LinAlgError, ValueError):
             return None
-        if not all(np.all(np.isfinite(c.centre)) for c in cand):
+        if not (np.all(np.isfinite(pose.centre)) and np.all(np.isfinite(other_normal))):
             return None
-        if plane_normal is not None:
-            prior = np.asarray(plane_normal, dtype=np.float64)
-            prior = prior / np.linalg.norm(prior)
-            scores = [float(c.normal @ prior) for c in cand]
-            best = int(np.argmax(scores))
-            try:
-                pose = circle_pose_given_normal(q, prior, radius_m)
-            except np.linalg.LinAlgError:
-                return None
-            from_prior = True
-        else:
-            # No prior: the pose that reads the code ring more cleanly, else the frontal one.
-            margins = [self._ring_margin(gray, camera, c, black, white) for c in cand]
-            if abs(margins[0] - margins[1]) > 0.02:
-                best = int(np.argmax(margins))
-            else:
-                best = int(np.argmax([-c.normal[2] for c in cand]))
-            pose = cand[best]
-            from_prior = False
-        other = cand[1 - best]
         centre_px = camera.project(pose.centre[None, :])[0]
         e1, e2 = _plane_basis(pose.normal)
         det = Detection(
@@ -453,7 +485,7 @@ class MarkerDetector:
             conic=q,
             position=pose.centre,
             rotation=np.column_stack([e1, e2, pose.normal]),
-            alternative_normal=other.normal,
+            alternative_normal=other_normal,
             normal_from_prior=from_prior,
             radius_px=0.5 * (ell.a + ell.b),
             edge_rms_px=rms,
@@ -510,10 +542,10 @@ class MarkerDetector:
         """Phase (mod half a sector) of the Manchester cell boundaries, from the transitions."""
         bits = self.config.bits
         n = len(sig)
-        mid = float(np.median(sig))
+        mid = _median(sig)
         above = sig > mid
-        nxt = np.roll(sig, -1)
-        cross = np.nonzero(above != np.roll(above, -1))[0]
+        nxt = np.concatenate([sig[1:], sig[:1]])
+        cross = np.nonzero(above != np.concatenate([above[1:], above[:1]]))[0]
         if cross.size < bits:  # Manchester has at least one transition per bit
             return None
         s0, s1 = sig[cross], nxt[cross]

@@ -214,6 +214,33 @@ def circle_pose_given_normal(q: FloatArray, normal: FloatArray, radius: float) -
     return _oriented(x0 * scale, normal)
 
 
+def circle_normals(q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The two plane normals (towards the camera) of a circle imaged as normalised conic ``q``.
+
+    With eigenvalues λ1 ≥ λ2 > 0 > λ3 of ``q`` and eigenvectors v1, v2, v3 the normals are
+    ±sqrt((λ1 − λ2)/(λ1 − λ3)) v1 + sqrt((λ2 − λ3)/(λ1 − λ3)) v3 (the two-fold ambiguity).
+    """
+    q = 0.5 * (q + q.T)
+    evals, evecs = np.linalg.eigh(q)
+    if (evals > 0).sum() == 1:  # want two positive, one negative
+        evals = -evals
+    order = np.argsort(-evals)  # λ1 ≥ λ2 > 0 > λ3
+    l1, l2, l3 = evals[order]
+    v = evecs[:, order]
+    a = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
+    b = math.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
+    out = []
+    for sign in (1.0, -1.0):
+        normal = v @ np.array([sign * a, 0.0, b])
+        centre_dir = np.linalg.solve(q, normal)
+        if centre_dir[2] < 0:
+            centre_dir = -centre_dir
+        if float(normal @ centre_dir) > 0:
+            normal = -normal
+        out.append(np.asarray(normal / np.linalg.norm(normal), dtype=np.float64))
+    return out[0], out[1]
+
+
 def circle_poses(q: FloatArray, radius: float) -> tuple[CirclePose, CirclePose]:
     """The two poses of a circle of ``radius`` whose image is the normalised conic ``q``."""
     q = 0.5 * (q + q.T)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from whycode_localiser.detector import Detection, MarkerDetector, UInt8Array
+from whycode_localiser.detector import Detection, MarkerDetector, RoughEllipse, UInt8Array
 from whycode_localiser.geometry import CameraModel, FloatArray
 
 
@@ -81,6 +81,8 @@ class Track:
     age: int = 0
     detection: Detection | None = None
     """This frame's detection (None when missed this frame)."""
+    detection_hint: RoughEllipse | None = None
+    """Last frame's edge ellipse: the next frame starts its edge search there."""
 
     @property
     def predicted(self) -> FloatArray:
@@ -154,7 +156,15 @@ class MarkerTracker:
         det_ = self.detector
         for tr in self.tracks:
             tr.detection = None
-            d = det_.refine(gray, camera, tr.predicted, tr.radius, plane_normal)
+            d = None
+            if tr.detection_hint is not None:
+                (cx, cy), axes, ang = tr.detection_hint
+                hint = ((cx + float(tr.velocity[0]), cy + float(tr.velocity[1])), axes, ang)
+                d = det_.refine_from_ellipse(gray, camera, hint, plane_normal)
+                if d is not None and np.hypot(*(d.centre_px - tr.predicted)) > 0.5 * tr.radius:
+                    d = None  # the edges locked onto something else: take the full path
+            if d is None:
+                d = det_.refine(gray, camera, tr.predicted, tr.radius, plane_normal)
             if d is None:
                 # Not where predicted: look for it in a wider window before counting a miss.
                 half = 3.0 * tr.radius + 2.0 * float(np.hypot(*tr.velocity)) + 8.0
@@ -165,7 +175,9 @@ class MarkerTracker:
             if d is None:
                 tr.misses += 1
                 tr.centre = tr.predicted  # coast
+                tr.detection_hint = None
                 continue
+            tr.detection_hint = d.rough_ellipse
             new_centre = d.centre_px
             vel = new_centre - tr.centre
             tr.velocity = vel if tr.age == 0 else 0.5 * tr.velocity + 0.5 * vel
@@ -199,7 +211,13 @@ class MarkerTracker:
                     continue
                 if any(np.hypot(*(t.centre - d.centre_px)) < t.radius for t in self.tracks):
                     continue
-                tr = Track(self._next_id, d.centre_px.copy(), d.radius_px, detection=d)
+                tr = Track(
+                    self._next_id,
+                    d.centre_px.copy(),
+                    d.radius_px,
+                    detection=d,
+                    detection_hint=d.rough_ellipse,
+                )
                 self._next_id += 1
                 tr.vote(d, cfg)
                 self.tracks.append(tr)
