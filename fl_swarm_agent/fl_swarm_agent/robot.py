@@ -1,0 +1,276 @@
+"""One robot's learning loop, driven by its sensors: the same code in the node and the runner.
+
+The agent node calls :meth:`RobotController.on_observation` for every (scan, pose, goal) it
+receives and :meth:`RobotController.on_download` for every federated message; the in-process
+runner calls the same two methods with the arena's arrays. Because both paths run this one
+class, a lockstep ROS graph and the in-process runner take identical decisions for the same
+seed.
+
+Life of an episode (``train`` mode):
+
+1. The first observation after a reset starts the episode; the robot acts (explores).
+2. Every later observation closes the previous step: reward (the paper's r_g + r_p + r_c + r_a),
+   a terminal flag for goal or collision (from the robot's own scan and pose, as on hardware), a
+   truncation flag at the time limit T; the transition goes to the replay buffer and the learner
+   trains when due.
+3. When the step ended the episode, the robot stops (zero command), logs the episode, and the
+   strategy may hand out uploads. If an upload expects a download (FLDDPG, SNDDPG, SEDDPG), the
+   robot waits, answering with zero commands, until the download is merged or the round closes
+   without it; then it asks for a new episode (``Decision.reset_requested``).
+4. After ``training.episodes`` episodes the robot is finished and only answers zero commands.
+
+``eval`` mode: the policy acts without exploration, nothing is learnt or uploaded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fl_swarm_agent.budget import CommLedger
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.observation import ScanGeometry, build_observation, min_valid_range
+from fl_swarm_agent.replay_buffer import Transition
+from fl_swarm_agent.reward import compute_reward, step_outcome
+from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_agent.strategies import RobotStrategy, make_robot_strategy
+from fl_swarm_msgs_py.wire import Encoding, Message, RoundStatus
+
+Mode = Literal["train", "eval"]
+ZERO_COMMAND: tuple[float, float] = (0.0, 0.0)
+
+
+class Phase(StrEnum):
+    """Where the robot is in its episode cycle."""
+
+    STARTING = "starting"
+    """Waiting for the first observation of a new episode."""
+    RUNNING = "running"
+    AWAITING_SYNC = "awaiting_sync"
+    """Episode over, an upload is out, waiting for its download or the round's close."""
+    AWAITING_RESET = "awaiting_reset"
+    """Episode over, ready for the next one: the next decision asks for a reset."""
+    FINISHED = "finished"
+    """All episodes done."""
+
+
+class Outcome(StrEnum):
+    GOAL = "goal"
+    COLLISION = "collision"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the robot does with one observation."""
+
+    command: tuple[float, float]
+    """(v [m/s], ω [rad/s]) to send; zero while the robot is stopped."""
+    reset_requested: bool = False
+    """Ask the arena for a new start and goal instead of sending ``command``."""
+    episode: EpisodeRecord | None = None
+    """The episode this observation ended, if any."""
+    outgoing: list[Message] = field(default_factory=list)
+    """Federated messages to publish now."""
+    losses: dict[str, float] | None = None
+    """The learner's losses if it trained on this step."""
+
+
+@dataclass
+class _Episode:
+    index: int
+    start_time_s: float
+    steps: int = 0
+    reward: float = 0.0
+    goal_distance: float = math.inf
+    observation: NDArray[np.float32] | None = None
+    action: NDArray[np.float64] | None = None
+
+
+class RobotController:
+    """A robot's DDPG learner, its strategy and its episode bookkeeping.
+
+    ``clock`` returns wall-clock seconds since the run started (for logs and the sync timeout
+    only: no decision that shapes learning depends on it, except giving up on a lost round).
+    """
+
+    def __init__(
+        self,
+        robot_id: int,
+        config: AgentConfig,
+        *,
+        mode: Mode = "train",
+        clock: Callable[[], float],
+        ledger: CommLedger | None = None,
+    ) -> None:
+        self.robot_id = robot_id
+        self.config = config
+        self.mode: Mode = mode
+        self._clock = clock
+        self.agent = DDPGAgent(config, robot_id=robot_id)
+        fed = config.federated
+        self.ledger = ledger or CommLedger(
+            budget_bytes=fed.budget_bytes, scope=fed.budget_scope, encoding=Encoding(fed.encoding)
+        )
+        self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
+        self.phase = Phase.STARTING
+        self.episodes_done = 0
+        self._episode = _Episode(index=0, start_time_s=0.0)
+        self._sync_started_wall_s = 0.0
+        self.sync_timeouts = 0
+        """Rounds this robot gave up waiting for (their download never came)."""
+
+    # -- sensors in, decisions out --------------------------------------------------------------
+
+    def on_observation(
+        self,
+        ranges: NDArray[np.floating],
+        geometry: ScanGeometry,
+        pose: tuple[float, float, float],
+        goal: tuple[float, float],
+        time_s: float,
+    ) -> Decision:
+        """Decide for one observation at sensor time ``time_s`` [s]."""
+        if self.phase is Phase.FINISHED:
+            return Decision(ZERO_COMMAND)
+        if self.phase is Phase.AWAITING_SYNC:
+            self._give_up_sync_if_late()
+        if self.phase is Phase.AWAITING_SYNC:
+            return Decision(ZERO_COMMAND)
+        if self.phase is Phase.AWAITING_RESET:
+            self.phase = Phase.STARTING
+            return Decision(ZERO_COMMAND, reset_requested=True)
+
+        config = self.config
+        observation = build_observation(ranges, geometry, pose, goal, config.observation)
+        goal_distance = float(observation[-2])
+        if self.phase is Phase.STARTING:
+            self._episode = _Episode(
+                index=self.episodes_done, start_time_s=time_s, goal_distance=goal_distance
+            )
+            self.phase = Phase.RUNNING
+            return self._act(observation)
+
+        episode = self._episode
+        nearest = min_valid_range(ranges, geometry)
+        outcome = step_outcome(goal_distance, nearest, config.reward)
+        terms = compute_reward(
+            previous_goal_distance=episode.goal_distance,
+            goal_distance=goal_distance,
+            laser=observation[:-2],
+            outcome=outcome,
+            config=config.reward,
+        )
+        episode.steps += 1
+        episode.reward += terms.total
+        episode.goal_distance = goal_distance
+        truncated = not outcome.terminated and episode.steps >= config.training.steps_per_episode
+        losses = None
+        if self.mode == "train":
+            assert episode.observation is not None and episode.action is not None
+            self.agent.observe(
+                Transition(
+                    obs=episode.observation,
+                    action=episode.action,
+                    reward=terms.total,
+                    next_obs=observation,
+                    terminated=outcome.terminated,
+                    truncated=truncated,
+                )
+            )
+            if self.strategy.trains_locally:
+                losses = self.agent.update()
+        if not (outcome.terminated or truncated):
+            decision = self._act(observation)
+            return Decision(decision.command, losses=losses)
+
+        result = (
+            Outcome.GOAL
+            if outcome.reached_goal
+            else Outcome.COLLISION
+            if outcome.collided
+            else Outcome.TIMEOUT
+        )
+        return self._end_episode(result, time_s, losses)
+
+    def on_download(self, message: Message) -> bool:
+        """Merge a federated message; True if it was applied. Ends a sync wait when it can."""
+        if isinstance(message, RoundStatus):
+            if (
+                self.phase is Phase.AWAITING_SYNC
+                and message.state == "aggregated"
+                and message.round >= self.strategy.last_sent_round
+                and self.robot_id not in message.received
+            ):
+                # The round closed without this robot's upload: no download will come.
+                self._finish_sync()
+            return False
+        applied = self.strategy.receive(message)
+        synced = self.strategy.last_applied_round >= self.strategy.last_sent_round
+        if applied and self.phase is Phase.AWAITING_SYNC and synced:
+            self._finish_sync()
+        return applied
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _act(self, observation: NDArray[np.float32]) -> Decision:
+        action = self.agent.act(observation, explore=self.mode == "train")
+        self._episode.observation = observation
+        self._episode.action = action
+        return Decision((float(action[0]), float(action[1])))
+
+    def _end_episode(
+        self, outcome: Outcome, time_s: float, losses: dict[str, float] | None
+    ) -> Decision:
+        episode = self._episode
+        self.episodes_done += 1
+        outgoing: list[Message] = []
+        if self.mode == "train":
+            metrics = {"reward": episode.reward, "steps": float(episode.steps)}
+            outgoing = self.strategy.end_of_episode(self.episodes_done, metrics)
+        record = EpisodeRecord(
+            robot_id=self.robot_id,
+            episode=episode.index,
+            reward=episode.reward,
+            steps=episode.steps,
+            outcome=outcome.value,
+            sim_time_s=time_s - episode.start_time_s,
+            wall_time_s=self._clock(),
+            bytes_sent=self.ledger_bytes("up"),
+            bytes_received=self.ledger_bytes("down"),
+        )
+        if outgoing:
+            self.phase = Phase.AWAITING_SYNC
+            self._sync_started_wall_s = self._clock()
+        elif self.episodes_done >= self.config.training.episodes:
+            self.phase = Phase.FINISHED
+        else:
+            self.phase = Phase.AWAITING_RESET
+        return Decision(ZERO_COMMAND, episode=record, outgoing=outgoing, losses=losses)
+
+    def _finish_sync(self) -> None:
+        done = self.episodes_done >= self.config.training.episodes
+        self.phase = Phase.FINISHED if done else Phase.AWAITING_RESET
+
+    def _give_up_sync_if_late(self) -> None:
+        # A lost round must not stall the robot forever: wait the server's round timeout plus
+        # the same again for the download to travel, then learn on alone for this round.
+        patience = 2.0 * self.config.federated.round_timeout_s
+        if self._clock() - self._sync_started_wall_s > patience:
+            self.sync_timeouts += 1
+            self._finish_sync()
+
+    def ledger_bytes(self, direction: str) -> int:
+        """Bytes this robot has sent (``up``) or received (``down``) so far."""
+        return sum(
+            int(str(row["bytes"]))
+            for row in self.ledger.rows()
+            if row["robot_id"] == self.robot_id and row["direction"] == direction
+        )

@@ -1,0 +1,209 @@
+"""The swarm without ROS: the arena, N robot controllers and the server strategy in one process.
+
+It runs exactly the components the ROS graph runs (:class:`~fl_swarm_agent.robot.RobotController`,
+:mod:`fl_swarm_aggregator.strategies`, :class:`~fl_swarm_sim.arena.Arena`) and mirrors the sim
+node's lockstep protocol step for step, so for the same seed it takes the same decisions:
+
+- every observation ``k`` goes to every robot; a robot answers with a command or a reset;
+- the world steps once with the commands (zero for a robot that asked for a reset), then the
+  resets are applied, and observation ``k + 1`` is what everyone sees next;
+- scans travel as float32 and poses as a quaternion, as in the messages; federated messages
+  travel through the wire codec (``encode``/``decode``), so float16/int8 encodings lose exactly
+  what they lose on the wire.
+
+Used by ``fl-swarm train --in-process`` and by evaluation.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.observation import ScanGeometry
+from fl_swarm_agent.robot import Decision, Phase, RobotController
+from fl_swarm_agent.run_log import (
+    COMMUNICATION_CSV,
+    EPISODES_CSV,
+    CsvLog,
+    EpisodeRecord,
+    TransferRecord,
+)
+from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
+from fl_swarm_msgs_py.planar import transmitted_yaw
+from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
+from fl_swarm_sim.arena import Arena, ArenaConfig
+from fl_swarm_sim.lidar import LidarConfig
+
+EpisodeCallback = Callable[[EpisodeRecord], None]
+
+
+def _as_float32(value: float) -> float:
+    return float(np.float32(value))
+
+
+def transmitted_scan_geometry(lidar: LidarConfig) -> ScanGeometry:
+    """The scan geometry as an agent receives it: LaserScan's fields are float32."""
+    return ScanGeometry(
+        angle_min=_as_float32(lidar.angle_min),
+        angle_increment=_as_float32(lidar.angle_increment),
+        range_min=_as_float32(lidar.range_min),
+        range_max=_as_float32(lidar.range_max),
+    )
+
+
+def transmitted_pose(x: float, y: float, yaw: float) -> tuple[float, float, float]:
+    """The pose as an agent receives it: yaw through the PoseStamped quaternion and back."""
+    return float(x), float(y), transmitted_yaw(float(yaw))
+
+
+@dataclass
+class RunResult:
+    """What an in-process run produced."""
+
+    episodes: list[EpisodeRecord] = field(default_factory=list)
+    transfers: list[TransferRecord] = field(default_factory=list)
+    steps: int = 0
+    """World steps taken."""
+    wall_time_s: float = 0.0
+    controllers: list[RobotController] = field(default_factory=list)
+    server: ServerStrategy | None = None
+
+
+class InProcessSwarm:
+    """N robots learning in one arena world, with the server strategy in the same process."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        arena_config: ArenaConfig,
+        *,
+        mode: str = "train",
+        run_dir: Path | None = None,
+        on_episode: EpisodeCallback | None = None,
+    ) -> None:
+        if arena_config.num_robots != config.training.num_robots:
+            raise ValueError(
+                f"arena has {arena_config.num_robots} robots, the learning config "
+                f"{config.training.num_robots}"
+            )
+        self.config = config
+        self.arena = Arena(arena_config)
+        self._started = time.monotonic()
+        clock = self.elapsed
+        self.controllers = [
+            RobotController(i, config, mode="train" if mode == "train" else "eval", clock=clock)
+            for i in range(arena_config.num_robots)
+        ]
+        self.server: ServerStrategy | None = (
+            make_server_strategy(config) if mode == "train" else None
+        )
+        self.encoding = Encoding(config.federated.encoding)
+        self.geometry = transmitted_scan_geometry(arena_config.lidar)
+        self.period = arena_config.control_period
+        self.on_episode = on_episode
+        self.result = RunResult(controllers=self.controllers, server=self.server)
+        self._episode_log = CsvLog(run_dir / EPISODES_CSV, EpisodeRecord) if run_dir else None
+        self._transfer_log = (
+            CsvLog(run_dir / COMMUNICATION_CSV, TransferRecord) if run_dir else None
+        )
+        self._ledger_rows_seen = [0] * arena_config.num_robots
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self._started
+
+    def run(self, max_steps: int | None = None) -> RunResult:
+        """Step until every robot is finished (or ``max_steps`` world steps)."""
+        observation = self.arena.reset()
+        step = 0
+        try:
+            while not all(c.phase is Phase.FINISHED for c in self.controllers):
+                if max_steps is not None and step >= max_steps:
+                    break
+                step += 1
+                time_s = step * self.period
+                commands = np.zeros((self.arena.num_robots, 2))
+                resets: list[int] = []
+                for i, controller in enumerate(self.controllers):
+                    pose = transmitted_pose(*observation.poses[i])
+                    goal = (float(observation.goals[i, 0]), float(observation.goals[i, 1]))
+                    decision = controller.on_observation(
+                        observation.ranges[i], self.geometry, pose, goal, time_s
+                    )
+                    self._handle(controller, decision)
+                    if decision.reset_requested:
+                        resets.append(i)
+                    else:
+                        commands[i] = decision.command
+                self._poll_server()
+                observation = self.arena.step(commands)
+                if resets:
+                    observation = self.arena.reset_robots(resets)
+        finally:
+            self.close()
+        self.result.steps = step
+        self.result.wall_time_s = self.elapsed()
+        return self.result
+
+    def _handle(self, controller: RobotController, decision: Decision) -> None:
+        if decision.episode is not None:
+            self.result.episodes.append(decision.episode)
+            if self._episode_log:
+                self._episode_log.write(decision.episode)
+            if self.on_episode:
+                self.on_episode(decision.episode)
+        for message in decision.outgoing:
+            self._deliver_up(message)
+        self._log_transfers(controller)
+
+    def _deliver_up(self, message: Message) -> None:
+        if self.server is None:
+            return
+        received = decode(encode(message, self.encoding))
+        self._broadcast(self.server.handle(received, self.elapsed()))
+
+    def _poll_server(self) -> None:
+        if self.server is not None:
+            self._broadcast(self.server.poll(self.elapsed()))
+
+    def _broadcast(self, downloads: Sequence[Message]) -> None:
+        for download in downloads:
+            received = decode(encode(download, self.encoding))
+            for controller in self.controllers:
+                controller.on_download(received)
+                self._log_transfers(controller)
+
+    def _log_transfers(self, controller: RobotController) -> None:
+        rows = controller.ledger.rows()
+        start = self._ledger_rows_seen[controller.robot_id]
+        for row in rows[start:]:
+            if row["robot_id"] != controller.robot_id:
+                continue
+            record = TransferRecord(
+                wall_time_s=self.elapsed(),
+                robot_id=controller.robot_id,
+                direction=str(row["direction"]),
+                kind=str(row["kind"]),
+                round=int(str(row["round"])),
+                bytes=int(str(row["bytes"])),
+            )
+            self.result.transfers.append(record)
+            if self._transfer_log:
+                self._transfer_log.write(record)
+        self._ledger_rows_seen[controller.robot_id] = len(rows)
+
+    def close(self) -> None:
+        for log in (self._episode_log, self._transfer_log):
+            if log is not None:
+                log.close()
+        self.arena.close()
+
+
+def final_weights(controllers: Sequence[RobotController]) -> list[dict[str, NDArray[np.float32]]]:
+    """Every robot's actor and critic weights, for comparisons between runs."""
+    return [dict(c.agent.get_weights()) for c in controllers]
