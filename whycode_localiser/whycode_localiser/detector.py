@@ -103,6 +103,13 @@ class Candidate:
 
     centre: FloatArray
     radius: float
+    size: tuple[float, float] = (0.0, 0.0)
+    """Bounding-box width and height of the dark ring [full-resolution px]."""
+
+    @property
+    def ellipse(self) -> RoughEllipse:
+        """The bounding box as an axis-aligned rough ellipse (enough to start the edge stage)."""
+        return ((float(self.centre[0]), float(self.centre[1])), self.size, 0.0)
 
 
 @dataclass(frozen=True)
@@ -237,7 +244,18 @@ class MarkerDetector:
         max_r = cfg.max_radius_px * scale
         win = int(min(max(4 * max_r, 15), 2 * max(small.shape))) | 1
         win = min(win, 2 * (min(small.shape) // 2) - 1) if min(small.shape) > 3 else 3
-        mean = cv2.blur(small, (win, win))
+        if min(small.shape) >= 64:
+            # The local mean varies slowly: take it on a 4× smaller copy and interpolate back.
+            tiny = cv2.resize(small, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
+            win_t = max(3, (win // 4) | 1)
+            win_t = min(win_t, 2 * (min(tiny.shape) // 2) - 1)
+            mean = cv2.resize(
+                cv2.blur(tiny, (win_t, win_t)),
+                (small.shape[1], small.shape[0]),
+                interpolation=cv2.INTER_LINEAR,
+            )
+        else:
+            mean = cv2.blur(small, (win, win))
         thr_off = max(2, int(cfg.min_contrast / 3))
         # dark = small < mean - thr_off, computed in uint8 without overflow
         dark = cv2.compare(cv2.add(small, thr_off), mean, cv2.CMP_LT)
@@ -269,11 +287,11 @@ class MarkerDetector:
         bx = st[idx, cv2.CC_STAT_LEFT] + 0.5 * (w[idx] - 1)
         by = st[idx, cv2.CC_STAT_TOP] + 0.5 * (h[idx] - 1)
         out = []
-        for x, y, r in zip(bx, by, 0.5 * big[idx], strict=True):
+        for x, y, r, bw, bh in zip(bx, by, 0.5 * big[idx], w[idx], h[idx], strict=True):
             centre = np.array(
                 [(x + 0.5) / scale - 0.5 + offset[0], (y + 0.5) / scale - 0.5 + offset[1]]
             )
-            out.append(Candidate(centre, float(r / scale)))
+            out.append(Candidate(centre, float(r / scale), (float(bw / scale), float(bh / scale))))
         return out
 
     # ------------------------------------------------------------------ single marker

@@ -33,6 +33,10 @@ class TrackerConfig:
     max_misses: int = 3
     """Frames a track survives without a detection."""
     max_tracks: int = 64
+    max_undecoded_frames: int = 10
+    """A track that has not decoded once in this many frames is dropped as clutter; its place
+    is skipped by the next few searches."""
+    junk_memory_searches: int = 4
     confirm_votes: float = 2.5
     """Decayed vote an ID needs before it is published (3 exact reads in a row)."""
     dominance: float = 3.0
@@ -51,6 +55,8 @@ class TrackerConfig:
             problems.append(f"expected_markers must be >= 0, got {self.expected_markers}")
         if self.max_misses < 0:
             problems.append(f"max_misses must be >= 0, got {self.max_misses}")
+        if self.max_undecoded_frames < 1 or self.junk_memory_searches < 0:
+            problems.append("max_undecoded_frames must be >= 1 and junk_memory_searches >= 0")
         if self.max_tracks < 1:
             problems.append(f"max_tracks must be >= 1, got {self.max_tracks}")
         if not self.confirm_votes > 0:
@@ -133,6 +139,8 @@ class MarkerTracker:
         self._next_id = 1
         self._force_search = True
         self.total_lost = 0
+        self._junk: list[tuple[FloatArray, float, int]] = []
+        """(centre, radius, searches left) of dropped never-decoded blobs."""
 
     def reset(self) -> None:
         self.tracks = []
@@ -187,6 +195,10 @@ class MarkerTracker:
             tr.age += 1
             tr.detection = d
             tr.vote(d, cfg)
+        junk = [t for t in self.tracks if not t.votes and t.age >= cfg.max_undecoded_frames]
+        for t in junk:
+            self._junk.append((t.centre.copy(), t.radius, cfg.junk_memory_searches))
+        self.tracks = [t for t in self.tracks if t.votes or t.age < cfg.max_undecoded_frames]
         before = len(self.tracks)
         self.tracks = [t for t in self.tracks if t.misses <= cfg.max_misses]
         self._dedupe()
@@ -198,7 +210,10 @@ class MarkerTracker:
             self._force_search = True
         if searched:
             self._force_search = False
+            self._junk = [(c, r, n - 1) for c, r, n in self._junk if n > 0]
             for cand in det_.search(gray):
+                if any(np.hypot(*(c - cand.centre)) < r for c, r, _ in self._junk):
+                    continue
                 if len(self.tracks) >= cfg.max_tracks:
                     break
                 if any(
@@ -206,7 +221,11 @@ class MarkerTracker:
                     for t in self.tracks
                 ):
                     continue
-                d = det_.refine(gray, camera, cand.centre, cand.radius, plane_normal)
+                # The candidate's bounding box usually brackets the edge well enough for the
+                # edge stage; thresholding the window is the fallback.
+                d = det_.refine_from_ellipse(gray, camera, cand.ellipse, plane_normal)
+                if d is None or d.marker_id == 0:
+                    d = det_.refine(gray, camera, cand.centre, cand.radius, plane_normal)
                 if d is None:
                     continue
                 if any(np.hypot(*(t.centre - d.centre_px)) < t.radius for t in self.tracks):
