@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -54,19 +55,35 @@ def _filled_agents(config: AgentConfig, robots: int) -> list[DDPGAgent]:
     return agents
 
 
-def _rate(step: object, per_call: int, seconds: float) -> tuple[float, int]:
-    """Robot updates per second of ``step()`` run for about ``seconds`` after one warm-up."""
-    assert callable(step)
-    step()
-    calls, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        step()
-        calls += 1
-    return calls * per_call / (time.perf_counter() - start), calls * per_call
+def _interleaved(
+    first: Callable[[], None], second: Callable[[], None], per_call: int, seconds: float
+) -> tuple[float, float, int, int]:
+    """Robot updates per second of ``first`` and ``second``, timed in alternating ~0.5 s chunks
+    (after one warm-up call each) so that load from other processes hits both alike."""
+    first()
+    second()
+    elapsed = [0.0, 0.0]
+    calls = [0, 0]
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        for index, step in enumerate((first, second)):
+            chunk_end = time.perf_counter() + 0.5
+            start = time.perf_counter()
+            while True:
+                step()
+                calls[index] += 1
+                if time.perf_counter() >= chunk_end:
+                    break
+            elapsed[index] += time.perf_counter() - start
+    return (
+        calls[0] * per_call / elapsed[0],
+        calls[1] * per_call / elapsed[1],
+        calls[0] * per_call,
+        calls[1] * per_call,
+    )
 
 
-def _flops(step: object, per_call: int) -> float:
-    assert callable(step)
+def _flops(step: Callable[[], None], per_call: int) -> float:
     counter = FlopCounterMode(display=False)
     with counter:
         step()
@@ -91,8 +108,7 @@ def measure(batch: int, robots: int, seconds: float, hidden: int = 512) -> dict[
 
     flops_naive = _flops(naive, robots)
     flops_batched = _flops(batched, robots)
-    naive_rate, naive_n = _rate(naive, robots, seconds)
-    batched_rate, batched_n = _rate(batched, robots, seconds)
+    naive_rate, batched_rate, naive_n, batched_n = _interleaved(naive, batched, robots, seconds)
     return {
         "hidden": hidden,
         "batch_size": batch,
@@ -113,7 +129,7 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=4)
     parser.add_argument("--batches", type=int, nargs="+", default=[256, 512])
-    parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument(
         "--small-hidden", type=int, default=64, help="also measure this width (0 = skip)"
     )

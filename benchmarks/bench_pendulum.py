@@ -106,6 +106,11 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     env.close()
     evaluation = evaluate(agent, args.eval_episodes, seed=10_000 + args.seed)
     final_train = float(np.mean(returns[-10:]))
+    smooth: list[float] = (
+        np.convolve(returns, np.ones(10) / 10, mode="valid").tolist() if len(returns) >= 10 else []
+    )
+    reached = [i for i, value in enumerate(smooth) if value >= PUBLISHED_RANGE[0]]
+    steps_to_published = (reached[0] + 10) * config.training.steps_per_episode if reached else None
     result: dict[str, object] = {
         "env": "Pendulum-v1",
         "steps": args.steps,
@@ -114,6 +119,7 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
         "wall_time_s": round(wall, 1),
         "steps_per_s": round(args.steps / wall, 1),
         "final_train_return_last10": round(final_train, 1),
+        "steps_until_mean10_train_return_ge_-200": steps_to_published,
         "eval_return_mean": round(float(np.mean(evaluation)), 1),
         "eval_return_std": round(float(np.std(evaluation)), 1),
         "eval_episodes": args.eval_episodes,

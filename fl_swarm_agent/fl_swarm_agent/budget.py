@@ -37,8 +37,9 @@ not recoverable from the text.
 from __future__ import annotations
 
 import csv
+import functools
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
@@ -134,6 +135,17 @@ class CommLedger:
         )
         return size
 
+    def restore(self, rows: Iterable[Mapping[str, object]]) -> None:
+        """Replace the ledger with the rows of :meth:`rows` saved earlier (resuming a run)."""
+        self._rows = [
+            LedgerRow(**{name: row[name] for name in LedgerRow.__dataclass_fields__})  # type: ignore[arg-type]
+            for row in rows
+        ]
+        self._per_robot = defaultdict(int)
+        for row in self._rows:
+            self._per_robot[row.robot_id] += row.bytes
+        self._total = sum(row.bytes for row in self._rows)
+
     def spent(self, robot_id: int | None = None) -> int:
         """Bytes charged to ``robot_id`` (or to everyone)."""
         return self._total if robot_id is None else self._per_robot[robot_id]
@@ -179,10 +191,29 @@ class CommLedger:
 
 def model_tensors(config: AgentConfig, *, critic: bool = True) -> dict[str, NDArray[np.float32]]:
     """Zero tensors named and shaped like the federated payload of ``config``'s networks."""
-    tensors = module_arrays("actor", Actor.from_config(config.network))
+    net = config.network
+    shapes = _model_shapes(net.obs_dim, net.action_dim, tuple(net.hidden_sizes), critic)
+    return {name: np.zeros(shape, np.float32) for name, shape in shapes}
+
+
+@functools.lru_cache(maxsize=16)
+def _model_shapes(
+    obs_dim: int, action_dim: int, hidden: tuple[int, ...], critic: bool
+) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """Names and shapes of the payload (they depend on the sizes only, not on the bounds)."""
+    actor = Actor(
+        obs_dim=obs_dim,
+        action_dim=action_dim,
+        hidden_sizes=hidden,
+        action_low=[-1.0] * action_dim,
+        action_high=[1.0] * action_dim,
+        head=["tanh"] * action_dim,
+    )
+    tensors = module_arrays("actor", actor)
     if critic:
-        tensors.update(module_arrays("critic", Critic.from_config(config.network)))
-    return {k: np.zeros_like(v) for k, v in tensors.items()}
+        network = Critic(obs_dim=obs_dim, action_dim=action_dim, hidden_sizes=hidden)
+        tensors.update(module_arrays("critic", network))
+    return tuple((name, tuple(value.shape)) for name, value in tensors.items())
 
 
 def experience_tensors(count: int, obs_dim: int, action_dim: int) -> dict[str, NDArray[np.generic]]:

@@ -92,7 +92,7 @@ class ReplayConfig:
     """Local replay memory of one robot."""
 
     capacity: int = 20_000
-    """Transitions kept per robot (authors: 10k-30k). 20k holds ~20 full episodes of T=1024."""
+    """Transitions kept per robot (authors: 10k-30k): 20k = the last ~20 episodes of T=1024."""
 
 
 @dataclass
@@ -175,8 +175,8 @@ class FederatedConfig:
     """'iddpg', 'snddpg', 'seddpg' or 'flddpg'."""
     soft_update_tau: float = 0.5
     """τ of the soft weight update θ_i ← τθ_i + (1-τ)θ_avg (paper: 0.5; 0 = hard FedAvg)."""
-    sync_period: int = 1
-    """Episodes between syncs (T_wa for FLDDPG); 0 derives it from the byte budget."""
+    sync_period: int = 0
+    """Episodes between syncs (T_wa for FLDDPG); 0 = the smallest period the budget affords."""
     weighted_by_samples: bool = False
     """Weight each robot's model by its local sample count (paper: plain mean)."""
     target_merge: TargetMergePolicy = "soft_update"

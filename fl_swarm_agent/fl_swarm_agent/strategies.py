@@ -28,7 +28,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from fl_swarm_agent.budget import CommLedger, cycle_bytes
+from fl_swarm_agent.budget import CommLedger, cycle_bytes, effective_sync_period
 from fl_swarm_agent.config import AgentConfig, StrategyName
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_msgs_py.wire import (
@@ -38,6 +38,8 @@ from fl_swarm_msgs_py.wire import (
     GlobalModel,
     Message,
     ModelUpload,
+    WireFormatError,
+    decode,
     encoded_size,
 )
 
@@ -65,12 +67,14 @@ class RobotStrategy:
         period: int | None = None,
         ledger: CommLedger | None = None,
     ) -> None:
-        """``period``: episodes between syncs (default ``federated.sync_period``; None or 0 =
-        never sync). ``ledger``: this robot's byte ledger (default: unlimited, not kept)."""
+        """``period``: episodes between syncs (default: ``federated.sync_period``, or the
+        budget-derived period when that is 0; 0 = never sync). ``ledger``: this robot's byte
+        ledger (default: unlimited, kept but not enforced)."""
         self.agent = agent
         self.config: AgentConfig = agent.config
         fed = self.config.federated
-        self.period = fed.sync_period if period is None else period
+        derived = effective_sync_period(self.config) if period is None else period
+        self.period: int = derived or 0
         self.encoding = Encoding(fed.encoding)
         self.ledger = ledger or CommLedger(encoding=self.encoding)
         self.robot_id = agent.robot_id
@@ -91,7 +95,7 @@ class RobotStrategy:
             bool(self.period)
             and not self.budget_exhausted
             and episodes_done > 0
-            and episodes_done % int(self.period) == 0
+            and episodes_done % self.period == 0
         )
 
     def end_of_episode(
@@ -100,7 +104,7 @@ class RobotStrategy:
         """Messages to publish after the robot's ``episodes_done``-th episode (often none)."""
         if not self.sync_due(episodes_done):
             return []
-        round_ = episodes_done // int(self.period)
+        round_ = episodes_done // self.period
         upload = self._make_upload(round_, metrics or {})
         if upload is None:
             return []
@@ -113,7 +117,7 @@ class RobotStrategy:
         return [upload]
 
     def expected_download_bytes(self) -> int:
-        return cycle_bytes(self.name, int(self.period or 1), self.config, self.encoding).down
+        return cycle_bytes(self.name, self.period or 1, self.config, self.encoding).down
 
     def _make_upload(self, round_: int, metrics: Mapping[str, float]) -> Message | None:
         return None
@@ -135,6 +139,15 @@ class RobotStrategy:
             # Known now rather than at the next sync: from here on the robot learns alone.
             self.budget_exhausted = True
         return True
+
+    def receive_bytes(self, payload: bytes) -> bool:
+        """Decode wire bytes and :meth:`receive` them; a malformed payload is counted."""
+        try:
+            message = decode(payload)
+        except WireFormatError as exc:
+            self.rejected[f"wire_{exc.reason.value}"] += 1
+            return False
+        return self.receive(message)
 
     def _accepts(self, message: Message) -> bool:
         if not isinstance(message, self._download_type()):

@@ -120,3 +120,21 @@ def test_total_scope_shares_one_budget() -> None:
     )
     ledger.charge(0, "up", "x", msg)
     assert ledger.remaining(1) == 5000 - len(encode(msg))
+
+
+@pytest.mark.parametrize(
+    ("strategy", "period"), [("flddpg", 5), ("snddpg", 3), ("seddpg", 1), ("iddpg", 0)]
+)
+def test_default_robot_strategy_takes_the_budget_period(strategy: str, period: int) -> None:
+    # Prepare: paper defaults, float32, 132 MB per robot, sync_period 0 = derive.
+    from fl_swarm_agent.config import apply_overrides
+    from fl_swarm_agent.ddpg import DDPGAgent
+    from fl_swarm_agent.strategies import make_robot_strategy
+
+    config = apply_overrides(AgentConfig(), {"federated.strategy": strategy, "replay.capacity": 8})
+
+    # Execute
+    robot = make_robot_strategy(DDPGAgent(config))
+
+    # Assert
+    assert robot.period == period

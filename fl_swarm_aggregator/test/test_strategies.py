@@ -249,10 +249,14 @@ def test_robot_rejects_downloads_of_the_wrong_round_or_shape(make_config: MakeCo
     wrong_shape = GlobalModel(round=1, strategy="flddpg", tensors=other, contributors=(0,))
 
     # Execute
-    applied = [robot.receive(wrong_round), robot.receive(wrong_shape)]
+    applied = [
+        robot.receive(wrong_round),
+        robot.receive(wrong_shape),
+        robot.receive_bytes(encode(wrong_shape)[:-10]),
+    ]
 
     # Assert
-    assert applied == [False, False]
-    assert dict(robot.rejected) == {"wrong_round": 1, "bad_tensors": 1}
+    assert applied == [False, False, False]
+    assert dict(robot.rejected) == {"wrong_round": 1, "bad_tensors": 1, "wire_truncated": 1}
     after = robot.agent.get_weights()
     assert all(np.array_equal(before[k], after[k]) for k in before)

@@ -45,7 +45,7 @@ ddpg:
 
 # Local replay memory.
 replay:
-  # Transitions kept per robot (authors: 10k-30k). 20k holds ~20 full episodes of T=1024.
+  # Transitions kept per robot (authors: 10k-30k): 20k = the last ~20 episodes of T=1024.
   capacity: 20000
 
 # Exploration while training.
@@ -114,8 +114,8 @@ federated:
   strategy: flddpg
   # τ of the soft weight update θ_i ← τθ_i + (1-τ)θ_avg (paper: 0.5; 0 = hard FedAvg).
   soft_update_tau: 0.5
-  # Episodes between syncs (T_wa for FLDDPG); 0 derives it from the byte budget.
-  sync_period: 1
+  # Episodes between syncs (T_wa for FLDDPG); 0 = the smallest period the budget affords.
+  sync_period: 0
   # Weight each robot's model by its local sample count (paper: plain mean).
   weighted_by_samples: false
   # Targets after a merge: the same soft update, a copy of the merged online net, or keep.
