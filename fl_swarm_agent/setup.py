@@ -31,6 +31,7 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            "agent_node = fl_swarm_agent.agent_node:main",
         ],
     },
 )

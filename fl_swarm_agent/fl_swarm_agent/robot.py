@@ -24,10 +24,13 @@ Life of an episode (``train`` mode):
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -274,3 +277,64 @@ class RobotController:
             for row in self.ledger.rows()
             if row["robot_id"] == self.robot_id and row["direction"] == direction
         )
+
+
+# -- checkpoints -------------------------------------------------------------------------------
+
+CONTROLLER_STATE_FILE = "controller.json"
+CONTROLLER_STATE_VERSION = 1
+
+
+def save_controller(controller: RobotController, directory: Path) -> Path:
+    """Save the learner (see :mod:`fl_swarm_agent.checkpoint`) and the episode/sync state.
+
+    Saved between episodes only (after any sync), so a resumed robot starts a new episode.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    controller.agent.save(str(directory))
+    strategy = controller.strategy
+    state = {
+        "version": CONTROLLER_STATE_VERSION,
+        "robot_id": controller.robot_id,
+        "episodes_done": controller.episodes_done,
+        "sync_timeouts": controller.sync_timeouts,
+        "strategy": {
+            "name": strategy.name,
+            "budget_exhausted": strategy.budget_exhausted,
+            "last_sent_round": strategy.last_sent_round,
+            "last_applied_round": strategy.last_applied_round,
+            "replay_marker": strategy._replay_marker,
+            "last_upload_bytes": strategy._last_upload_bytes,
+            "rejected": dict(strategy.rejected),
+        },
+        "ledger_rows": controller.ledger.rows(),
+    }
+    temporary = directory / (CONTROLLER_STATE_FILE + ".tmp")
+    temporary.write_text(json.dumps(state, indent=1))
+    os.replace(temporary, directory / CONTROLLER_STATE_FILE)
+    return directory
+
+
+def load_controller(controller: RobotController, directory: Path) -> None:
+    """Restore what :func:`save_controller` wrote into a controller built with the same config."""
+    state = json.loads((directory / CONTROLLER_STATE_FILE).read_text())
+    if state.get("version") != CONTROLLER_STATE_VERSION:
+        raise ValueError(f"{directory}: controller state version {state.get('version')!r}")
+    if state["robot_id"] != controller.robot_id:
+        raise ValueError(f"{directory} is robot {state['robot_id']}'s, not {controller.robot_id}'s")
+    saved = state["strategy"]
+    strategy = controller.strategy
+    if saved["name"] != strategy.name:
+        raise ValueError(f"{directory} was trained with {saved['name']}, not {strategy.name}")
+    controller.agent.load(str(directory))
+    controller.episodes_done = int(state["episodes_done"])
+    controller.sync_timeouts = int(state["sync_timeouts"])
+    strategy.budget_exhausted = bool(saved["budget_exhausted"])
+    strategy.last_sent_round = int(saved["last_sent_round"])
+    strategy.last_applied_round = int(saved["last_applied_round"])
+    strategy._replay_marker = int(saved["replay_marker"])
+    strategy._last_upload_bytes = int(saved["last_upload_bytes"])
+    strategy.rejected.update(saved["rejected"])
+    controller.ledger.restore(state["ledger_rows"])
+    done = controller.episodes_done >= controller.config.training.episodes
+    controller.phase = Phase.FINISHED if done else Phase.AWAITING_RESET

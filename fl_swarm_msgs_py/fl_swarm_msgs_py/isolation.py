@@ -64,9 +64,6 @@ def localhost_ros_environment(domain_id: int) -> dict[str, str]:
     return {
         "ROS_DOMAIN_ID": str(domain_id),
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        # Jazzy ignores ROS_LOCALHOST_ONLY in favour of the range above; set both so an older
-        # distribution on a user's machine behaves the same.
-        "ROS_LOCALHOST_ONLY": "1",
         "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
     }
 

@@ -27,13 +27,8 @@ from numpy.typing import NDArray
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.observation import ScanGeometry
 from fl_swarm_agent.robot import Decision, Phase, RobotController
-from fl_swarm_agent.run_log import (
-    COMMUNICATION_CSV,
-    EPISODES_CSV,
-    CsvLog,
-    EpisodeRecord,
-    TransferRecord,
-)
+from fl_swarm_agent.run_artifacts import RobotRunFiles
+from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py.planar import transmitted_yaw
 from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
@@ -67,7 +62,6 @@ class RunResult:
     """What an in-process run produced."""
 
     episodes: list[EpisodeRecord] = field(default_factory=list)
-    transfers: list[TransferRecord] = field(default_factory=list)
     steps: int = 0
     """World steps taken."""
     wall_time_s: float = 0.0
@@ -86,6 +80,7 @@ class InProcessSwarm:
         mode: str = "train",
         run_dir: Path | None = None,
         on_episode: EpisodeCallback | None = None,
+        tensorboard: bool = True,
     ) -> None:
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
@@ -108,11 +103,11 @@ class InProcessSwarm:
         self.period = arena_config.control_period
         self.on_episode = on_episode
         self.result = RunResult(controllers=self.controllers, server=self.server)
-        self._episode_log = CsvLog(run_dir / EPISODES_CSV, EpisodeRecord) if run_dir else None
-        self._transfer_log = (
-            CsvLog(run_dir / COMMUNICATION_CSV, TransferRecord) if run_dir else None
+        self.files = (
+            [RobotRunFiles(run_dir, c.robot_id, tensorboard=tensorboard) for c in self.controllers]
+            if run_dir is not None
+            else None
         )
-        self._ledger_rows_seen = [0] * arena_config.num_robots
 
     def elapsed(self) -> float:
         return time.monotonic() - self._started
@@ -153,8 +148,8 @@ class InProcessSwarm:
     def _handle(self, controller: RobotController, decision: Decision) -> None:
         if decision.episode is not None:
             self.result.episodes.append(decision.episode)
-            if self._episode_log:
-                self._episode_log.write(decision.episode)
+            if self.files:
+                self.files[controller.robot_id].log_episode(decision.episode, decision.losses)
             if self.on_episode:
                 self.on_episode(decision.episode)
         for message in decision.outgoing:
@@ -179,28 +174,12 @@ class InProcessSwarm:
                 self._log_transfers(controller)
 
     def _log_transfers(self, controller: RobotController) -> None:
-        rows = controller.ledger.rows()
-        start = self._ledger_rows_seen[controller.robot_id]
-        for row in rows[start:]:
-            if row["robot_id"] != controller.robot_id:
-                continue
-            record = TransferRecord(
-                wall_time_s=self.elapsed(),
-                robot_id=controller.robot_id,
-                direction=str(row["direction"]),
-                kind=str(row["kind"]),
-                round=int(str(row["round"])),
-                bytes=int(str(row["bytes"])),
-            )
-            self.result.transfers.append(record)
-            if self._transfer_log:
-                self._transfer_log.write(record)
-        self._ledger_rows_seen[controller.robot_id] = len(rows)
+        if self.files:
+            self.files[controller.robot_id].log_transfers(controller, self.elapsed())
 
     def close(self) -> None:
-        for log in (self._episode_log, self._transfer_log):
-            if log is not None:
-                log.close()
+        for files in self.files or []:
+            files.close()
         self.arena.close()
 
 

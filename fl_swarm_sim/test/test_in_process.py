@@ -70,9 +70,20 @@ def test_a_hard_round_leaves_every_robot_with_the_average_of_the_uploads():
 def test_the_run_directory_logs_episodes_and_exact_bytes(tmp_path):
     config = tiny_config("training.episodes=2")
     result = run(config, tmp_path)
-    episodes = list(read_records(tmp_path / "episodes.csv", EpisodeRecord))
-    transfers = list(read_records(tmp_path / "communication.csv", TransferRecord))
-    assert episodes == result.episodes and len(episodes) == 4
+    episodes = [
+        record
+        for robot in (0, 1)
+        for record in read_records(tmp_path / f"robot_{robot}" / "episodes.csv", EpisodeRecord)
+    ]
+    transfers = [
+        record
+        for robot in (0, 1)
+        for record in read_records(
+            tmp_path / f"robot_{robot}" / "communication.csv", TransferRecord
+        )
+    ]
+    assert sorted(episodes, key=str) == sorted(result.episodes, key=str) and len(episodes) == 4
+    assert list((tmp_path / "robot_0" / "tensorboard").glob("events.out.tfevents.*"))
     ups = [t for t in transfers if t.direction == "up"]
     downs = [t for t in transfers if t.direction == "down"]
     assert len(ups) == 4 and len(downs) == 4  # 2 rounds × 2 robots, each way
@@ -87,5 +98,5 @@ def test_the_run_directory_logs_episodes_and_exact_bytes(tmp_path):
 def test_every_strategy_completes(strategy):
     result = run(tiny_config(f"federated.strategy={strategy}"))
     assert len(result.episodes) == 4
-    sent = sum(t.bytes for t in result.transfers)
+    sent = sum(c.ledger.spent() for c in result.controllers)
     assert (sent == 0) == (strategy == "iddpg")

@@ -1,0 +1,359 @@
+"""agent_node: one robot's learner, the same executable in simulation and on a Turtlebot2.
+
+Under the robot's namespace (``/robot_<i>``), names from :mod:`fl_swarm_msgs_py.topics`:
+
+=======================  ==========================  ===================  ====================
+name                     type                        QoS                  direction
+=======================  ==========================  ===================  ====================
+``scan``                 sensor_msgs/LaserScan       ``SENSOR_QOS``       in: one decision each
+``pose``                 geometry_msgs/PoseStamped   ``SENSOR_QOS``       in
+``goal``                 geometry_msgs/PoseStamped   ``LATEST_STATE_QOS`` in
+``cmd_vel``              geometry_msgs/Twist         ``COMMAND_QOS``      out: every command
+``cmd_vel_stamped``      geometry_msgs/TwistStamped  ``COMMAND_QOS``      out (lockstep only)
+``reset_episode``        std_srvs/Trigger            client               new start and goal
+=======================  ==========================  ===================  ====================
+
+plus the swarm-wide federated topics (``/fl_swarm/...``, std_msgs/UInt8MultiArray, QoS from
+``FEDERATED_TOPIC_QOS``): it publishes model or experience uploads and receives the global model,
+shared experience and round status. Every received payload is decoded by the wire format with
+the robot's own tensor names and shapes as the expected spec; a bad one is counted, logged
+(throttled) and dropped, and learning goes on.
+
+The node only wires ROS to :class:`fl_swarm_agent.robot.RobotController`. It acts once per scan
+(event-driven: the lidar's 10 Hz on hardware, the sim's lockstep in simulation). In lockstep
+(``lockstep:=true``) a scan is used with the pose of the same stamp and a goal not older than the
+episode, and the answer is a ``cmd_vel_stamped`` carrying the scan's stamp, or a
+``reset_episode`` call (see ``fl_swarm_sim.sim_node``). Safety: a watchdog sends a zero Twist
+when scan or pose is older than ``max_sensor_age_s``, and on shutdown; commands are clamped to
+the base's limits; ``safety_stop_distance`` forbids forward motion near an obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+import torch
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import UInt8MultiArray
+from std_srvs.srv import Trigger
+
+from fl_swarm_agent.agent_params import (
+    PARAMETER_DESCRIPTIONS,
+    AgentNodeConfig,
+    ParameterError,
+    parameter_defaults,
+)
+from fl_swarm_agent.observation import ScanGeometry, min_valid_range
+from fl_swarm_agent.robot import Decision, Phase, RobotController
+from fl_swarm_agent.run_artifacts import RobotRunFiles
+from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.planar import quaternion_to_yaw
+from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+_WARN_PERIOD_S = 5.0
+_UPLOAD_TOPIC = {
+    wire.ModelUpload: topics.MODEL_UPLOAD,
+    wire.ExperienceUpload: topics.EXPERIENCE_UPLOAD,
+}
+_DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
+
+
+def _stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class AgentNode(Node):
+    """Subscribes the robot's sensors, publishes its commands, talks federated learning."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("agent", **kwargs)
+        self.params = self._read_parameters()
+        self.config = self.params.learning_config()
+        torch.set_num_threads(self.config.training.torch_threads)
+        self._started = time.monotonic()
+        mode = "eval" if self.params.mode == "eval" else "train"
+        self.controller = RobotController(
+            self.params.robot_id, self.config, mode=mode, clock=self._elapsed
+        )
+        self.files = (
+            RobotRunFiles(Path(self.params.run_dir), self.params.robot_id)
+            if self.params.run_dir
+            else None
+        )
+        self._load_initial_state()
+        self.rejected: Counter[str] = Counter()
+        self._expected_model = wire.tensor_spec(self.controller.agent.get_weights())
+
+        self._scan: LaserScan | None = None
+        self._pose: PoseStamped | None = None
+        self._goal: PoseStamped | None = None
+        self._last_scan_wall = self._last_pose_wall = -math.inf
+        self._last_answered_ns = -1
+        self._min_goal_ns = 0
+        self._stopped_by_watchdog = False
+        self._last_command = (0.0, 0.0)
+
+        self.create_subscription(LaserScan, topics.SCAN, self._on_scan, SENSOR_QOS)
+        self.create_subscription(PoseStamped, topics.POSE, self._on_pose, SENSOR_QOS)
+        self.create_subscription(PoseStamped, topics.GOAL, self._on_goal, LATEST_STATE_QOS)
+        self._cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
+        self._stamped_pub = (
+            self.create_publisher(TwistStamped, topics.CMD_VEL_STAMPED, COMMAND_QOS)
+            if self.params.lockstep
+            else None
+        )
+        self._reset_client = self.create_client(Trigger, topics.RESET_EPISODE)
+        self._upload_pubs = {
+            name: self.create_publisher(UInt8MultiArray, name, FEDERATED_TOPIC_QOS[name])
+            for name in set(_UPLOAD_TOPIC.values())
+        }
+        for name in _DOWNLOAD_TOPICS:
+            self.create_subscription(
+                UInt8MultiArray,
+                name,
+                lambda msg, topic=name: self._on_download(topic, msg),
+                FEDERATED_TOPIC_QOS[name],
+            )
+        self.create_timer(self.params.watchdog_period_s, self._watchdog)
+        self.get_logger().info(
+            f"robot {self.params.robot_id}: {self.params.mode} with "
+            f"{self.config.federated.strategy}, "
+            f"{self.config.training.episodes} episodes of up to "
+            f"{self.config.training.steps_per_episode} steps"
+            + (f", run dir {self.params.run_dir}" if self.params.run_dir else "")
+        )
+
+    # ------------------------------------------------------------------ set-up
+    def _read_parameters(self) -> AgentNodeConfig:
+        values: dict[str, Any] = {}
+        for name, default in parameter_defaults().items():
+            descriptor = ParameterDescriptor(description=PARAMETER_DESCRIPTIONS[name])
+            if name == "overrides":
+                from rclpy.parameter import Parameter
+
+                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
+                value = self.get_parameter(name).value
+                values[name] = list(value) if value else []
+            else:
+                values[name] = self.declare_parameter(name, default, descriptor).value
+        return AgentNodeConfig.from_values(values)
+
+    def _load_initial_state(self) -> None:
+        if self.params.resume and self.files is not None:
+            latest = self.files.latest_checkpoint()
+            if latest is not None:
+                self.files.load_controller(self.controller, latest)
+                self.get_logger().info(
+                    f"resumed from {latest} after episode {self.controller.episodes_done}"
+                )
+                return
+            self.get_logger().info(f"nothing to resume in {self.params.run_dir}: starting fresh")
+        if self.params.policy:
+            self.controller.agent.load(self.params.policy, restore_global_rng=False)
+            self.get_logger().info(f"loaded policy {self.params.policy}")
+
+    def _elapsed(self) -> float:
+        return time.monotonic() - self._started
+
+    # ------------------------------------------------------------------ sensors
+    def _on_scan(self, msg: LaserScan) -> None:
+        self._scan = msg
+        self._last_scan_wall = time.monotonic()
+        self._try_decide()
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        self._pose = msg
+        self._last_pose_wall = time.monotonic()
+        self._try_decide()
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        self._goal = msg
+        self._try_decide()
+
+    def _try_decide(self) -> None:
+        scan, pose, goal = self._scan, self._pose, self._goal
+        if scan is None or pose is None or goal is None:
+            return
+        scan_ns = _stamp_ns(scan.header.stamp)
+        if scan_ns <= self._last_answered_ns:
+            return
+        if self.params.lockstep:
+            # The pose of the same step, and the goal of the current episode.
+            if _stamp_ns(pose.header.stamp) != scan_ns:
+                return
+            goal_ns = _stamp_ns(goal.header.stamp)
+            if goal_ns > scan_ns or goal_ns < self._min_goal_ns:
+                return
+        self._last_answered_ns = scan_ns
+        self._decide(scan, pose, goal, scan_ns)
+
+    def _decide(self, scan: LaserScan, pose: PoseStamped, goal: PoseStamped, scan_ns: int) -> None:
+        ranges = np.frombuffer(scan.ranges, dtype=np.float32)  # array('f'): no copy
+        geometry = ScanGeometry(
+            scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max
+        )
+        q = pose.pose.orientation
+        robot_pose = (
+            pose.pose.position.x,
+            pose.pose.position.y,
+            quaternion_to_yaw(q.x, q.y, q.z, q.w),
+        )
+        robot_goal = (goal.pose.position.x, goal.pose.position.y)
+        decision = self.controller.on_observation(
+            ranges, geometry, robot_pose, robot_goal, scan_ns * 1e-9
+        )
+        self._publish_outgoing(decision)
+        self._record(decision)
+        if decision.reset_requested:
+            self._request_reset(scan)
+            return
+        command = self._safe_command(decision.command, ranges, geometry)
+        self._send(command, scan.header.stamp)
+
+    # ------------------------------------------------------------------ commands
+    def _safe_command(
+        self, command: tuple[float, float], ranges: np.ndarray, geometry: ScanGeometry
+    ) -> tuple[float, float]:
+        v_max, w_max = self.params.max_linear_speed, self.params.max_angular_speed
+        v = float(np.clip(command[0], -v_max, v_max))
+        w = float(np.clip(command[1], -w_max, w_max))
+        stop = self.params.safety_stop_distance
+        if stop > 0.0 and v > 0.0 and min_valid_range(ranges, geometry) < stop:
+            v = 0.0
+        return v, w
+
+    def _send(self, command: tuple[float, float], stamp: Time | None) -> None:
+        twist = Twist()
+        twist.linear.x, twist.angular.z = command
+        self._cmd_pub.publish(twist)
+        self._last_command = command
+        self._stopped_by_watchdog = False
+        if self._stamped_pub is not None and stamp is not None:
+            stamped = TwistStamped()
+            stamped.header.stamp = stamp
+            stamped.twist = twist
+            self._stamped_pub.publish(stamped)
+
+    def _request_reset(self, scan: LaserScan) -> None:
+        # The new episode's goal is stamped after this scan.
+        self._min_goal_ns = _stamp_ns(scan.header.stamp) + 1
+        zero = Twist()
+        self._cmd_pub.publish(zero)
+        if not self._reset_client.service_is_ready():
+            self.get_logger().warning(
+                "reset_episode is not available: answering with a zero command instead",
+                throttle_duration_sec=_WARN_PERIOD_S,
+            )
+            self._send((0.0, 0.0), scan.header.stamp)
+            return
+        future = self._reset_client.call_async(Trigger.Request())
+        future.add_done_callback(self._on_reset_done)
+
+    def _on_reset_done(self, future: Any) -> None:
+        response = future.result()
+        if response is None or not response.success:
+            self.get_logger().error(f"reset_episode failed: {getattr(response, 'message', '')}")
+
+    def _watchdog(self) -> None:
+        now = time.monotonic()
+        age = max(now - self._last_scan_wall, now - self._last_pose_wall)
+        if age > self.params.max_sensor_age_s and not self._stopped_by_watchdog:
+            if self._scan is not None or self._pose is not None:
+                self.get_logger().warning(
+                    f"scan or pose is {age:.2f} s old (> {self.params.max_sensor_age_s} s): "
+                    "stopping the robot",
+                    throttle_duration_sec=_WARN_PERIOD_S,
+                )
+            self._cmd_pub.publish(Twist())
+            self._stopped_by_watchdog = True
+
+    # ------------------------------------------------------------------ federated
+    def _publish_outgoing(self, decision: Decision) -> None:
+        for message in decision.outgoing:
+            payload = wire.encode(message, self.controller.strategy.encoding)
+            self._upload_pubs[_UPLOAD_TOPIC[type(message)]].publish(to_ros(payload))
+            if self.files is not None:
+                self.files.log_transfers(self.controller, self._elapsed())
+
+    def _on_download(self, topic: str, msg: UInt8MultiArray) -> None:
+        try:
+            message = wire.decode(
+                from_ros(msg),
+                expected_tensors=self._expected_model if topic == topics.GLOBAL_MODEL else None,
+            )
+        except wire.WireFormatError as error:
+            self.rejected[error.reason.value] += 1
+            self.get_logger().warning(
+                f"rejected a message on {topic}: {error} (rejected so far: {dict(self.rejected)})",
+                throttle_duration_sec=_WARN_PERIOD_S,
+            )
+            return
+        applied = self.controller.on_download(message)
+        if applied:
+            self.get_logger().info(f"merged {type(message).__name__} of round {message.round}")
+            if self.files is not None:
+                self.files.log_transfers(self.controller, self._elapsed())
+        if self.controller.phase is Phase.AWAITING_RESET:
+            self._checkpoint_if_due()
+
+    # ------------------------------------------------------------------ records
+    def _record(self, decision: Decision) -> None:
+        if decision.episode is None or self.files is None:
+            return
+        self.files.log_episode(decision.episode, decision.losses)
+        self.files.log_transfers(self.controller, self._elapsed())
+        if self.controller.phase in (Phase.AWAITING_RESET, Phase.FINISHED):
+            self._checkpoint_if_due()
+
+    def _checkpoint_if_due(self) -> None:
+        if self.files is None or self.params.mode != "train":
+            return
+        done = self.controller.episodes_done
+        every = self.params.checkpoint_every
+        final = self.controller.phase is Phase.FINISHED
+        if final or (every and done % every == 0):
+            path = self.files.save_controller(self.controller)
+            self.get_logger().info(f"checkpoint {path}")
+
+    def destroy_node(self) -> None:
+        self._cmd_pub.publish(Twist())
+        if self.files is not None:
+            self.files.close()
+        if self.rejected:
+            self.get_logger().info(f"rejected federated messages: {dict(self.rejected)}")
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = AgentNode()
+    except (ParameterError, ValueError) as error:
+        rclpy.logging.get_logger("agent").fatal(str(error))
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""The agent node's parameters: names, defaults, descriptions and validation, without ROS.
+
+The node declares every field of :class:`AgentNodeConfig` with the description in
+:data:`PARAMETER_DESCRIPTIONS`, reads them once, and builds the validated config with
+:meth:`AgentNodeConfig.from_values`; a bad value raises :class:`ParameterError` naming the
+parameter, and the node exits non-zero with that message.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
+
+MODES = ("train", "eval")
+
+
+class ParameterError(ValueError):
+    """A node parameter has a value the agent cannot run with."""
+
+
+@dataclass(frozen=True)
+class AgentNodeConfig:
+    """Typed, validated parameters of ``agent_node``, one field per ROS parameter."""
+
+    robot_id: int = 0
+    mode: str = "train"
+    config_file: str = ""
+    overrides: tuple[str, ...] = ()
+    run_dir: str = ""
+    policy: str = ""
+    resume: bool = False
+    lockstep: bool = True
+    checkpoint_every: int = 10
+    max_sensor_age_s: float = 0.5
+    watchdog_period_s: float = 0.05
+    safety_stop_distance: float = 0.0
+    max_linear_speed: float = 0.22
+    max_angular_speed: float = 2.84
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any]) -> AgentNodeConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ParameterError(f"unknown parameter(s): {unknown}")
+        converted = dict(values)
+        if "overrides" in converted:
+            converted["overrides"] = tuple(converted["overrides"])
+        config = cls(**converted)
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        if self.robot_id < 0:
+            raise ParameterError(f"parameter 'robot_id' must be >= 0, got {self.robot_id}")
+        if self.mode not in MODES:
+            raise ParameterError(f"parameter 'mode' must be one of {MODES}, got {self.mode!r}")
+        if self.mode == "eval" and not self.policy:
+            raise ParameterError("parameter 'policy' (a checkpoint file) is required in eval mode")
+        if self.policy and not Path(self.policy).is_file():
+            raise ParameterError(f"parameter 'policy': no such file {self.policy!r}")
+        if self.config_file and not Path(self.config_file).is_file():
+            raise ParameterError(f"parameter 'config_file': no such file {self.config_file!r}")
+        if self.checkpoint_every < 0:
+            raise ParameterError("parameter 'checkpoint_every' must be >= 0 (0 = only at the end)")
+        positive = ("max_sensor_age_s", "watchdog_period_s", "max_linear_speed")
+        for name in (*positive, "max_angular_speed"):
+            value = getattr(self, name)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value}")
+        if not (self.safety_stop_distance >= 0.0 and math.isfinite(self.safety_stop_distance)):
+            raise ParameterError("parameter 'safety_stop_distance' must be >= 0 (0 = off)")
+        if self.resume and not self.run_dir:
+            raise ParameterError("parameter 'resume' needs 'run_dir' (where the checkpoints are)")
+
+    def learning_config(self) -> AgentConfig:
+        """The learning configuration: ``config_file`` (or the defaults) plus ``overrides``."""
+        try:
+            base = load_yaml(self.config_file) if self.config_file else AgentConfig()
+            return apply_overrides(base, list(self.overrides))
+        except ConfigError as error:
+            raise ParameterError(f"learning configuration: {error}") from error
+
+
+PARAMETER_DESCRIPTIONS: dict[str, str] = {
+    "robot_id": "This robot's id: its seed offset and its id in federated messages.",
+    "mode": "'train' (learn with the configured strategy) or 'eval' (run 'policy', no learning).",
+    "config_file": "YAML learning configuration (see fl_swarm_agent/config/default.yaml); "
+    "'' = defaults.",
+    "overrides": "Dotted overrides of the learning configuration, e.g. ['ddpg.batch_size=256'].",
+    "run_dir": "Directory for this robot's episode and communication CSVs, checkpoints, "
+    "TensorBoard events; '' = write nothing.",
+    "policy": "Checkpoint to load: the policy in eval mode, a warm start in train mode.",
+    "resume": "Continue from this robot's latest checkpoint in run_dir.",
+    "lockstep": "Answer every scan on cmd_vel_stamped with its stamp (the sim's lockstep); "
+    "false on hardware.",
+    "checkpoint_every": "Save a checkpoint every this many episodes (0 = only at the end).",
+    "max_sensor_age_s": "Stop the robot (zero Twist) when scan or pose is older than this [s].",
+    "watchdog_period_s": "How often the sensor-age watchdog runs [s].",
+    "safety_stop_distance": "Forbid forward motion when an obstacle is nearer than this [m] "
+    "(0 = off; on for hardware).",
+    "max_linear_speed": "Clamp of |v| sent to the base [m/s] (Turtlebot3 Burger: 0.22).",
+    "max_angular_speed": "Clamp of |ω| sent to the base [rad/s] (Turtlebot3 Burger: 2.84).",
+}
+
+
+def parameter_defaults() -> dict[str, Any]:
+    """Every parameter's default, in declaration order (string arrays as lists)."""
+    defaults = AgentNodeConfig()
+    return {
+        f.name: list(getattr(defaults, f.name))
+        if f.name == "overrides"
+        else getattr(defaults, f.name)
+        for f in fields(AgentNodeConfig)
+    }
