@@ -173,6 +173,35 @@ class RoundCollector(Generic[P]):
         """Counts of every non-accepted verdict."""
         return {k: v for k, v in self.counts.items() if k != Verdict.ACCEPTED.value}
 
+    def state_dict(self) -> dict[str, object]:
+        """JSON-able bookkeeping for a checkpoint: the round being collected and the counts.
+
+        The payloads of an open round are not part of it (they are tensors; the aggregator
+        keeps accepted uploads of the open round as separate files and offers them again).
+        """
+        return {
+            "current_round": self.current_round,
+            "counts": dict(self.counts),
+            "last_problem": self.last_problem,
+        }
+
+    def load_state_dict(self, state: Mapping[str, object]) -> None:
+        """Restore :meth:`state_dict`; the current round starts empty and not yet open."""
+        current = state["current_round"]
+        counts = state["counts"]
+        if isinstance(current, bool) or not isinstance(current, int) or current < 1:
+            raise ValueError(f"current_round must be an int >= 1, got {current!r}")
+        if not isinstance(counts, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool)
+            for k, v in counts.items()
+        ):
+            raise ValueError(f"counts must map str to int, got {counts!r}")
+        self.current_round = current
+        self.counts = Counter(counts)
+        self.last_problem = str(state.get("last_problem", ""))
+        self.payloads = {}
+        self.opened_at = None
+
 
 def reference_shapes(tensors: Mapping[str, NDArray[np.generic]]) -> dict[str, tuple[int, ...]]:
     """name → shape of ``tensors`` (a reference for :func:`tensor_problems`)."""

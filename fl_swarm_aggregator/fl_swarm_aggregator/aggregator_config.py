@@ -1,0 +1,111 @@
+"""The aggregator node's parameters: names, defaults, descriptions and validation, without ROS.
+
+The node declares one ROS parameter per field of :class:`AggregatorParams` (described in
+:data:`PARAMETER_DESCRIPTIONS`, what ``ros2 param describe`` shows), reads them once, and
+builds this typed, validated config; :meth:`AggregatorParams.agent_config` then loads the
+learning configuration (YAML plus dotted overrides). Every error is an
+:class:`AggregatorConfigError` naming the parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import yaml
+
+from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
+
+
+class AggregatorConfigError(ValueError):
+    """A node parameter has a value the aggregator cannot run with; names the parameter."""
+
+
+@dataclass(frozen=True)
+class AggregatorParams:
+    """Typed parameters of ``aggregator_node``, one field per ROS parameter."""
+
+    config_file: str = ""
+    """YAML file of the learning configuration (AgentConfig); '' = the defaults."""
+    overrides: tuple[str, ...] = ()
+    """Dotted overrides applied after ``config_file``, e.g. ``federated.strategy=flddpg``."""
+    run_dir: str = ""
+    """Directory for the ledger CSV and checkpoints; '' = write no files."""
+    resume: bool = False
+    """Continue from the checkpoint in ``run_dir`` (the round after the last closed one)."""
+    poll_period_s: float = 0.1
+    """Wall-clock seconds between checks of the round timeout."""
+    status_period_s: float = 10.0
+    """Wall-clock seconds between one-line status logs."""
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> AggregatorParams:
+        """Build and validate from parameter values; unknown names are an error."""
+        known = {f.name for f in fields(cls)}
+        if unknown := sorted(set(values) - known):
+            raise AggregatorConfigError(f"unknown parameter(s): {unknown}")
+        data = dict(values)
+        if "overrides" in data:
+            overrides = data["overrides"]
+            if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides):
+                raise AggregatorConfigError(
+                    f"parameter 'overrides' must be a list of strings, got {overrides!r}"
+                )
+            data["overrides"] = tuple(overrides)
+        params = cls(**data)
+        params.validate()
+        return params
+
+    def validate(self) -> None:
+        """Raise :class:`AggregatorConfigError` naming the first bad parameter."""
+        for name in ("poll_period_s", "status_period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise AggregatorConfigError(
+                    f"parameter '{name}' must be a finite number > 0, got {value}"
+                )
+        if self.resume and not self.run_dir:
+            raise AggregatorConfigError(
+                "parameter 'resume' is true but 'run_dir' is empty: there is nothing to resume"
+            )
+        for override in self.overrides:
+            if "=" not in override:
+                raise AggregatorConfigError(
+                    f"parameter 'overrides': {override!r} must look like 'section.key=value'"
+                )
+
+    def agent_config(self) -> AgentConfig:
+        """The learning configuration: ``config_file`` (or the defaults), then ``overrides``."""
+        if self.config_file:
+            try:
+                base = load_yaml(self.config_file)
+            except (OSError, yaml.YAMLError, ConfigError) as exc:
+                raise AggregatorConfigError(f"parameter 'config_file': {exc}") from exc
+        else:
+            base = AgentConfig()
+        try:
+            return apply_overrides(base, self.overrides)
+        except (ConfigError, yaml.YAMLError) as exc:
+            raise AggregatorConfigError(f"parameter 'overrides': {exc}") from exc
+
+
+def parameter_defaults() -> dict[str, Any]:
+    """Parameter name → default value (its type is the parameter's type)."""
+    defaults = AggregatorParams()
+    return {f.name: getattr(defaults, f.name) for f in fields(AggregatorParams)}
+
+
+PARAMETER_DESCRIPTIONS = {
+    "config_file": "YAML file of the learning configuration (AgentConfig); '' = the defaults.",
+    "overrides": (
+        "Dotted overrides applied after config_file, e.g. "
+        "['federated.strategy=flddpg', 'training.num_robots=4']."
+    ),
+    "run_dir": "Directory for server_ledger.csv and aggregator/ checkpoints; '' = no files.",
+    "resume": "Continue from the checkpoint in run_dir: the round after the last closed one.",
+    "poll_period_s": "Wall-clock seconds between round-timeout checks.",
+    "status_period_s": "Wall-clock seconds between one-line status logs.",
+}
+"""What ``ros2 param describe aggregator <name>`` shows."""

@@ -1,0 +1,447 @@
+"""Checkpoints of the aggregator's server state: atomic, pickle-free, resumable.
+
+What the server needs to go on after a restart, as of its last closed round:
+
+- the round it collects next, the collector's verdict counts and the strategy's own rejection
+  counts (wire errors, wrong kinds, refused over-budget uploads);
+- the byte ledger, every charged row, so totals and the budget carry on;
+- SNDDPG: the server learner (networks, targets, optimisers, counters, RNG states) with the
+  shared memory it samples from (its replay), through ``DDPGAgent.save`` / ``DDPGAgent.load``;
+- SEDDPG: the shared memory and the sampling RNG;
+- the last download and the last round status as the exact wire bytes that went out, so a
+  restarted node re-publishes them (transient local) to robots still waiting for them.
+
+Uploads accepted for the round being collected are kept in ``pending/`` as their wire bytes
+(written before the strategy sees them, dropped once their round is checkpointed), so a restart
+in the middle of a round offers them again instead of losing them.
+
+Layout of a checkpoint directory (the node uses ``<run_dir>/aggregator``)::
+
+    latest.json                          {"format", "version", "checkpoint": "round_000007"}
+    round_000007/state.json              JSON: all of the above except tensors and payloads
+    round_000007/shared_memory.safetensors    SEDDPG only
+    round_000007/learner/                SNDDPG only (fl_swarm_agent.checkpoint format)
+    round_000007/download.flsw           wire payload (framed JSON header + safetensors)
+    round_000007/status.flsw             wire payload
+    pending/round_000008_robot_2.flsw    wire payload
+
+A checkpoint is written into ``round_000007.partial/``, renamed to ``round_000007/``, and
+committed by replacing ``latest.json`` (``os.replace``), every file fsync'ed first: a crash at
+any moment leaves the previous or the new checkpoint, never a torn one. Tensors are stored with
+safetensors and everything else as JSON; nothing is ever unpickled. The newest ``keep``
+checkpoints stay on disk.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import re
+import shutil
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, TextIO
+
+import safetensors.numpy
+
+from fl_swarm_agent.budget import CommLedger, LedgerRow
+from fl_swarm_agent.config import to_dict
+from fl_swarm_aggregator.strategies import SEDDPGServer, ServerStrategy, SNDDPGServer
+from fl_swarm_msgs_py.wire import WireFormatError, decode
+
+FORMAT_NAME: Final = "fl_swarm_aggregator.server_checkpoint"
+FORMAT_VERSION: Final = 1
+LATEST_FILE: Final = "latest.json"
+STATE_FILE: Final = "state.json"
+SHARED_MEMORY_FILE: Final = "shared_memory.safetensors"
+LEARNER_DIR: Final = "learner"
+DOWNLOAD_FILE: Final = "download.flsw"
+STATUS_FILE: Final = "status.flsw"
+PENDING_DIR: Final = "pending"
+PARTIAL_SUFFIX: Final = ".partial"
+LEDGER_CSV: Final = "server_ledger.csv"
+"""The server's ledger in the run directory: one row per charged message."""
+LEDGER_FIELDS: Final = tuple(f.name for f in dataclasses.fields(LedgerRow))
+"""Columns of :data:`LEDGER_CSV`, the same as ``CommLedger.write_csv``."""
+
+_CHECKPOINT_PATTERN = re.compile(r"round_(\d{6,})")
+_PENDING_PATTERN = re.compile(r"round_(\d{6,})_robot_(\d+)\.flsw")
+
+
+class CheckpointError(ValueError):
+    """A server checkpoint is missing, of another format, torn, or does not fit this server."""
+
+
+def checkpoint_name(last_closed_round: int) -> str:
+    """The name of the checkpoint taken after ``last_closed_round``: ``round_000007``."""
+    return f"round_{last_closed_round:06d}"
+
+
+def pending_name(round_: int, robot_id: int) -> str:
+    """The file of robot ``robot_id``'s accepted upload for the open round ``round_``."""
+    return f"round_{round_:06d}_robot_{robot_id}.flsw"
+
+
+def _fsync_directory(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb") as stream:
+        os.fsync(stream.fileno())
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a fsync'ed temporary file and ``os.replace``."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as stream:
+        stream.write(data)
+        stream.flush()
+        os.fsync(stream.fileno())
+    os.replace(tmp, path)
+    _fsync_directory(path.parent)
+
+
+# ---------------------------------------------------------------------------------------------
+# The ledger: restorable from its rows, and written to CSV row by row.
+
+
+def _typed_row(row: Mapping[str, object]) -> LedgerRow:
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(LedgerRow):
+        value = row.get(f.name)
+        wanted = str if f.name in ("direction", "strategy", "kind", "encoding") else int
+        if isinstance(value, bool) or not isinstance(value, wanted):
+            raise CheckpointError(f"ledger row {dict(row)}: {f.name} is not a {wanted.__name__}")
+        values[f.name] = value
+    if values["direction"] not in ("up", "down"):
+        raise CheckpointError(f"ledger row {dict(row)}: direction must be 'up' or 'down'")
+    return LedgerRow(**values)
+
+
+class ServerLedger(CommLedger):
+    """A :class:`CommLedger` that a checkpoint can restore and that says which rows are new."""
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def rows_since(self, start: int) -> list[dict[str, object]]:
+        """The rows charged after the first ``start`` (as :meth:`rows` gives them)."""
+        return [dataclasses.asdict(row) for row in self._rows[start:]]
+
+    def load_rows(self, rows: Iterable[Mapping[str, object]]) -> None:
+        """Replace the content with ``rows`` (from :meth:`rows`); cumulative columns must add up."""
+        restored = [_typed_row(row) for row in rows]
+        per_robot: defaultdict[int, int] = defaultdict(int)
+        total = 0
+        for index, row in enumerate(restored):
+            per_robot[row.robot_id] += row.bytes
+            total += row.bytes
+            if (row.seq, row.robot_cumulative, row.total_cumulative) != (
+                index,
+                per_robot[row.robot_id],
+                total,
+            ):
+                raise CheckpointError(f"ledger row {index} does not add up: {row}")
+        self._rows = restored
+        self._per_robot = per_robot
+        self._total = total
+
+
+class LedgerCsv:
+    """``server_ledger.csv``: the ledger's rows, one flushed line per charged message.
+
+    Opening writes the file anew (atomically) with ``rows``, the ledger as restored from a
+    checkpoint or nothing for a fresh run, so the file always equals the ledger; every later
+    :meth:`append` is flushed, so a crash loses at most the line being written.
+    """
+
+    def __init__(self, path: Path, rows: Sequence[Mapping[str, object]] = ()) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=LEDGER_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+        write_atomic(path, text.getvalue().encode("utf-8"))
+        self._file: TextIO = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._writer = csv.DictWriter(self._file, fieldnames=LEDGER_FIELDS)
+
+    def append(self, rows: Iterable[Mapping[str, object]]) -> None:
+        for row in rows:
+            self._writer.writerow(row)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints.
+
+
+@dataclass(frozen=True)
+class Restored:
+    """What :meth:`ServerCheckpointer.load` gives back besides the restored strategy."""
+
+    name: str
+    """The checkpoint loaded, e.g. ``round_000007``."""
+    next_round: int
+    """The round the server collects now."""
+    last_download: bytes | None
+    """Wire bytes of the last download published before the checkpoint (None if none)."""
+    last_status: bytes | None
+    """Wire bytes of the last round status published before the checkpoint."""
+    pending: tuple[bytes, ...]
+    """Wire bytes of uploads accepted for ``next_round`` before the restart, by robot id."""
+
+
+def _counts(value: object, what: str) -> Counter[str]:
+    if not isinstance(value, Mapping) or not all(
+        isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool)
+        for k, v in value.items()
+    ):
+        raise CheckpointError(f"{what} must map str to int, got {value!r}")
+    return Counter(value)
+
+
+class ServerCheckpointer:
+    """Saves and restores a :class:`ServerStrategy` in ``directory`` (see the module docstring).
+
+    ``keep``: how many committed checkpoints stay on disk (the newest; at least 1).
+    """
+
+    def __init__(self, directory: Path, *, keep: int = 2) -> None:
+        if keep < 1:
+            raise ValueError(f"keep must be >= 1, got {keep}")
+        self.directory = Path(directory)
+        self.keep = keep
+
+    # -- committed checkpoints -----------------------------------------------------------------
+
+    def latest(self) -> str | None:
+        """The name of the committed checkpoint, or None if there is none."""
+        path = self.directory / LATEST_FILE
+        try:
+            pointer = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as exc:
+            raise CheckpointError(f"{path} is unreadable: {exc}") from exc
+        if (
+            not isinstance(pointer, dict)
+            or pointer.get("format") != FORMAT_NAME
+            or pointer.get("version") != FORMAT_VERSION
+            or not isinstance(pointer.get("checkpoint"), str)
+            or not _CHECKPOINT_PATTERN.fullmatch(pointer["checkpoint"])
+        ):
+            raise CheckpointError(
+                f"{path} is not a {FORMAT_NAME} v{FORMAT_VERSION} pointer: {pointer!r}"
+            )
+        name: str = pointer["checkpoint"]
+        return name
+
+    def save(
+        self,
+        strategy: ServerStrategy,
+        *,
+        last_download: bytes | None = None,
+        last_status: bytes | None = None,
+    ) -> Path:
+        """Checkpoint ``strategy`` between rounds and commit it; returns its directory.
+
+        Call it right after a round closed (the collector holds no payloads then). Pending
+        uploads of rounds up to the closed one are removed after the commit.
+        """
+        collector = strategy.collector
+        if collector.payloads:
+            raise CheckpointError(
+                f"round {collector.current_round} is open with uploads from "
+                f"{sorted(collector.payloads)}: checkpoint between rounds"
+            )
+        closed = collector.current_round - 1
+        name = checkpoint_name(closed)
+        final = self.directory / name
+        if name == self.latest():
+            raise CheckpointError(f"{final} is the committed checkpoint; refusing to overwrite it")
+        self.directory.mkdir(parents=True, exist_ok=True)
+        staging = self.directory / (name + PARTIAL_SUFFIX)
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+
+        ledger = strategy.ledger
+        state: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "saved_at_unix_s": time.time(),
+            "strategy": strategy.name,
+            "robot_ids": list(strategy.robot_ids),
+            "config": to_dict(strategy.config),
+            "collector": collector.state_dict(),
+            "counts": dict(strategy.counts),
+            "ledger": None if ledger is None else ledger.rows(),
+            "shared_memory": None,
+            "rng": None,
+            "files": {
+                "download": DOWNLOAD_FILE if last_download is not None else None,
+                "status": STATUS_FILE if last_status is not None else None,
+            },
+        }
+        if isinstance(strategy, SEDDPGServer):
+            safetensors.numpy.save_file(  # type: ignore[no-untyped-call]
+                strategy.shared_memory.state_arrays(), str(staging / SHARED_MEMORY_FILE)
+            )
+            state["shared_memory"] = strategy.shared_memory.state_counters()
+            state["rng"] = strategy.rng.bit_generator.state
+        if isinstance(strategy, SNDDPGServer):
+            strategy.learner.save(str(staging / LEARNER_DIR), include_replay=True)
+        if last_download is not None:
+            (staging / DOWNLOAD_FILE).write_bytes(last_download)
+        if last_status is not None:
+            (staging / STATUS_FILE).write_bytes(last_status)
+        (staging / STATE_FILE).write_text(json.dumps(state, indent=1), encoding="utf-8")
+        for path in sorted(staging.rglob("*")):
+            if path.is_file():
+                _fsync_file(path)
+            else:
+                _fsync_directory(path)
+        _fsync_directory(staging)
+
+        if final.exists():  # a torn attempt from before a restart, never the committed one
+            shutil.rmtree(final)
+        os.replace(staging, final)
+        _fsync_directory(self.directory)
+        pointer = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "checkpoint": name}
+        write_atomic(self.directory / LATEST_FILE, json.dumps(pointer).encode("utf-8"))
+        self._prune(name)
+        self._drop_pending(lambda round_: round_ <= closed)
+        return final
+
+    def _prune(self, committed: str) -> None:
+        names = sorted(
+            path.name
+            for path in self.directory.iterdir()
+            if path.is_dir() and _CHECKPOINT_PATTERN.fullmatch(path.name)
+        )
+        for name in names[: max(len(names) - self.keep, 0)]:
+            if name != committed:
+                shutil.rmtree(self.directory / name, ignore_errors=True)
+
+    def load(self, strategy: ServerStrategy) -> Restored:
+        """Restore ``strategy`` (freshly built from the same configuration) from the committed
+        checkpoint; raises :class:`CheckpointError` if there is none or it does not fit."""
+        name = self.latest()
+        if name is None:
+            raise CheckpointError(f"no committed checkpoint in {self.directory}")
+        path = self.directory / name
+        try:
+            state = json.loads((path / STATE_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise CheckpointError(f"{path / STATE_FILE} is unreadable: {exc}") from exc
+        try:
+            self._restore(strategy, path, state)
+        except CheckpointError:
+            raise
+        except (KeyError, TypeError, ValueError, OSError) as exc:
+            raise CheckpointError(f"{path} does not restore: {exc!r}") from exc
+        files = state["files"]
+        last_download = self._payload(path, files.get("download"))
+        last_status = self._payload(path, files.get("status"))
+        current = strategy.collector.current_round
+        self._drop_pending(lambda round_: round_ != current)
+        pending = tuple(data for round_, _, data in self._pending() if round_ == current)
+        return Restored(
+            name=name,
+            next_round=current,
+            last_download=last_download,
+            last_status=last_status,
+            pending=pending,
+        )
+
+    def _restore(self, strategy: ServerStrategy, path: Path, state: Mapping[str, Any]) -> None:
+        if state.get("format") != FORMAT_NAME or state.get("version") != FORMAT_VERSION:
+            raise CheckpointError(
+                f"{path}: format {state.get('format')!r} v{state.get('version')}, "
+                f"expected {FORMAT_NAME!r} v{FORMAT_VERSION}"
+            )
+        mismatches = []
+        if state["strategy"] != strategy.name:
+            mismatches.append(f"strategy {state['strategy']!r}, this server {strategy.name!r}")
+        if tuple(state["robot_ids"]) != tuple(strategy.robot_ids):
+            ours = list(strategy.robot_ids)
+            mismatches.append(f"robots {state['robot_ids']}, this server {ours}")
+        network = to_dict(strategy.config.network)
+        if state["config"]["network"] != network:
+            mismatches.append(f"network {state['config']['network']}, this server {network}")
+        if mismatches:
+            raise CheckpointError(f"{path} was written by another setup: {'; '.join(mismatches)}")
+        strategy.collector.load_state_dict(state["collector"])
+        strategy.counts = _counts(state["counts"], "counts")
+        rows = state["ledger"]
+        if strategy.ledger is not None:
+            if not isinstance(strategy.ledger, ServerLedger):
+                raise CheckpointError("restoring a ledger needs a ServerLedger")
+            strategy.ledger.load_rows(rows or [])
+        if isinstance(strategy, SEDDPGServer):
+            arrays = safetensors.numpy.load_file(str(path / SHARED_MEMORY_FILE))  # type: ignore[no-untyped-call]
+            strategy.shared_memory.load_state(arrays, state["shared_memory"])
+            strategy.rng.bit_generator.state = state["rng"]
+        if isinstance(strategy, SNDDPGServer):
+            strategy.learner.load(str(path / LEARNER_DIR))
+
+    @staticmethod
+    def _payload(path: Path, file_name: object) -> bytes | None:
+        if file_name is None:
+            return None
+        if file_name not in (DOWNLOAD_FILE, STATUS_FILE):
+            raise CheckpointError(f"{path}: unexpected payload file {file_name!r}")
+        try:
+            data = (path / str(file_name)).read_bytes()
+            decode(data)
+        except (OSError, WireFormatError) as exc:
+            raise CheckpointError(f"{path / str(file_name)}: {exc}") from exc
+        return data
+
+    # -- uploads of the open round -------------------------------------------------------------
+
+    def save_pending(self, round_: int, robot_id: int, payload: bytes) -> Path:
+        """Keep robot ``robot_id``'s upload for the open round ``round_`` until it closes."""
+        directory = self.directory / PENDING_DIR
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / pending_name(round_, robot_id)
+        write_atomic(path, payload)
+        return path
+
+    def discard_pending(self, round_: int, robot_id: int) -> None:
+        """Forget an upload :meth:`save_pending` kept (the strategy refused it after all)."""
+        (self.directory / PENDING_DIR / pending_name(round_, robot_id)).unlink(missing_ok=True)
+
+    def _pending(self) -> list[tuple[int, int, bytes]]:
+        directory = self.directory / PENDING_DIR
+        if not directory.is_dir():
+            return []
+        found = []
+        for path in sorted(directory.iterdir()):
+            match = _PENDING_PATTERN.fullmatch(path.name)
+            if match:
+                found.append((int(match[1]), int(match[2]), path.read_bytes()))
+        return sorted(found, key=lambda item: (item[0], item[1]))
+
+    def _drop_pending(self, condition: Callable[[int], bool]) -> None:
+        directory = self.directory / PENDING_DIR
+        if not directory.is_dir():
+            return
+        for path in directory.iterdir():
+            match = _PENDING_PATTERN.fullmatch(path.name)
+            if match is None or condition(int(match[1])):
+                path.unlink(missing_ok=True)
