@@ -32,6 +32,8 @@ setup(
             # One executable per node, named after its module.
             "sim_node = fl_swarm_sim.sim_node:main",
             "responder_node = fl_swarm_sim.responder_node:main",
+            # The swarm launcher (not a node): train, evaluate, compare.
+            "fl-swarm = fl_swarm_sim.launcher:main",
         ],
     },
 )

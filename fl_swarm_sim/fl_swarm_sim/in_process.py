@@ -81,7 +81,12 @@ class InProcessSwarm:
         run_dir: Path | None = None,
         on_episode: EpisodeCallback | None = None,
         tensorboard: bool = True,
+        policies: Sequence[Path] | None = None,
+        record_trajectories: bool = False,
     ) -> None:
+        """``policies``: one checkpoint per robot whose actor and critic it starts from (how
+        evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
+        ``record_trajectories``: keep every robot's (x, y) per step, per episode."""
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
                 f"arena has {arena_config.num_robots} robots, the learning config "
@@ -102,7 +107,15 @@ class InProcessSwarm:
         self.geometry = transmitted_scan_geometry(arena_config.lidar)
         self.period = arena_config.control_period
         self.on_episode = on_episode
+        if policies is not None:
+            if len(policies) != len(self.controllers):
+                raise ValueError(f"{len(policies)} policies for {len(self.controllers)} robots")
+            for controller, policy in zip(self.controllers, policies, strict=True):
+                load_policy(controller, policy)
         self.result = RunResult(controllers=self.controllers, server=self.server)
+        self.trajectories: list[list[list[tuple[float, float]]]] | None = (
+            [[[]] for _ in self.controllers] if record_trajectories else None
+        )
         self.files = (
             [RobotRunFiles(run_dir, c.robot_id, tensorboard=tensorboard) for c in self.controllers]
             if run_dir is not None
@@ -131,6 +144,8 @@ class InProcessSwarm:
                         observation.ranges[i], self.geometry, pose, goal, time_s
                     )
                     self._handle(controller, decision)
+                    if self.trajectories is not None:
+                        self._record_position(i, pose, decision)
                     if decision.reset_requested:
                         resets.append(i)
                     else:
@@ -144,6 +159,16 @@ class InProcessSwarm:
         self.result.steps = step
         self.result.wall_time_s = self.elapsed()
         return self.result
+
+    def _record_position(
+        self, robot: int, pose: tuple[float, float, float], decision: Decision
+    ) -> None:
+        assert self.trajectories is not None
+        episodes = self.trajectories[robot]
+        if self.controllers[robot].phase is Phase.RUNNING or decision.episode is not None:
+            episodes[-1].append((pose[0], pose[1]))
+        if decision.episode is not None:
+            episodes.append([])
 
     def _handle(self, controller: RobotController, decision: Decision) -> None:
         if decision.episode is not None:
@@ -181,6 +206,15 @@ class InProcessSwarm:
         for files in self.files or []:
             files.close()
         self.arena.close()
+
+
+def load_policy(controller: RobotController, checkpoint: Path) -> None:
+    """Start ``controller`` from the actor and critic of a saved robot (any robot's)."""
+    from fl_swarm_agent.ddpg import DDPGAgent
+
+    source = DDPGAgent(controller.config, robot_id=controller.robot_id)
+    source.load(str(checkpoint), restore_global_rng=False)
+    controller.agent.set_weights(source.get_weights(), targets_too=True)
 
 
 def final_weights(controllers: Sequence[RobotController]) -> list[dict[str, NDArray[np.float32]]]:

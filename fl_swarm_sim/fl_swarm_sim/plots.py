@@ -19,6 +19,7 @@ import numpy.typing as npt
 from matplotlib.figure import Figure
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
+from fl_swarm_sim.layouts import Layout
 
 OUTCOME_COLOURS = {"goal": "tab:green", "collision": "tab:red", "timeout": "tab:grey"}
 
@@ -127,6 +128,49 @@ def plot_outcomes(records: Sequence[EpisodeRecord], path: Path, window: int = 10
     axes.set(xlabel="episode", ylabel="share", ylim=(0, 1), title="Episode outcomes (rolling)")
     axes.grid(alpha=0.3)
     axes.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def plot_trajectories(
+    layout: Layout,
+    trajectories: Mapping[int, Sequence[Sequence[tuple[float, float]]]],
+    path: Path,
+    *,
+    title: str = "",
+    together: bool = True,
+) -> Path:
+    """Top-down view of the layout's arenas with every robot's episode paths.
+
+    ``trajectories[robot]`` is a list of episodes, each a list of (x, y) in the robot's arena
+    frame; a path starts at a circle and ends at a cross (or at its goal).
+    """
+    arenas = layout.arenas
+    figure, axes_row = plt.subplots(1, len(arenas), figsize=(4.5 * len(arenas), 4.2), squeeze=False)
+    colours = plt.get_cmap("tab10")
+    for index, arena in enumerate(arenas):
+        axes = axes_row[0][index]
+        for solid in arena.solids:
+            corners = solid.corners()
+            colour = "dimgrey" if solid.label == "wall" else "tan"
+            axes.fill(corners[:, 0], corners[:, 1], color=colour, zorder=2)
+        for robot, episodes in sorted(trajectories.items()):
+            in_this_arena = layout.arena_of_robot(robot) == index if together else True
+            if not in_this_arena or (not together and len(arenas) > 1 and index > 0):
+                continue
+            for path_points in episodes:
+                if not path_points:
+                    continue
+                xy = np.asarray(path_points)
+                axes.plot(xy[:, 0], xy[:, 1], color=colours(robot % 10), lw=0.8, alpha=0.7)
+                axes.plot(*xy[0], "o", color=colours(robot % 10), ms=3)
+                axes.plot(*xy[-1], "x", color=colours(robot % 10), ms=4)
+            axes.plot([], [], color=colours(robot % 10), label=f"robot {robot}")
+        axes.set_aspect("equal")
+        axes.set(title=arena.name, xlabel="x [m]", ylabel="y [m]")
+        if axes.get_legend_handles_labels()[1]:
+            axes.legend(fontsize="x-small", loc="upper right")
+    if title:
+        figure.suptitle(title)
     return _save(figure, path)
 
 

@@ -1,0 +1,122 @@
+"""Evaluation of a trained run: every robot's final policy, no exploration, no learning.
+
+In a layout with an arena per robot (the training layout) the robots run together, each in its
+own arena. In a layout they would have to share (the unseen 4 × 3 m evaluation arena, like the
+paper's real-robot test with one robot) each robot's policy runs alone, so one robot's mistakes
+do not count against another. The paper's metrics: success rate ρ_s (goal reached without
+collision within the time limit) and completion time t_comp (mean time of the successes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+from fl_swarm_agent.config import AgentConfig, apply_overrides
+from fl_swarm_agent.metrics import EvaluationEpisode, completion_time, success_rate
+from fl_swarm_agent.run_artifacts import RobotRunFiles
+from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_sim.in_process import InProcessSwarm
+from fl_swarm_sim.layouts import load_layout
+from fl_swarm_sim.node_config import SimNodeConfig
+from fl_swarm_sim.plots import plot_trajectories
+
+
+def final_policies(run_dir: Path, num_robots: int) -> list[Path]:
+    policies = []
+    for robot in range(num_robots):
+        files = RobotRunFiles(run_dir, robot, tensorboard=False)
+        latest = files.latest_checkpoint()
+        files.close()
+        if latest is None:
+            raise FileNotFoundError(f"robot {robot} of {run_dir} has no checkpoint to evaluate")
+        policies.append(latest)
+    return policies
+
+
+def evaluation_episodes(records: list[EpisodeRecord]) -> list[EvaluationEpisode]:
+    return [
+        EvaluationEpisode(
+            reached_goal=r.outcome == "goal",
+            collided=r.outcome == "collision",
+            time_s=r.sim_time_s,
+            timed_out=r.outcome == "timeout",
+        )
+        for r in records
+    ]
+
+
+def evaluate_policies(
+    run_dir: Path,
+    learning: AgentConfig,
+    sim_values: dict[str, Any],
+    *,
+    layouts: list[str],
+    episodes: int,
+) -> dict[str, Any]:
+    """Run ``episodes`` evaluation episodes per robot and layout; write pictures and CSVs."""
+    num_robots = learning.training.num_robots
+    policies = final_policies(run_dir, num_robots)
+    out: dict[str, Any] = {"episodes_per_robot": episodes, "layouts": {}}
+    for layout_name in layouts:
+        layout = load_layout(layout_name)
+        together = len(layout.arenas) >= num_robots
+        groups = [list(range(num_robots))] if together else [[robot] for robot in range(num_robots)]
+        records: list[EpisodeRecord] = []
+        trajectories: dict[int, list[list[tuple[float, float]]]] = {}
+        for group in groups:
+            config = apply_overrides(
+                learning,
+                [f"training.num_robots={len(group)}", f"training.episodes={episodes}"],
+            )
+            sim = SimNodeConfig.from_values(
+                {
+                    **sim_values,
+                    "num_robots": len(group),
+                    "layout": layout_name,
+                    "seed": learning.seed + 10_000,  # starts and goals no robot trained on
+                    "max_episode_steps": 0,
+                }
+            )
+            swarm = InProcessSwarm(
+                config,
+                sim.to_arena_config(),
+                mode="eval",
+                policies=[policies[robot] for robot in group],
+                record_trajectories=True,
+            )
+            result = swarm.run()
+            for local, robot in enumerate(group):
+                mine = [r for r in result.episodes if r.robot_id == local]
+                records += [dataclasses.replace(r, robot_id=robot) for r in mine]
+                assert swarm.trajectories is not None
+                trajectories[robot] = [t for t in swarm.trajectories[local] if t]
+        evaluation = evaluation_episodes(records)
+        picture = plot_trajectories(
+            layout,
+            trajectories,
+            run_dir / f"eval_{layout.name}.png",
+            title=f"{run_dir.name}: {layout.name}",
+            together=together,
+        )
+        rate = success_rate(evaluation)
+        out["layouts"][layout.name] = {
+            "episodes": len(evaluation),
+            "success_rate": rate,
+            "completion_time_s": completion_time(evaluation),
+            "collision_rate": sum(e.collided for e in evaluation) / max(1, len(evaluation)),
+            "timeout_rate": sum(e.timed_out for e in evaluation) / max(1, len(evaluation)),
+            "per_robot_success": {
+                str(robot): success_rate(
+                    evaluation_episodes([r for r in records if r.robot_id == robot])
+                )
+                for robot in range(num_robots)
+            },
+            "robots_together": together,
+            "picture": picture.name,
+        }
+        if math.isnan(rate):
+            raise RuntimeError(f"no evaluation episode finished in {layout.name}")
+    return out

@@ -1,0 +1,552 @@
+"""``fl-swarm``: train, evaluate and compare simulated swarms.
+
+``fl-swarm train`` starts the sim node, N agent nodes and the aggregator as separate OS
+processes — the executables ``ros2 run`` would start, found through the ament index — on a ROS
+domain no other run uses, with discovery limited to this machine. ``--in-process`` runs the same
+components in one process without ROS (:mod:`fl_swarm_sim.in_process`), for fast experiments.
+
+Every run writes a run directory::
+
+    runs/<name>/config.yaml          the resolved configuration (learning + sim)
+    runs/<name>/robot_<i>/           per robot: episodes.csv, communication.csv, checkpoints/,
+                                     tensorboard/ (and the node's log in logs/)
+    runs/<name>/aggregator/          the aggregator's ledger and checkpoints (graph runs)
+    runs/<name>/episodes.csv         all robots' episodes, merged
+    runs/<name>/communication.csv    every federated transfer with its exact size
+    runs/<name>/summary.json         the paper's metrics, bytes, wall time
+    runs/<name>/*.png                reward curve, per-robot rewards, bytes, outcomes
+
+``fl-swarm evaluate RUN`` runs evaluation episodes (default 20 per robot) of the trained policies
+in the training layout and in the unseen evaluation layout; ``fl-swarm compare RUN...`` puts
+runs side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, from_dict, to_dict
+from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_msgs_py.isolation import isolate_ros_environment
+from fl_swarm_sim.node_config import ConfigError as SimConfigError
+from fl_swarm_sim.node_config import SimNodeConfig
+from fl_swarm_sim.reports import episodes_done, load_transfers, write_report
+from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
+
+DEFAULT_RUNS_DIR = Path("runs")
+CONFIG_YAML = "config.yaml"
+
+
+class LaunchError(RuntimeError):
+    """The run cannot start or did not finish; the message says why and where to look."""
+
+
+# ------------------------------------------------------------------------------ configuration
+@dataclasses.dataclass
+class RunConfig:
+    """Everything a run needs: the learning tree, the simulator's parameters, the run's name."""
+
+    learning: AgentConfig
+    sim: SimNodeConfig
+    run_dir: Path
+
+    def to_yaml(self) -> str:
+        data = to_dict(self.learning)
+        data["sim"] = dataclasses.asdict(self.sim)
+        return str(yaml.safe_dump(data, sort_keys=False))
+
+
+def load_run_config(path: Path | None) -> tuple[AgentConfig, dict[str, Any]]:
+    """A YAML file with the learning tree at the top and an optional ``sim:`` section."""
+    if path is None:
+        return AgentConfig(), {}
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise LaunchError(f"{path}: expected a mapping at the top level")
+    sim = data.pop("sim", {}) or {}
+    try:
+        return from_dict(data), dict(sim)
+    except ConfigError as error:
+        raise LaunchError(f"{path}: {error}") from error
+
+
+def resolve_config(args: argparse.Namespace) -> RunConfig:
+    """Config file, then the command-line shortcuts, then ``--set`` overrides, validated."""
+    learning, sim_values = load_run_config(args.config)
+    shortcuts = {
+        "federated.strategy": args.strategy,
+        "training.num_robots": args.robots,
+        "training.episodes": args.episodes,
+        "training.steps_per_episode": args.steps,
+        "seed": args.seed,
+        "federated.soft_update_tau": args.tau,
+        "federated.sync_period": args.sync_period,
+        "federated.encoding": args.encoding,
+        "federated.budget_bytes": None if args.budget_mb is None else int(args.budget_mb * 1e6),
+    }
+    overrides = [f"{key}={value}" for key, value in shortcuts.items() if value is not None]
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        if key.startswith("sim."):
+            sim_values[key.removeprefix("sim.")] = yaml.safe_load(value)
+        else:
+            overrides.append(item)
+    try:
+        learning = apply_overrides(learning, overrides)
+    except ConfigError as error:
+        raise LaunchError(str(error)) from error
+    if learning.federated.min_participants > learning.training.num_robots:
+        learning = apply_overrides(
+            learning, [f"federated.min_participants={learning.training.num_robots}"]
+        )
+    if args.layout:
+        sim_values["layout"] = args.layout
+    # One source for the facts both sides need: the learning tree's robots, seed and rate.
+    sim_values.update(
+        num_robots=learning.training.num_robots,
+        seed=learning.seed,
+        control_rate_hz=1.0 / learning.training.control_period,
+        max_episode_steps=0,  # episodes are the agents' business
+        mode="lockstep",
+    )
+    try:
+        sim = SimNodeConfig.from_values(sim_values)
+    except (SimConfigError, TypeError) as error:
+        raise LaunchError(f"sim: {error}") from error
+    name = args.name or (
+        f"{datetime.now():%Y%m%d-%H%M%S}-{learning.federated.strategy}-s{learning.seed}"
+    )
+    return RunConfig(learning=learning, sim=sim, run_dir=Path(args.runs_dir) / name)
+
+
+# ------------------------------------------------------------------------------ progress
+class Progress:
+    """A one-line progress bar over all robots' episodes, with live metrics."""
+
+    def __init__(self, total: int, *, stream: Any = None, min_interval_s: float = 0.5) -> None:
+        self.total = max(1, total)
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.started = time.monotonic()
+        self.min_interval_s = min_interval_s if self.tty else 10.0
+        self._last_print = -math.inf
+        self._last_done = -1
+
+    def update(
+        self,
+        done: int,
+        average_reward: float,
+        success: float,
+        megabytes: float,
+        force: bool = False,
+    ) -> None:
+        now = time.monotonic()
+        if not force and (done == self._last_done or now - self._last_print < self.min_interval_s):
+            return
+        self._last_print, self._last_done = now, done
+        elapsed = now - self.started
+        fraction = min(1.0, done / self.total)
+        left = elapsed / fraction - elapsed if fraction > 0 else math.nan
+        width = 28
+        bar = "#" * int(width * fraction) + "." * (width - int(width * fraction))
+        line = (
+            f"[{bar}] {done}/{self.total} episodes | avg reward {average_reward:8.1f} | "
+            f"success {100 * success:3.0f}% | {megabytes:7.2f} MB | "
+            f"{_clock(elapsed)} elapsed, ~{_clock(left)} left"
+        )
+        if self.tty:
+            print("\r" + line, end="", file=self.stream, flush=True)
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=self.stream, flush=True)
+
+
+def _clock(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--:--"
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
+
+
+class LiveMetrics:
+    """Rolling numbers for the progress bar, fed one finished episode at a time."""
+
+    def __init__(self, window: int = 20) -> None:
+        self.window = window
+        self.rewards: list[float] = []
+        self.successes: list[bool] = []
+        self.bytes = 0
+
+    def add(self, record: EpisodeRecord) -> None:
+        self.rewards.append(record.reward)
+        self.successes.append(record.outcome == "goal")
+
+    @property
+    def average_reward(self) -> float:
+        tail = self.rewards[-self.window :]
+        return sum(tail) / len(tail) if tail else math.nan
+
+    @property
+    def success(self) -> float:
+        tail = self.successes[-self.window :]
+        return sum(tail) / len(tail) if tail else 0.0
+
+
+# ------------------------------------------------------------------------------ train
+def prepare_run_dir(run: RunConfig, *, resume: bool) -> None:
+    if run.run_dir.exists() and not resume and any(run.run_dir.iterdir()):
+        raise LaunchError(f"{run.run_dir} exists and is not empty: pick --name or use --resume")
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    (run.run_dir / CONFIG_YAML).write_text(run.to_yaml())
+
+
+def train_in_process(run: RunConfig) -> dict[str, Any]:
+    import torch
+
+    from fl_swarm_sim.in_process import InProcessSwarm
+
+    torch.set_num_threads(run.learning.training.torch_threads)
+    total = run.learning.training.episodes * run.learning.training.num_robots
+    progress = Progress(total)
+    live = LiveMetrics()
+
+    def on_episode(record: EpisodeRecord) -> None:
+        live.add(record)
+        live.bytes = record.bytes_sent + record.bytes_received
+        progress.update(len(live.rewards), live.average_reward, live.success, _mb(run))
+
+    swarm = InProcessSwarm(
+        run.learning, run.sim.to_arena_config(), run_dir=run.run_dir, on_episode=on_episode
+    )
+    started = time.monotonic()
+    result = swarm.run()
+    progress.update(len(live.rewards), live.average_reward, live.success, _mb(run), force=True)
+    progress.close()
+    for controller in result.controllers:
+        from fl_swarm_agent.run_artifacts import RobotRunFiles
+
+        files = RobotRunFiles(run.run_dir, controller.robot_id, tensorboard=False)
+        files.save_controller(controller)
+        files.close()
+    return finish_run(run, time.monotonic() - started, "in-process", steps=result.steps)
+
+
+def _mb(run: RunConfig) -> float:
+    return sum(t.bytes for t in load_transfers(run.run_dir)) / 1e6 if run.run_dir else 0.0
+
+
+def node_argv(
+    package: str, executable: str, namespace: str | None, params: dict[str, Any]
+) -> list[str]:
+    """The command line ``ros2 run <package> <executable> --ros-args ...`` would execute."""
+    from fl_swarm_msgs_py.executables import find_node_executable
+
+    argv = [str(find_node_executable(package, executable)), "--ros-args"]
+    if namespace:
+        argv += ["-r", f"__ns:={namespace}"]
+    for name, value in params.items():
+        argv += ["-p", f"{name}:={_ros_param_value(value)}"]
+    return argv
+
+
+def _ros_param_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(f"'{item}'" for item in value) + "]"
+    return str(value)
+
+
+def learning_overrides(config: AgentConfig) -> list[str]:
+    """The whole learning tree as dotted overrides, so every node gets the same values."""
+    from fl_swarm_agent.config import flat_items
+
+    items = flat_items(config)
+    return [
+        f"{key}={json.dumps(list(v) if isinstance(v, tuple) else v)}" for key, v in items.items()
+    ]
+
+
+def train_graph(run: RunConfig, *, resume: bool, step_timeout_s: float = 10.0) -> dict[str, Any]:
+    """Start the swarm as separate processes, follow it until every robot is done."""
+    from fl_swarm_msgs_py.topics import robot_namespace
+
+    claim = isolate_ros_environment()
+    learning, sim = run.learning, run.sim
+    logs = run.run_dir / "logs"
+    overrides = learning_overrides(learning)
+    threads = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    total = learning.training.episodes * learning.training.num_robots
+    print(
+        f"fl-swarm: graph run on ROS_DOMAIN_ID={claim.domain_id} (localhost only), logs in {logs}",
+        file=sys.stderr,
+    )
+    progress = Progress(total)
+    started = time.monotonic()
+    sim_params = {**dataclasses.asdict(sim), "step_timeout_s": step_timeout_s}
+    try:
+        with Supervisor() as supervisor:
+            supervisor.start(
+                ProcessSpec(
+                    "sim_node",
+                    node_argv("fl_swarm_sim", "sim_node", None, sim_params),
+                    logs / "sim_node.log",
+                    threads,
+                )
+            )
+            supervisor.start(
+                ProcessSpec(
+                    "aggregator_node",
+                    node_argv(
+                        "fl_swarm_aggregator",
+                        "aggregator_node",
+                        None,
+                        {
+                            "overrides": overrides,
+                            "run_dir": str(run.run_dir / "aggregator"),
+                            "resume": resume,
+                        },
+                    ),
+                    logs / "aggregator_node.log",
+                    threads,
+                )
+            )
+            for robot in range(learning.training.num_robots):
+                supervisor.start(
+                    ProcessSpec(
+                        f"agent_node_{robot}",
+                        node_argv(
+                            "fl_swarm_agent",
+                            "agent_node",
+                            robot_namespace(robot),
+                            {
+                                "robot_id": robot,
+                                "overrides": overrides,
+                                "run_dir": str(run.run_dir),
+                                "resume": resume,
+                                "use_sim_time": True,
+                            },
+                        ),
+                        logs / f"agent_node_{robot}.log",
+                        threads,
+                    )
+                )
+            while True:
+                supervisor.check()
+                counts = episodes_done(run.run_dir)
+                done = sum(min(c, learning.training.episodes) for c in counts.values())
+                progress.update(done, *_live_from_disk(run), _mb(run))
+                if len(counts) == learning.training.num_robots and all(
+                    c >= learning.training.episodes for c in counts.values()
+                ):
+                    # The agents write their final checkpoint right after the last episode.
+                    _wait_for_final_checkpoints(run, deadline_s=60.0)
+                    break
+                time.sleep(0.5)
+    except ChildFailedError as failure:
+        progress.close()
+        tail = _tail(failure.log_path)
+        raise LaunchError(
+            f"{failure}\n--- last lines of {failure.log_path} ---\n{tail}"
+        ) from failure
+    except KeyboardInterrupt:
+        progress.close()
+        raise
+    finally:
+        claim.release()
+    progress.update(total, *_live_from_disk(run), _mb(run), force=True)
+    progress.close()
+    return finish_run(run, time.monotonic() - started, "graph")
+
+
+def _live_from_disk(run: RunConfig) -> tuple[float, float]:
+    from fl_swarm_sim.reports import load_episodes
+
+    live = LiveMetrics()
+    for record in sorted(load_episodes(run.run_dir), key=lambda r: r.wall_time_s):
+        live.add(record)
+    return live.average_reward, live.success
+
+
+def _wait_for_final_checkpoints(run: RunConfig, deadline_s: float) -> None:
+    from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
+    from fl_swarm_agent.run_artifacts import robot_dir
+
+    deadline = time.monotonic() + deadline_s
+    episodes = run.learning.training.episodes
+    while time.monotonic() < deadline:
+        ready = 0
+        for robot in range(run.learning.training.num_robots):
+            pointer = robot_dir(run.run_dir, robot) / "checkpoints" / "latest"
+            if pointer.is_file():
+                name = pointer.read_text().strip()
+                state = pointer.parent / name / CONTROLLER_STATE_FILE
+                if state.is_file() and json.loads(state.read_text())["episodes_done"] >= episodes:
+                    ready += 1
+        if ready == run.learning.training.num_robots:
+            return
+        time.sleep(0.2)
+    raise LaunchError(f"the final checkpoints did not appear within {deadline_s:.0f} s")
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return "(no log)"
+
+
+def finish_run(run: RunConfig, wall_time_s: float, how: str, **extra: Any) -> dict[str, Any]:
+    summary = write_report(
+        run.run_dir,
+        extra={
+            "strategy": run.learning.federated.strategy,
+            "seed": run.learning.seed,
+            "how": how,
+            "wall_time_s": wall_time_s,
+            **extra,
+        },
+        budget_bytes=run.learning.federated.budget_bytes,
+    )
+    return summary
+
+
+# ------------------------------------------------------------------------------ evaluate
+def evaluate_run(
+    run_dir: Path, *, episodes: int = 20, layouts: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """Evaluation episodes of every robot's final policy; success rate and completion time."""
+    from fl_swarm_sim.evaluation import evaluate_policies
+
+    learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
+    train_layout = sim_values.get("layout", SimNodeConfig().layout)
+    layouts = list(layouts or [train_layout, "eval_real_4x3"])
+    results = evaluate_policies(run_dir, learning, sim_values, layouts=layouts, episodes=episodes)
+    (run_dir / "evaluation.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+# ------------------------------------------------------------------------------ compare
+def compare_runs(run_dirs: Sequence[Path], out: Path) -> Path:
+    from fl_swarm_sim.compare import write_comparison
+
+    return write_comparison(run_dirs, out)
+
+
+# ------------------------------------------------------------------------------ CLI
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fl-swarm", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    train = commands.add_parser("train", help="train a simulated swarm")
+    train.add_argument("--config", type=Path, help="YAML: learning tree + optional 'sim:' section")
+    train.add_argument("--in-process", action="store_true", help="one process, no ROS")
+    train.add_argument("--strategy", choices=["iddpg", "snddpg", "seddpg", "flddpg"])
+    train.add_argument("--robots", type=int, help="N (paper: 4)")
+    train.add_argument("--episodes", type=int, help="M per robot (paper: 120)")
+    train.add_argument("--steps", type=int, help="T, steps per episode (paper: 1024)")
+    train.add_argument("--seed", type=int)
+    train.add_argument("--tau", type=float, help="soft weight update τ (0 = hard FedAvg)")
+    train.add_argument("--sync-period", type=int, help="T_wa in episodes (0 = from the budget)")
+    train.add_argument("--budget-mb", type=float, help="communication budget [MB] (0 = none)")
+    train.add_argument("--encoding", choices=["float32", "float16", "int8"])
+    train.add_argument("--layout", help="training layout name or YAML file")
+    train.add_argument("--set", action="append", metavar="KEY=VALUE", help="any config key")
+    train.add_argument("--name", help="run directory name (default: time-strategy-seed)")
+    train.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR))
+    train.add_argument("--resume", action="store_true", help="continue a run from checkpoints")
+    train.add_argument(
+        "--evaluate",
+        type=int,
+        default=0,
+        metavar="EPISODES",
+        help="then evaluate with this many episodes per robot",
+    )
+
+    evaluate = commands.add_parser("evaluate", help="evaluate a trained run")
+    evaluate.add_argument("run", type=Path)
+    evaluate.add_argument("--episodes", type=int, default=20, help="per robot and layout")
+    evaluate.add_argument("--layouts", nargs="+", help="default: training layout + eval_real_4x3")
+
+    compare = commands.add_parser("compare", help="put runs side by side")
+    compare.add_argument("runs", type=Path, nargs="+")
+    compare.add_argument("--out", type=Path, default=Path("runs/comparison"))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "train":
+            run = resolve_config(args)
+            prepare_run_dir(run, resume=args.resume)
+            how = "in-process" if args.in_process else "ROS graph"
+            print(
+                f"fl-swarm: training {run.learning.federated.strategy} with "
+                f"{run.learning.training.num_robots} robots × {run.learning.training.episodes} "
+                f"episodes ≤ {run.learning.training.steps_per_episode} steps ({how}) "
+                f"→ {run.run_dir}",
+                file=sys.stderr,
+            )
+            summary = (
+                train_in_process(run) if args.in_process else train_graph(run, resume=args.resume)
+            )
+            _print_summary(run.run_dir, summary)
+            if args.evaluate:
+                _print_evaluation(run.run_dir, evaluate_run(run.run_dir, episodes=args.evaluate))
+        elif args.command == "evaluate":
+            _print_evaluation(
+                args.run, evaluate_run(args.run, episodes=args.episodes, layouts=args.layouts)
+            )
+        elif args.command == "compare":
+            out = compare_runs(args.runs, args.out)
+            print(f"fl-swarm: comparison in {out}", file=sys.stderr)
+    except LaunchError as error:
+        print(f"fl-swarm: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("fl-swarm: interrupted; every process was stopped", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _print_summary(run_dir: Path, summary: dict[str, Any]) -> None:
+    print(
+        f"fl-swarm: done in {summary.get('wall_time_s', 0):.0f} s — final average reward "
+        f"{summary.get('final_average_reward', math.nan):.1f}, N_ci "
+        f"{summary.get('catastrophic_interference')}, failed agents "
+        f"{summary.get('failed_agents')}, {summary.get('bytes_total', 0) / 1e6:.2f} MB sent",
+        file=sys.stderr,
+    )
+    print(f"fl-swarm: summary {run_dir / 'summary.json'}", file=sys.stderr)
+    print(f"fl-swarm: plots   {run_dir / 'reward_curve.png'} (and bytes.png, ...)", file=sys.stderr)
+
+
+def _print_evaluation(run_dir: Path, results: dict[str, Any]) -> None:
+    for layout, result in results["layouts"].items():
+        print(
+            f"fl-swarm: evaluation in {layout}: success {100 * result['success_rate']:.0f}% "
+            f"over {result['episodes']} episodes, completion time "
+            f"{result['completion_time_s']:.1f} s, trajectories {result.get('picture', '-')}",
+            file=sys.stderr,
+        )
+    print(f"fl-swarm: evaluation {run_dir / 'evaluation.json'}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
