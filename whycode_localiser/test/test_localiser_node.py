@@ -86,7 +86,7 @@ def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> Non
 
     # Prepare
     sc, img = scene
-    node = _node(rclpy_context, scene)
+    node = _node(rclpy_context, scene, debug_image_period=0.2)
     peer = make_node("camera_and_agent")
     img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
     info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
@@ -99,6 +99,8 @@ def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> Non
     peer.create_subscription(
         String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
     )
+    debug: list[Image] = []
+    peer.create_subscription(Image, "/whycode_localiser/debug_image", debug.append, SENSOR_QOS)
     diags: list[DiagnosticArray] = []
     peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     executor = SingleThreadedExecutor(context=rclpy_context)
@@ -122,9 +124,9 @@ def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> Non
         wait_for_subscribers(info_pub)
         # Execute
         wait_until(
-            lambda: poses[0] and poses[1] and diags,
+            lambda: poses[0] and poses[1] and diags and debug,
             timeout_s=60,
-            what="poses of both robots and diagnostics",
+            what="poses of both robots, diagnostics and a debug image",
             spin_once=spin_and_send,
         )
     finally:
@@ -144,6 +146,7 @@ def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> Non
         assert abs((yaw - truth[r].yaw + math.pi) % (2 * math.pi) - math.pi) < math.radians(1)
     last = [s for s in summaries if "markers" in s][-1]
     assert last["calibrated"] and {m["id"] for m in last["markers"]} >= {1, 2, 3, 4, 5, 6}
+    assert (debug[-1].encoding, debug[-1].width, debug[-1].height) == ("bgr8", 960, 540)
     keys = {kv.key for kv in diags[-1].status[0].values}
     assert {"fps", "processing_ms_p95", "lost_tracks_total", "calibrated"} <= keys
 
@@ -250,3 +253,52 @@ def test_bad_frames_are_reported_not_fatal(make_node, rclpy_context, scene) -> N
 def test_bad_parameters_rejected_clearly(rclpy_context, scene, extra, message) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError, match=message):
         _node(rclpy_context, scene, **extra)
+
+
+def test_video_file_source(make_node, rclpy_context, scene, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import cv2
+    from rclpy.executors import SingleThreadedExecutor
+
+    # Prepare: a short MJPEG file of the rendered arena, as a webcam recording would be.
+    sc, img = scene
+    path = tmp_path / "arena.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (960, 540), False)
+    for _ in range(40):
+        writer.write(img)
+    writer.release()
+    node = _node(
+        rclpy_context,
+        scene,
+        video_source=str(path),
+        video_fps=50.0,
+        camera_matrix=[float(v) for v in sc.camera.k.reshape(-1)],
+        dist_coeffs=[float(v) for v in sc.camera.dist],
+    )
+    peer = make_node("agent")
+    poses: list[PoseStamped] = []
+    peer.create_subscription(
+        PoseStamped, topics.robot_topic(0, topics.POSE), poses.append, SENSOR_QOS
+    )
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    try:
+        # Execute
+        wait_until(
+            lambda: bool(poses),
+            timeout_s=60,
+            what="a pose from the video file",
+            spin_once=lambda t: executor.spin_once(timeout_sec=t),
+        )
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    # Assert
+    truth = next(t for t in sc.truth if t.robot == 0)
+    p = poses[-1].pose.position
+    assert math.hypot(p.x - truth.xyz[0], p.y - truth.xyz[1]) < 0.01
+
+
+def test_video_source_needs_intrinsics(rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match="camera_matrix"):
+        _node(rclpy_context, scene, video_source="/nonexistent.avi")

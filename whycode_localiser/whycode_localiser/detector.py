@@ -31,7 +31,6 @@ from whycode_localiser.geometry import (
     circle_normals,
     circle_pose_given_normal,
     circle_poses,
-    conic_centre,
     conic_residuals,
     conic_to_normalised,
     fit_conic,
@@ -163,25 +162,24 @@ class Detection:
 
 def ellipse_from_conic(q: FloatArray) -> Ellipse | None:
     """Centre, semi-axes and angle of an ellipse conic; None if ``q`` is not an ellipse."""
-    try:
-        c = conic_centre(q)
-    except np.linalg.LinAlgError:
+    sign = 1.0 if q[0, 0] + q[1, 1] > 0 else -1.0  # make the quadratic part positive definite
+    a, b, c = sign * float(q[0, 0]), sign * float(q[0, 1]), sign * float(q[1, 1])
+    d, e, f = sign * float(q[0, 2]), sign * float(q[1, 2]), sign * float(q[2, 2])
+    det = a * c - b * b
+    if det <= 0:  # not an ellipse
         return None
-    a2 = q[:2, :2]
-    k = float(np.array([c[0], c[1], 1.0]) @ q @ np.array([c[0], c[1], 1.0]))
-    evals, evecs = np.linalg.eigh(a2)
-    if k == 0 or np.any(-k / evals <= 0):
+    cx = (b * e - c * d) / det
+    cy = (b * d - a * e) / det
+    k = a * cx * cx + 2 * b * cx * cy + c * cy * cy + 2 * d * cx + 2 * e * cy + f
+    # Eigenvalues of [[a, b], [b, c]] in closed form.
+    mean, diff = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)
+    l_small, l_big = mean - diff, mean + diff
+    if k == 0 or -k / l_small <= 0 or -k / l_big <= 0:
         return None
-    axes = np.sqrt(-k / evals)  # axes[i] along evecs[:, i]
-    i_major = int(np.argmax(axes))
-    v = evecs[:, i_major]
-    return Ellipse(
-        float(c[0]),
-        float(c[1]),
-        float(axes.max()),
-        float(axes.min()),
-        float(np.degrees(np.arctan2(v[1], v[0]))),
-    )
+    major = math.sqrt(-k / l_small)  # along the eigenvector of the smaller eigenvalue
+    minor = math.sqrt(-k / l_big)
+    angle = 0.5 * math.atan2(2 * b, a - c) + math.pi / 2  # direction of the major axis
+    return Ellipse(cx, cy, major, minor, math.degrees(angle))
 
 
 def _median(values: FloatArray) -> float:
@@ -208,6 +206,7 @@ class MarkerDetector:
         self._ring_theta = th
         radii = np.array([0.44, 0.49, 0.54]) * mf.OUTER_RADIUS
         self._ring_radii = radii
+        self._profile_steps: dict[int, FloatArray] = {}
 
     # ------------------------------------------------------------------ full-frame search
     def search(self, gray: UInt8Array) -> list[Candidate]:
@@ -423,7 +422,9 @@ class MarkerDetector:
         ux, uy = px / rb, py / rb
         # Profile from 0.75 to 1.22 of the boundary radius: black ring → white paper.
         n_s = int(np.clip(np.ceil(0.47 * max(ax, by) / 0.4), 10, 64))
-        s = np.linspace(0.75, 1.22, n_s)
+        s = self._profile_steps.get(n_s)
+        if s is None:
+            s = self._profile_steps.setdefault(n_s, np.linspace(0.75, 1.22, n_s))
         t = rb[:, None] * s[None, :]  # (rays, samples) [px]
         mx = (cx + ux[:, None] * t).astype(np.float32)
         my = (cy + uy[:, None] * t).astype(np.float32)
@@ -553,7 +554,8 @@ class MarkerDetector:
         if cells is None:
             return 0.0
         d = np.abs(cells[0::2] - cells[1::2])
-        d2 = np.abs(cells[1::2] - np.roll(cells[0::2], -1))
+        even = cells[0::2]
+        d2 = np.abs(cells[1::2] - np.concatenate([even[1:], even[:1]]))
         return float(max(d.min(), d2.min()) / max(white - black, 1e-6))
 
     def _phase(self, sig: FloatArray) -> float | None:
@@ -610,7 +612,7 @@ class MarkerDetector:
         contrast = max(white - black, 1e-6)
         # Two ways to pair cells into bits; Manchester pairs always differ.
         d0 = cells[0::2] - cells[1::2]
-        rolled = np.roll(cells, -1)
+        rolled = np.concatenate([cells[1:], cells[:1]])
         d1 = rolled[0::2] - rolled[1::2]
         if np.abs(d0).min() >= np.abs(d1).min():
             diffs, start = d0, phase

@@ -229,15 +229,16 @@ def circle_normals(q: FloatArray) -> tuple[FloatArray, FloatArray]:
     v = evecs[:, order]
     a = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
     b = math.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
+    normals = v @ np.array([[a, -a], [0.0, 0.0], [b, b]])  # (3, 2): both candidates
+    centres = np.linalg.solve(q, normals)  # their centre directions, up to sign
     out = []
-    for sign in (1.0, -1.0):
-        normal = v @ np.array([sign * a, 0.0, b])
-        centre_dir = np.linalg.solve(q, normal)
+    for i in range(2):
+        normal, centre_dir = normals[:, i], centres[:, i]
         if centre_dir[2] < 0:
             centre_dir = -centre_dir
         if float(normal @ centre_dir) > 0:
             normal = -normal
-        out.append(np.asarray(normal / np.linalg.norm(normal), dtype=np.float64))
+        out.append(np.asarray(normal, dtype=np.float64))  # unit: v orthonormal, a² + b² = 1
     return out[0], out[1]
 
 
@@ -285,8 +286,10 @@ def rotation_from_normal_and_x(normal: FloatArray, x_axis: FloatArray) -> FloatA
     z = normal / np.linalg.norm(normal)
     x = x_axis - (x_axis @ z) * z
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])
+    out = np.empty((3, 3))
+    out[:, 0], out[:, 1], out[:, 2] = x, y, z
+    return out
 
 
 def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:

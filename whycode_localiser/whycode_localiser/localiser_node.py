@@ -17,6 +17,7 @@ No TF is broadcast: tf2 is not part of the PyPI ROS wheels this project uses.
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -312,15 +313,15 @@ class LocaliserNode(Node):
         self._errors += 1
         self.get_logger().error(text, throttle_duration_sec=_THROTTLE_S)
         sec = getattr(stamp, "sec", 0) + 1e-9 * getattr(stamp, "nanosec", 0)
-        self._summary_pub.publish(String(data=f'{{"stamp": {sec:.9f}, "error": "{text}"}}'))
+        self._summary_pub.publish(String(data=json.dumps({"stamp": sec, "error": text})))
 
     def _process(self, gray: np.ndarray, stamp: object, t_in: float) -> None:
         assert self._camera is not None
         sec = getattr(stamp, "sec", 0) + 1e-9 * getattr(stamp, "nanosec", 0)
         try:
             result = self.localiser.process(gray, self._camera, sec)
-        except (ValueError, np.linalg.LinAlgError, cv2.error) as e:
-            self._fail(stamp, f"frame processing failed: {e}")
+        except Exception as e:  # one bad frame must not take the node down
+            self._fail(stamp, f"frame processing failed: {type(e).__name__}: {e}")
             return
         for robot, (x, y, z, yaw) in result.robot_poses.items():
             msg = PoseStamped()
