@@ -8,12 +8,14 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>fl_swarm_msgs_py</exec_depend>
   <exec_depend>fl_swarm_agent</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-safetensors</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -30,6 +30,7 @@ setup(
     entry_points={
         "console_scripts": [
             # One executable per node, named after its module.
+            "aggregator_node = fl_swarm_aggregator.aggregator_node:main",
         ],
     },
 )

@@ -15,6 +15,13 @@ Uploads accepted for the round being collected are kept in ``pending/`` as their
 (written before the strategy sees them, dropped once their round is checkpointed), so a restart
 in the middle of a round offers them again instead of losing them.
 
+What happened after the checkpoint is recovered from two journals in the run directory, CSV
+files flushed row by row (a crash loses at most the line being written, which is skipped):
+``server_ledger.csv`` (every charge, the columns of ``CommLedger.write_csv``) and
+``rejections.csv`` (every rejection, numbered). :meth:`ServerCheckpointer.load` takes the rows
+after the checkpoint's own: charges of uploads refused or kept since, and the rejections
+counted since. A kept upload whose charge never reached the journal is marked uncharged.
+
 Layout of a checkpoint directory (the node uses ``<run_dir>/aggregator``)::
 
     latest.json                          {"format", "version", "checkpoint": "round_000007"}
@@ -52,8 +59,9 @@ import safetensors.numpy
 
 from fl_swarm_agent.budget import CommLedger, LedgerRow
 from fl_swarm_agent.config import to_dict
+from fl_swarm_aggregator.rounds import Verdict
 from fl_swarm_aggregator.strategies import SEDDPGServer, ServerStrategy, SNDDPGServer
-from fl_swarm_msgs_py.wire import WireFormatError, decode
+from fl_swarm_msgs_py.wire import ExperienceUpload, ModelUpload, WireFormatError, decode
 
 FORMAT_NAME: Final = "fl_swarm_aggregator.server_checkpoint"
 FORMAT_VERSION: Final = 1
@@ -65,10 +73,6 @@ DOWNLOAD_FILE: Final = "download.flsw"
 STATUS_FILE: Final = "status.flsw"
 PENDING_DIR: Final = "pending"
 PARTIAL_SUFFIX: Final = ".partial"
-LEDGER_CSV: Final = "server_ledger.csv"
-"""The server's ledger in the run directory: one row per charged message."""
-LEDGER_FIELDS: Final = tuple(f.name for f in dataclasses.fields(LedgerRow))
-"""Columns of :data:`LEDGER_CSV`, the same as ``CommLedger.write_csv``."""
 
 _CHECKPOINT_PATTERN = re.compile(r"round_(\d{6,})")
 _PENDING_PATTERN = re.compile(r"round_(\d{6,})_robot_(\d+)\.flsw")
@@ -158,24 +162,27 @@ class ServerLedger(CommLedger):
         self._total = total
 
 
-class LedgerCsv:
-    """``server_ledger.csv``: the ledger's rows, one flushed line per charged message.
+class CsvJournal:
+    """An append-only CSV journal: every :meth:`append` is flushed, so a crash loses at most the
+    line being written.
 
-    Opening writes the file anew (atomically) with ``rows``, the ledger as restored from a
-    checkpoint or nothing for a fresh run, so the file always equals the ledger; every later
-    :meth:`append` is flushed, so a crash loses at most the line being written.
+    Opening writes the file anew (atomically) with ``rows``, what is kept of it (the journal as
+    recovered, or nothing for a fresh run), so a torn last line never prefixes a new one.
     """
 
-    def __init__(self, path: Path, rows: Sequence[Mapping[str, object]] = ()) -> None:
+    def __init__(
+        self, path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, object]] = ()
+    ) -> None:
         self.path = path
+        self.fields = tuple(fields)
         path.parent.mkdir(parents=True, exist_ok=True)
         text = io.StringIO()
-        writer = csv.DictWriter(text, fieldnames=LEDGER_FIELDS)
+        writer = csv.DictWriter(text, fieldnames=self.fields)
         writer.writeheader()
         writer.writerows(rows)
         write_atomic(path, text.getvalue().encode("utf-8"))
         self._file: TextIO = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
-        self._writer = csv.DictWriter(self._file, fieldnames=LEDGER_FIELDS)
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields)
 
     def append(self, rows: Iterable[Mapping[str, object]]) -> None:
         for row in rows:
@@ -186,8 +193,71 @@ class LedgerCsv:
         self._file.close()
 
 
+def read_journal(path: Path, fields: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of a :class:`CsvJournal` (strings); a torn last line is left out; [] if none."""
+    try:
+        with open(path, newline="", encoding="utf-8") as stream:
+            reader = csv.DictReader(stream)
+            if reader.fieldnames is None:
+                return []
+            if tuple(reader.fieldnames) != tuple(fields):
+                raise CheckpointError(f"{path} has columns {reader.fieldnames}, not {list(fields)}")
+            rows = list(reader)
+    except FileNotFoundError:
+        return []
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CheckpointError(f"{path} is unreadable: {exc}") from exc
+    if rows and (None in rows[-1] or None in rows[-1].values()):
+        rows.pop()  # the line a crash tore
+    return rows
+
+
+LEDGER_CSV: Final = "server_ledger.csv"
+"""Journal of the server's ledger in the run directory: one row per charged message."""
+LEDGER_FIELDS: Final = tuple(f.name for f in dataclasses.fields(LedgerRow))
+"""Columns of :data:`LEDGER_CSV`, the same as ``CommLedger.write_csv``."""
+REJECTIONS_CSV: Final = "rejections.csv"
+"""Journal of rejections in the run directory: one row per rejected message."""
+REJECTION_FIELDS: Final = (
+    "seq",
+    "wall_time_s",
+    "topic",
+    "reason",
+    "robot_id",
+    "round",
+    "bytes",
+    "detail",
+)
+"""Columns of :data:`REJECTIONS_CSV`; ``seq`` counts every rejection since the run started, and
+``robot_id`` / ``round`` are -1 when the payload did not say."""
+
+_LEDGER_TEXT_FIELDS: Final = frozenset({"direction", "strategy", "kind", "encoding"})
+
+
+def ledger_row_from_text(row: Mapping[str, str]) -> dict[str, object]:
+    """A :data:`LEDGER_CSV` row (strings) as :meth:`CommLedger.rows` gives it (ints)."""
+    try:
+        return {
+            name: row[name] if name in _LEDGER_TEXT_FIELDS else int(row[name])
+            for name in LEDGER_FIELDS
+        }
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"ledger journal row {dict(row)} is malformed: {exc}") from exc
+
+
 # ---------------------------------------------------------------------------------------------
 # Checkpoints.
+
+
+@dataclass(frozen=True)
+class PendingUpload:
+    """An upload accepted for the open round before a restart, to be offered again."""
+
+    message: ModelUpload | ExperienceUpload
+    payload: bytes
+    """Its wire bytes, as received."""
+    charged: bool
+    """Whether the ledger journal holds its charge (a crash may have come in between)."""
 
 
 @dataclass(frozen=True)
@@ -202,8 +272,16 @@ class Restored:
     """Wire bytes of the last download published before the checkpoint (None if none)."""
     last_status: bytes | None
     """Wire bytes of the last round status published before the checkpoint."""
-    pending: tuple[bytes, ...]
-    """Wire bytes of uploads accepted for ``next_round`` before the restart, by robot id."""
+    pending: tuple[PendingUpload, ...]
+    """Uploads accepted for ``next_round`` before the restart, by robot id."""
+    ledger_rows: tuple[dict[str, object], ...]
+    """The ledger's rows as restored (checkpoint and journal), to rewrite the journal with."""
+    recovered_charges: int
+    """Ledger rows taken from the journal after the checkpoint's own."""
+    recovered_rejections: int
+    """Rejections taken from the journal after the checkpoint's count."""
+    journal_problems: tuple[str, ...] = ()
+    """Why (part of) a journal was not used, for a warning; empty if all went well."""
 
 
 def _counts(value: object, what: str) -> Counter[str]:
@@ -289,6 +367,7 @@ class ServerCheckpointer:
             "config": to_dict(strategy.config),
             "collector": collector.state_dict(),
             "counts": dict(strategy.counts),
+            "rejections_total": sum(strategy.rejected().values()),
             "ledger": None if ledger is None else ledger.rows(),
             "shared_memory": None,
             "rng": None,
@@ -337,9 +416,18 @@ class ServerCheckpointer:
             if name != committed:
                 shutil.rmtree(self.directory / name, ignore_errors=True)
 
-    def load(self, strategy: ServerStrategy) -> Restored:
+    def load(
+        self,
+        strategy: ServerStrategy,
+        *,
+        ledger_journal: Sequence[Mapping[str, str]] = (),
+        rejection_journal: Sequence[Mapping[str, str]] = (),
+    ) -> Restored:
         """Restore ``strategy`` (freshly built from the same configuration) from the committed
-        checkpoint; raises :class:`CheckpointError` if there is none or it does not fit."""
+        checkpoint and the journals' rows after it (:func:`read_journal` of :data:`LEDGER_CSV`
+        and :data:`REJECTIONS_CSV`); raises :class:`CheckpointError` if there is no checkpoint
+        or it does not fit. A journal that disagrees with the checkpoint is not used (see
+        :attr:`Restored.journal_problems`)."""
         name = self.latest()
         if name is None:
             raise CheckpointError(f"no committed checkpoint in {self.directory}")
@@ -350,23 +438,103 @@ class ServerCheckpointer:
             raise CheckpointError(f"{path / STATE_FILE} is unreadable: {exc}") from exc
         try:
             self._restore(strategy, path, state)
+            files = state["files"]
+            total = state["rejections_total"]
         except CheckpointError:
             raise
         except (KeyError, TypeError, ValueError, OSError) as exc:
             raise CheckpointError(f"{path} does not restore: {exc!r}") from exc
-        files = state["files"]
         last_download = self._payload(path, files.get("download"))
         last_status = self._payload(path, files.get("status"))
+        problems: list[str] = []
+        tail = self._ledger_tail(strategy, state["ledger"] or [], ledger_journal, problems)
+        recovered = self._replay_rejections(strategy, total, rejection_journal, problems)
         current = strategy.collector.current_round
         self._drop_pending(lambda round_: round_ != current)
-        pending = tuple(data for round_, _, data in self._pending() if round_ == current)
+        pending = []
+        for _, robot_id, payload in self._pending():
+            try:
+                message = decode(payload)
+            except WireFormatError as exc:
+                problems.append(f"kept upload of robot {robot_id} dropped: {exc}")
+                self.discard_pending(current, robot_id)
+                continue
+            if not isinstance(message, ModelUpload | ExperienceUpload):
+                problems.append(f"kept upload of robot {robot_id} is a {message.KIND.value}")
+                self.discard_pending(current, robot_id)
+                continue
+            charged = any(
+                row["robot_id"] == message.robot_id
+                and row["direction"] == "up"
+                and row["round"] == message.round
+                and row["kind"] == message.KIND.value
+                for row in tail
+            )
+            pending.append(PendingUpload(message=message, payload=payload, charged=charged))
+        ledger = strategy.ledger
         return Restored(
             name=name,
             next_round=current,
             last_download=last_download,
             last_status=last_status,
-            pending=pending,
+            pending=tuple(pending),
+            ledger_rows=tuple(ledger.rows()) if ledger is not None else (),
+            recovered_charges=len(tail),
+            recovered_rejections=recovered,
+            journal_problems=tuple(problems),
         )
+
+    @staticmethod
+    def _ledger_tail(
+        strategy: ServerStrategy,
+        saved: Sequence[Mapping[str, object]],
+        journal: Sequence[Mapping[str, str]],
+        problems: list[str],
+    ) -> list[dict[str, object]]:
+        """Load the journal's rows after the checkpoint's into the ledger; returns them."""
+        ledger = strategy.ledger
+        if ledger is None or not journal:
+            return []
+        assert isinstance(ledger, ServerLedger)
+        try:
+            rows = [ledger_row_from_text(row) for row in journal]
+        except CheckpointError as exc:
+            problems.append(str(exc))
+            return []
+        if rows[: len(saved)] != [dict(row) for row in saved]:
+            problems.append(
+                f"the ledger journal ({len(rows)} rows) does not start with the checkpoint's "
+                f"{len(saved)} rows; using the checkpoint's only"
+            )
+            return []
+        tail = rows[len(saved) :]
+        try:
+            ledger.load_rows([*saved, *tail])
+        except CheckpointError as exc:
+            ledger.load_rows(saved)
+            problems.append(f"the ledger journal after the checkpoint is not used: {exc}")
+            return []
+        return tail
+
+    @staticmethod
+    def _replay_rejections(
+        strategy: ServerStrategy,
+        total: int,
+        journal: Sequence[Mapping[str, str]],
+        problems: list[str],
+    ) -> int:
+        """Count the journal's rejections numbered after ``total``; returns how many."""
+        try:
+            later = [row for row in journal if int(row["seq"]) > total]
+        except (KeyError, ValueError) as exc:
+            problems.append(f"the rejection journal is not used: {exc!r}")
+            return 0
+        verdicts = {verdict.value for verdict in Verdict}
+        for row in later:
+            reason = row["reason"]
+            counter = strategy.collector.counts if reason in verdicts else strategy.counts
+            counter[reason] += 1
+        return len(later)
 
     def _restore(self, strategy: ServerStrategy, path: Path, state: Mapping[str, Any]) -> None:
         if state.get("format") != FORMAT_NAME or state.get("version") != FORMAT_VERSION:

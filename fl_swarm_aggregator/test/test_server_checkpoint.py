@@ -15,11 +15,14 @@ from fl_swarm_agent.config import AgentConfig
 from fl_swarm_aggregator.aggregator_config import AggregatorConfigError, AggregatorParams
 from fl_swarm_aggregator.server_checkpoint import (
     LATEST_FILE,
+    LEDGER_FIELDS,
+    REJECTION_FIELDS,
     CheckpointError,
-    LedgerCsv,
+    CsvJournal,
     ServerCheckpointer,
     ServerLedger,
     checkpoint_name,
+    read_journal,
 )
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py.wire import (
@@ -169,9 +172,12 @@ def test_a_torn_attempt_leaves_the_committed_checkpoint_and_is_replaced(
     assert info.name == "round_000001" and info.next_round == 2
     assert checkpointer.latest() == "round_000002"
     assert not (tmp_path / "round_000002.partial").exists()
-    assert json.loads((tmp_path / "round_000002" / "state.json").read_text())["collector"][
-        "current_round"
-    ] == 3
+    assert (
+        json.loads((tmp_path / "round_000002" / "state.json").read_text())["collector"][
+            "current_round"
+        ]
+        == 3
+    )
 
 
 def test_pending_uploads_of_the_open_round_come_back_and_older_ones_go(
@@ -192,10 +198,9 @@ def test_pending_uploads_of_the_open_round_come_back_and_older_ones_go(
     info = checkpointer.load(server(config))
 
     # Assert
-    assert info.pending == (kept,)
-    assert sorted(p.name for p in (tmp_path / "pending").iterdir()) == [
-        "round_000002_robot_1.flsw"
-    ]
+    assert [p.payload for p in info.pending] == [kept]
+    assert info.pending[0].message.robot_id == 1 and not info.pending[0].charged
+    assert sorted(p.name for p in (tmp_path / "pending").iterdir()) == ["round_000002_robot_1.flsw"]
     original.handle(uploads(config, 2)[0], 0.0)
     original.handle(uploads(config, 2)[1], 0.0)
     checkpointer.save(original)
@@ -262,7 +267,7 @@ def test_ledger_rows_restore_totals_and_refuse_rows_that_do_not_add_up(
     twin = ServerLedger(budget_bytes=10**9)
     twin.load_rows(rows)
     csv_path = tmp_path / "server_ledger.csv"
-    log = LedgerCsv(csv_path, rows[:2])
+    log = CsvJournal(csv_path, LEDGER_FIELDS, rows[:2])
     log.append(ledger.rows_since(2))
     log.close()
     ledger.write_csv(tmp_path / "reference.csv")
@@ -287,8 +292,75 @@ def test_round_status_payload_is_validated_on_load(make_config: MakeConfig, tmp_
     checkpointer = ServerCheckpointer(tmp_path)
     status = RoundStatus(round=2, state="aggregated", expected=(0,), received=())
     checkpointer.save(strategy, last_status=encode(status)[:-3])
-    with pytest.raises(CheckpointError, match="status.flsw"):
+    with pytest.raises(CheckpointError, match=r"status\.flsw"):
         checkpointer.load(server(config))
+
+
+def test_journals_restore_what_happened_after_the_checkpoint(
+    make_config: MakeConfig, tmp_path: Path
+) -> None:
+    # Prepare: round 1 checkpointed; then a kept upload, a late one, garbage; journals as the
+    # node writes them, the last line torn by a crash.
+    config = make_config(federated={"min_participants": 2}, training={"num_robots": 2})
+    original = server(config)
+    run_round(original, uploads(config, 1))
+    checkpointer = ServerCheckpointer(tmp_path / "aggregator")
+    checkpointer.save(original)
+    assert original.ledger is not None
+    saved_rows = original.ledger.rows()
+    kept = uploads(config, 2)[0]
+    checkpointer.save_pending(2, 0, encode(kept))
+    original.handle(kept, 0.0)
+    original.handle(uploads(config, 1)[1], 0.0)  # late, and charged
+    original.handle_bytes(b"garbage", 0.0)
+    ledger_csv = tmp_path / "server_ledger.csv"
+    CsvJournal(ledger_csv, LEDGER_FIELDS, original.ledger.rows()).close()
+    with open(ledger_csv, "a") as stream:
+        stream.write("7,1,up,flddpg,model_up")
+    rejections = [
+        {"seq": 1, "reason": "late", "detail": "robot 1: round 1 is closed"},
+        {"seq": 2, "reason": "wire_bad_magic", "detail": "garbage"},
+    ]
+    rejection_csv = tmp_path / "rejections.csv"
+    rows = [{**dict.fromkeys(REJECTION_FIELDS, -1), **row} for row in rejections]
+    CsvJournal(rejection_csv, REJECTION_FIELDS, rows).close()
+
+    # Execute
+    restored = server(config)
+    info = checkpointer.load(
+        restored,
+        ledger_journal=read_journal(ledger_csv, LEDGER_FIELDS),
+        rejection_journal=read_journal(rejection_csv, REJECTION_FIELDS),
+    )
+
+    # Assert
+    assert info.journal_problems == ()
+    assert info.recovered_charges == 2 and info.recovered_rejections == 2
+    assert restored.ledger is not None and restored.ledger.rows() == original.ledger.rows()
+    assert list(info.ledger_rows) == original.ledger.rows()
+    assert restored.rejected() == original.rejected() == {"late": 1, "wire_bad_magic": 1}
+    assert [(p.message.robot_id, p.charged) for p in info.pending] == [(0, True)]
+    assert len(saved_rows) == 4
+
+
+def test_a_journal_that_disagrees_with_the_checkpoint_is_not_used(
+    make_config: MakeConfig, tmp_path: Path
+) -> None:
+    config = make_config(federated={"min_participants": 1}, training={"num_robots": 1})
+    strategy = server(config)
+    run_round(strategy, uploads(config, 1))
+    checkpointer = ServerCheckpointer(tmp_path)
+    checkpointer.save(strategy)
+    assert strategy.ledger is not None
+    foreign = [{k: str(v) for k, v in row.items()} for row in strategy.ledger.rows()]
+    foreign[0]["bytes"] = "1"
+
+    restored = server(config)
+    info = checkpointer.load(restored, ledger_journal=foreign)
+
+    assert info.recovered_charges == 0
+    assert "does not start with the checkpoint's" in info.journal_problems[0]
+    assert restored.ledger is not None and restored.ledger.rows() == strategy.ledger.rows()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -329,8 +401,11 @@ def test_bad_parameters_are_named(values: dict[str, object], message: str) -> No
 @pytest.mark.parametrize(
     ("values", "message"),
     [
-        ({"overrides": ["federated.nope=1"]}, "parameter 'overrides': unknown key 'federated.nope'"),
-        ({"overrides": ["federated.strategy=fedprox"]}, "parameter 'overrides'.*fedprox"),
+        (
+            {"overrides": ["federated.nope=1"]},
+            "parameter 'overrides': unknown key 'federated.nope'",
+        ),
+        ({"overrides": ["federated.strategy=fedprox"]}, r"parameter 'overrides'.*fedprox"),
         ({"config_file": "/nonexistent/agent.yaml"}, "parameter 'config_file'"),
     ],
 )

@@ -1,0 +1,595 @@
+"""aggregator_node: the training server, wiring the federated topics to a server strategy.
+
+The maths and the round orchestration live in :mod:`fl_swarm_aggregator.strategies` (the
+strategy ``federated.strategy`` names, built by ``make_server_strategy``); this node decodes what
+arrives, hands it over, publishes what comes back, meters, logs and checkpoints.
+
+Topics (names from :mod:`fl_swarm_msgs_py.topics`, QoS from ``FEDERATED_TOPIC_QOS``, every one a
+std_msgs/UInt8MultiArray carrying a :mod:`fl_swarm_msgs_py.wire` payload):
+
+================================  ==========  ==============================  ==================
+topic                             direction   QoS                             payload
+================================  ==========  ==============================  ==================
+``/fl_swarm/model_upload``        in          reliable, volatile, depth 16    ModelUpload
+``/fl_swarm/experience_upload``   in          reliable, volatile, depth 16    ExperienceUpload
+``/fl_swarm/global_model``        out         reliable, transient local, 1    GlobalModel
+``/fl_swarm/experience_download`` out         reliable, transient local, 1    ExperienceDownload
+``/fl_swarm/round_status``        out         reliable, transient local, 1    RoundStatus
+================================  ==========  ==============================  ==================
+
+FLDDPG averages the model uploads of a round into a GlobalModel; SNDDPG trains the server's
+network on the shared memory and sends it as a GlobalModel; SEDDPG pools experience and sends an
+ExperienceDownload; IDDPG has no communication: the node runs, counts whatever arrives as
+rejected and says so in its log. Downloads go out in ``federated.encoding``.
+
+A round closes on its quorum (``federated.min_participants``) when an upload arrives, or by its
+timeout (``federated.round_timeout_s`` after its first upload) when a wall-clock timer polls the
+strategy every ``poll_period_s``; round timing is wall clock whatever ``use_sim_time`` says.
+
+Bad input never stops the node: payloads that do not decode (garbage, truncated, wrong kind for
+the topic), unknown robots, late, future or duplicate rounds, wrong shapes and over-budget
+uploads are dropped, counted per reason (``rejected()``) and logged, throttled; every
+``status_period_s`` one line reports the round, who uploaded, rejections and bytes.
+
+Communication budget. Every upload and download is charged to its robot in a byte ledger
+(``federated.budget_bytes``/``budget_scope``; ``<run_dir>/server_ledger.csv`` gets one flushed
+row per charge). The download topics are broadcasts: one publication reaches every subscriber,
+so the server cannot withhold it from one robot. The choice made here: a download is charged to
+the round's contributors only, and an upload from a robot whose remaining budget cannot cover
+the upload plus the download it asks for is refused (``over_budget``), so an exhausted robot is
+never a contributor again and is never charged, or sent, a download meant for it. Its robot
+side stops uploading by the same rule and ignores downloads of rounds it did not upload to, so
+a broadcast that still reaches its reader is not merged and not counted. (Withholding bytes from
+the radio link itself would take per-robot download topics.)
+
+Checkpoints and resume (``run_dir`` set): after each closed round the server state is committed
+atomically to ``<run_dir>/aggregator`` before that round's download is published (see
+:mod:`fl_swarm_aggregator.server_checkpoint`), and each accepted upload of the open round is kept
+until its round closes. With ``resume:=true`` a new node restores the state, re-publishes the
+last download and round status (transient local, for robots still waiting), offers the kept
+uploads again and collects the next round: a round is neither lost nor repeated, and robots
+ignore downloads of rounds they have merged. A fresh start refuses a ``run_dir`` that already
+holds a checkpoint.
+
+Parameters (read once, validated; a bad value stops the node with exit code 2): see
+:mod:`fl_swarm_aggregator.aggregator_config`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import rclpy.logging
+import torch
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import UInt8MultiArray
+
+from fl_swarm_agent.budget import cycle_bytes, effective_sync_period
+from fl_swarm_aggregator.aggregator_config import (
+    PARAMETER_DESCRIPTIONS,
+    AggregatorConfigError,
+    AggregatorParams,
+    parameter_defaults,
+)
+from fl_swarm_aggregator.rounds import Verdict
+from fl_swarm_aggregator.server_checkpoint import (
+    LEDGER_CSV,
+    LEDGER_FIELDS,
+    REJECTION_FIELDS,
+    REJECTIONS_CSV,
+    CheckpointError,
+    CsvJournal,
+    Restored,
+    ServerCheckpointer,
+    ServerLedger,
+    read_journal,
+)
+from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
+from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
+from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+NODE_NAME = "aggregator"
+UPLOAD_TOPICS = (topics.MODEL_UPLOAD, topics.EXPERIENCE_UPLOAD)
+DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
+TOPIC_BY_KIND = {kind: topic for topic, kind in wire.KIND_BY_TOPIC.items()}
+CHECKPOINT_DIR = "aggregator"
+"""Subdirectory of ``run_dir`` holding the server checkpoints."""
+WIRE_REJECT_PREFIX = "wire_"
+"""Payloads that do not decode count as ``wire_<RejectReason>``, as ``handle_bytes`` counts them."""
+OVER_BUDGET = "over_budget"
+SERVER_ERROR = "server_error"
+"""An upload the strategy raised on (it should count, not raise); logged as an error."""
+REJECT_LOG_PERIOD_S = 1.0
+ERROR_LOG_PERIOD_S = 10.0
+
+
+class AggregatorNode(Node):
+    """Serves the configured server strategy on the federated topics (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except BaseException:
+            Node.destroy_node(self)
+            raise
+
+    # ------------------------------------------------------------------ set-up
+    def _setup(self) -> None:
+        self.params = self._read_parameters()
+        self.config = self.params.agent_config()
+        torch.set_num_threads(self.config.training.torch_threads)
+        fed = self.config.federated
+        self.encoding = wire.Encoding(fed.encoding)
+        self.ledger = ServerLedger(
+            budget_bytes=fed.budget_bytes, scope=fed.budget_scope, encoding=self.encoding
+        )
+        self.strategy: ServerStrategy = make_server_strategy(self.config, ledger=self.ledger)
+        self.expected_download_bytes = cycle_bytes(
+            self.strategy.name,
+            effective_sync_period(self.config, self.encoding) or 1,
+            self.config,
+            self.encoding,
+        ).down
+        """Bytes of the download an accepted upload will cost its robot (the robot's own rule)."""
+        self.rx_bytes: Counter[str] = Counter()
+        """Payload bytes received per topic, rejected ones included."""
+        self.tx_bytes: Counter[str] = Counter()
+        """Payload bytes published per topic."""
+        self.failures: Counter[str] = Counter()
+        """Server-side failures (a download that would not encode, a checkpoint not written)."""
+        self._last_download: bytes | None = None
+        self._last_status: bytes | None = None
+        self._exhausted: set[int] = set()
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self._started = time.monotonic()
+        run_dir = Path(self.params.run_dir) if self.params.run_dir else None
+        self.checkpointer = ServerCheckpointer(run_dir / CHECKPOINT_DIR) if run_dir else None
+        restored, rejection_rows = self._restore_or_refuse(run_dir)
+        self.ledger_csv: CsvJournal | None = None
+        self.rejections_csv: CsvJournal | None = None
+        if run_dir is not None:
+            try:
+                self.ledger_csv = CsvJournal(
+                    run_dir / LEDGER_CSV, LEDGER_FIELDS, self.ledger.rows()
+                )
+                self.rejections_csv = CsvJournal(
+                    run_dir / REJECTIONS_CSV, REJECTION_FIELDS, rejection_rows
+                )
+            except OSError as exc:
+                raise AggregatorConfigError(f"parameter 'run_dir': {exc}") from exc
+        self._csv_rows = len(self.ledger)
+
+        self._download_pubs = {
+            topic: self.create_publisher(UInt8MultiArray, topic, FEDERATED_TOPIC_QOS[topic])
+            for topic in DOWNLOAD_TOPICS
+        }
+        self._upload_subs = [
+            self.create_subscription(
+                UInt8MultiArray,
+                topic,
+                partial(self._on_upload, topic),
+                FEDERATED_TOPIC_QOS[topic],
+            )
+            for topic in UPLOAD_TOPICS
+        ]
+        self._poll_timer = self.create_timer(
+            self.params.poll_period_s, self._on_poll, clock=self._steady
+        )
+        self._status_timer = self.create_timer(
+            self.params.status_period_s, self._on_status, clock=self._steady
+        )
+        self.get_logger().info(self._startup_line())
+        if restored is not None:
+            self._continue(restored)
+        else:
+            self._publish([self.strategy.collector.status(message=self._idle_text())])
+
+    def _read_parameters(self) -> AggregatorParams:
+        values: dict[str, Any] = {}
+        for name, default in parameter_defaults().items():
+            descriptor = ParameterDescriptor(
+                description=PARAMETER_DESCRIPTIONS[name], read_only=True
+            )
+            try:
+                if name == "overrides":  # an empty list would declare a byte array
+                    value = self.declare_parameter(
+                        name, Parameter.Type.STRING_ARRAY, descriptor
+                    ).value
+                    values[name] = () if value is None else tuple(value)
+                else:
+                    values[name] = self.declare_parameter(name, default, descriptor).value
+            except ParameterException as exc:
+                raise AggregatorConfigError(f"parameter '{name}': {exc}") from exc
+        return AggregatorParams.from_values(values)
+
+    def _restore_or_refuse(
+        self, run_dir: Path | None
+    ) -> tuple[Restored | None, list[dict[str, str]]]:
+        """The restored state and the rejection journal to keep, or (None, []) for a fresh run."""
+        if self.checkpointer is None or run_dir is None:
+            return None, []
+        committed = self.checkpointer.latest()
+        if not self.params.resume:
+            if committed is not None:
+                raise AggregatorConfigError(
+                    f"parameter 'run_dir': {self.checkpointer.directory} holds checkpoint "
+                    f"{committed}; set resume:=true to continue that run or choose another run_dir"
+                )
+            return None, []
+        if committed is None:
+            self.get_logger().warning(
+                f"resume:=true but {self.checkpointer.directory} holds no checkpoint: "
+                "starting at round 1"
+            )
+            return None, []
+        journals: list[list[dict[str, str]]] = []
+        for name, fields in ((LEDGER_CSV, LEDGER_FIELDS), (REJECTIONS_CSV, REJECTION_FIELDS)):
+            try:
+                journals.append(read_journal(run_dir / name, fields))
+            except CheckpointError as exc:
+                self.get_logger().warning(f"journal not used: {exc}")
+                journals.append([])
+        ledger_journal, rejection_journal = journals
+        try:
+            restored = self.checkpointer.load(
+                self.strategy, ledger_journal=ledger_journal, rejection_journal=rejection_journal
+            )
+        except CheckpointError as exc:
+            raise CheckpointError(f"cannot resume: {exc}") from exc
+        for problem in restored.journal_problems:
+            self.get_logger().warning(f"resuming: {problem}")
+        return restored, rejection_journal
+
+    def _continue(self, restored: Restored) -> None:
+        """After a restart: re-publish the last download and status, re-offer kept uploads."""
+        for payload in (restored.last_download, restored.last_status):
+            if payload is not None:
+                self._publish_payload(TOPIC_BY_KIND[wire.peek_header(payload).kind], payload)
+        self._last_download = restored.last_download
+        self._last_status = restored.last_status
+        self.get_logger().info(
+            f"resumed from {restored.name}: collecting round {restored.next_round}; "
+            f"re-published {'the last download and ' if restored.last_download else ''}"
+            f"the round status; {restored.recovered_charges} charge(s) and "
+            f"{restored.recovered_rejections} rejection(s) after the checkpoint taken from the "
+            f"journals; offering {len(restored.pending)} kept upload(s) again; ledger "
+            f"{self.ledger.spent()} B, rejected {sum(self.rejected().values())} so far"
+        )
+        now = time.monotonic()
+        collector = self.strategy.collector
+        for kept in restored.pending:
+            message = kept.message
+            before = self.rejected()
+            # Straight to the collector: the upload was checked and accepted before, and its
+            # charge is in the journal already unless a crash came in between.
+            verdict = collector.offer(message.robot_id, message.round, message, now)
+            if verdict is not Verdict.ACCEPTED:
+                self.checkpointer.discard_pending(message.round, message.robot_id)  # type: ignore[union-attr]
+                self._log_new_rejections(before, TOPIC_BY_KIND[message.KIND], message, 0)
+            elif not kept.charged:
+                self.ledger.charge(
+                    message.robot_id, "up", self.strategy.name, message, encoding=self.encoding
+                )
+        self._append_ledger_rows()
+        self._on_poll()
+
+    def _startup_line(self) -> str:
+        fed = self.config.federated
+        if self.strategy.name == "iddpg":
+            return (
+                f"iddpg: no communication between robots and server; every message that "
+                f"arrives on {', '.join(UPLOAD_TOPICS)} is counted as rejected"
+            )
+        budget = f"{fed.budget_bytes} B {fed.budget_scope}" if fed.budget_bytes else "unlimited"
+        files = self.params.run_dir or "no files"
+        return (
+            f"{self.strategy.name} for robots {list(self.strategy.robot_ids)}: quorum "
+            f"{self.strategy.collector.quorum}, round timeout {fed.round_timeout_s:g} s, "
+            f"encoding {self.encoding.value}, budget {budget}, run_dir {files}"
+        )
+
+    def _idle_text(self) -> str:
+        if self.strategy.name == "iddpg":
+            return "iddpg: no communication"
+        return f"{self.strategy.name}: waiting for uploads"
+
+    # ------------------------------------------------------------------ uploads
+    def _on_upload(self, topic: str, msg: UInt8MultiArray) -> None:
+        payload = from_ros(msg)
+        self.rx_bytes[topic] += len(payload)
+        self._process_upload(topic, payload, time.monotonic())
+
+    def _process_upload(self, topic: str, payload: bytes, now: float) -> None:
+        try:
+            message = wire.decode(payload, expected_kind=wire.KIND_BY_TOPIC[topic])
+        except wire.WireFormatError as exc:
+            self._reject(
+                WIRE_REJECT_PREFIX + exc.reason.value,
+                f"{topic}: {len(payload)} B: {exc}",
+                topic=topic,
+                nbytes=len(payload),
+            )
+            return
+        if self._refuse_over_budget(message, topic, len(payload)):
+            return
+        strategy = self.strategy
+        collector = strategy.collector
+        kept = False
+        if self.checkpointer is not None and self._will_be_accepted(message):
+            # Kept before the strategy sees it: a crash while the round closes loses nothing.
+            try:
+                self.checkpointer.save_pending(message.round, _robot_id(message), payload)
+                kept = True
+            except OSError as exc:
+                self._fail("pending", f"could not keep an upload of the open round: {exc}")
+        rejected_before = self.rejected()
+        accepted_before = collector.counts[Verdict.ACCEPTED.value]
+        closed_before = len(strategy.history)
+        out: list[wire.Message] = []
+        try:
+            out = strategy.handle(message, now)
+        except Exception as exc:  # the strategy counts bad input; anything else is a bug
+            strategy.counts[SERVER_ERROR] += 1
+            self._fail(SERVER_ERROR, f"strategy raised on {self._describe(message)}: {exc!r}")
+        accepted = collector.counts[Verdict.ACCEPTED.value] > accepted_before
+        if kept and not accepted and self.checkpointer is not None:
+            self.checkpointer.discard_pending(message.round, _robot_id(message))
+        self._log_new_rejections(rejected_before, topic, message, len(payload))
+        self._after_strategy(out, closed_before)
+
+    def _will_be_accepted(self, message: wire.Message) -> bool:
+        """Whether the collector will accept ``message`` into the open round (it is pure)."""
+        collector = self.strategy.collector
+        return (
+            isinstance(message, self.strategy.upload_type)
+            and isinstance(message, wire.ModelUpload | wire.ExperienceUpload)
+            and message.round == collector.current_round
+            and message.robot_id in collector.expected
+            and message.robot_id not in collector.payloads
+            and not (collector.check is not None and collector.check(message))
+        )
+
+    def _refuse_over_budget(self, message: wire.Message, topic: str, nbytes: int) -> bool:
+        if (
+            self.ledger.budget_bytes == 0
+            or not isinstance(message, self.strategy.upload_type)
+            or not isinstance(message, wire.ModelUpload | wire.ExperienceUpload)
+            or message.robot_id not in self.strategy.robot_ids
+        ):
+            return False
+        robot = message.robot_id
+        need = wire.encoded_size(message, self.encoding) + self.expected_download_bytes
+        if self.ledger.can_afford(robot, need):
+            return False
+        remaining = self.ledger.remaining(robot)
+        if robot not in self._exhausted:
+            self._exhausted.add(robot)
+            self.get_logger().warning(
+                f"robot {robot} has exhausted its budget ({self.ledger.spent(robot)} B charged, "
+                f"{remaining:.0f} B left, a cycle needs {need} B): its uploads are refused and "
+                "it is charged and sent no more downloads"
+            )
+        self._reject(
+            OVER_BUDGET,
+            f"robot {robot} round {message.round}: needs {need} B, {remaining:.0f} left",
+        )
+        return True
+
+    # ------------------------------------------------------------------ rounds and downloads
+    def _on_poll(self) -> None:
+        closed_before = len(self.strategy.history)
+        out: list[wire.Message] = []
+        try:
+            out = self.strategy.poll(time.monotonic())
+        except Exception as exc:  # e.g. an aggregation that cannot be computed
+            self.strategy.counts[SERVER_ERROR] += 1
+            self._fail(SERVER_ERROR, f"closing round failed: {exc!r}")
+        if out or len(self.strategy.history) > closed_before:
+            self._after_strategy(out, closed_before)
+
+    def _after_strategy(self, out: Sequence[wire.Message], closed_before: int) -> None:
+        """Encode ``out``, log the ledger, checkpoint a closed round, then publish."""
+        encoded: list[tuple[str, bytes]] = []
+        for message in out:
+            try:
+                payload = wire.encode(message, self.encoding)
+            except ValueError as exc:  # e.g. a diverged network with non-finite weights
+                self._fail("encode", f"not publishing {type(message).__name__}: {exc}")
+                continue
+            topic = TOPIC_BY_KIND[message.KIND]
+            encoded.append((topic, payload))
+            if topic == topics.ROUND_STATUS:
+                self._last_status = payload
+            else:
+                self._last_download = payload
+        self._append_ledger_rows()
+        closed = self.strategy.history[closed_before:]
+        if closed:
+            self._checkpoint()
+        for topic, payload in encoded:
+            self._publish_payload(topic, payload)
+        for round_ in closed:
+            sent = ", ".join(
+                f"{topic} {len(payload)} B"
+                for topic, payload in encoded
+                if topic != topics.ROUND_STATUS
+            )
+            self.get_logger().info(
+                f"round {round_.round} closed by {round_.reason.value} with "
+                f"{list(round_.contributors)}, missing {list(round_.missing)}; published {sent}"
+            )
+
+    def _publish(self, messages: Sequence[wire.Message]) -> None:
+        self._after_strategy(messages, len(self.strategy.history))
+
+    def _publish_payload(self, topic: str, payload: bytes) -> None:
+        self._download_pubs[topic].publish(to_ros(payload))
+        self.tx_bytes[topic] += len(payload)
+
+    def _append_ledger_rows(self) -> None:
+        if self.ledger_csv is None or len(self.ledger) == self._csv_rows:
+            return
+        try:
+            self.ledger_csv.append(self.ledger.rows_since(self._csv_rows))
+        except OSError as exc:
+            self._fail("ledger_csv", f"could not append to {self.ledger_csv.path}: {exc}")
+        self._csv_rows = len(self.ledger)
+
+    def _checkpoint(self) -> None:
+        if self.checkpointer is None:
+            return
+        try:
+            self.checkpointer.save(
+                self.strategy, last_download=self._last_download, last_status=self._last_status
+            )
+        except (OSError, CheckpointError) as exc:
+            self._fail("checkpoint", f"checkpoint not written: {exc}")
+
+    # ------------------------------------------------------------------ bookkeeping and logs
+    def rejected(self) -> dict[str, int]:
+        """Rejections per reason since the run started (restored counts included)."""
+        return self.strategy.rejected()
+
+    def _reject(
+        self,
+        reason: str,
+        detail: str,
+        *,
+        topic: str,
+        message: wire.Message | None = None,
+        nbytes: int = 0,
+    ) -> None:
+        """Count a rejection the node decided itself (the strategy counts its own)."""
+        self.strategy.counts[reason] += 1
+        self._record_rejection(reason, detail, topic, message, nbytes)
+
+    def _log_new_rejections(
+        self, before: dict[str, int], topic: str, message: wire.Message, nbytes: int
+    ) -> None:
+        after = self.rejected()
+        verdicts = {verdict.value for verdict in Verdict}
+        for reason, count in after.items():
+            for _ in range(count - before.get(reason, 0)):
+                if reason in verdicts:
+                    detail = self.strategy.collector.last_problem
+                elif self.strategy.name == "iddpg":
+                    detail = f"iddpg has no communication: {self._describe(message)} on {topic}"
+                else:
+                    detail = f"{self._describe(message)} on {topic}"
+                self._record_rejection(reason, detail, topic, message, nbytes)
+
+    def _record_rejection(
+        self, reason: str, detail: str, topic: str, message: wire.Message | None, nbytes: int
+    ) -> None:
+        total = sum(self.rejected().values())
+        self.get_logger().warning(
+            f"rejected ({reason}): {detail} [{total} rejected so far]",
+            throttle_duration_sec=REJECT_LOG_PERIOD_S,
+        )
+        if self.rejections_csv is None:
+            return
+        row = {
+            "seq": total,
+            "wall_time_s": round(time.monotonic() - self._started, 3),
+            "topic": topic,
+            "reason": reason,
+            "robot_id": _robot_id(message) if message is not None else -1,
+            "round": message.round if message is not None else -1,
+            "bytes": nbytes,
+            "detail": detail,
+        }
+        try:
+            self.rejections_csv.append([row])
+        except OSError as exc:
+            self._fail("rejections_csv", f"could not append to {self.rejections_csv.path}: {exc}")
+
+    def _fail(self, what: str, detail: str) -> None:
+        self.failures[what] += 1
+        self.get_logger().error(detail, throttle_duration_sec=ERROR_LOG_PERIOD_S)
+
+    @staticmethod
+    def _describe(message: wire.Message) -> str:
+        robot = getattr(message, "robot_id", None)
+        source = f" from robot {robot}" if robot is not None else ""
+        return f"{message.KIND.value}{source} round {message.round}"
+
+    def status_line(self) -> str:
+        """One line: round, who uploaded, rejections, bytes."""
+        collector = self.strategy.collector
+        rejected = self.rejected()
+        reasons = ", ".join(f"{k}={v}" for k, v in sorted(rejected.items()) if v)
+        prefix = "iddpg (no communication): " if self.strategy.name == "iddpg" else ""
+        age = ""
+        if collector.opened_at is not None:
+            age = f", open {time.monotonic() - collector.opened_at:.1f}/{collector.timeout_s:g} s"
+        up = sum(int(str(row["bytes"])) for row in self.ledger.totals() if row["direction"] == "up")
+        down = self.ledger.spent() - up
+        failures = f"; failures {dict(self.failures)}" if self.failures else ""
+        return (
+            f"{prefix}round {collector.current_round}: uploaded {sorted(collector.payloads)} "
+            f"of {list(collector.expected)} (quorum {collector.quorum}{age}); closed "
+            f"{collector.current_round - 1}; rejected {sum(rejected.values())} "
+            f"({reasons or 'none'}); ledger up {up} B, down {down} B; "
+            f"received {self.rx_bytes.total()} B, published {self.tx_bytes.total()} B{failures}"
+        )
+
+    def _on_status(self) -> None:
+        self.get_logger().info(self.status_line())
+
+    def destroy_node(self) -> None:
+        # After Ctrl-C the context is shut down and the node's logger cannot publish to /rosout;
+        # a logger outside the node's tree still writes to the console.
+        if self.context.ok():
+            logger = self.get_logger()
+        else:
+            logger = rclpy.logging.get_logger(f"{NODE_NAME}_summary")
+        logger.info(f"stopped: {self.status_line()}")
+        for journal in (self.ledger_csv, self.rejections_csv):
+            if journal is not None:
+                journal.close()
+        super().destroy_node()
+
+
+def _robot_id(message: wire.Message) -> int:
+    robot = getattr(message, "robot_id", None)
+    return int(robot) if robot is not None else -1
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = AggregatorNode()
+    except (AggregatorConfigError, CheckpointError) as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"bad parameters: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
