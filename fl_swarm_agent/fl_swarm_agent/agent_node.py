@@ -8,8 +8,8 @@ name                     type                        QoS                  direct
 ``scan``                 sensor_msgs/LaserScan       ``SENSOR_QOS``       in: one decision each
 ``pose``                 geometry_msgs/PoseStamped   ``SENSOR_QOS``       in
 ``goal``                 geometry_msgs/PoseStamped   ``LATEST_STATE_QOS`` in
-``cmd_vel``              geometry_msgs/Twist         ``COMMAND_QOS``      out: every command
-``cmd_vel_stamped``      geometry_msgs/TwistStamped  ``COMMAND_QOS``      out (lockstep only)
+``cmd_vel``              geometry_msgs/Twist         ``COMMAND_QOS``      out (hardware, free-run)
+``cmd_vel_stamped``      geometry_msgs/TwistStamped  ``COMMAND_QOS``      out (lockstep, instead)
 ``reset_episode``        std_srvs/Trigger            client               new start and goal
 =======================  ==========================  ===================  ====================
 
@@ -23,14 +23,16 @@ The node only wires ROS to :class:`fl_swarm_agent.robot.RobotController`. It act
 (event-driven: the lidar's 10 Hz on hardware, the sim's lockstep in simulation). In lockstep
 (``lockstep:=true``) a scan is used with the pose of the same stamp and a goal not older than the
 episode, and the answer is a ``cmd_vel_stamped`` carrying the scan's stamp, or a
-``reset_episode`` call (see ``fl_swarm_sim.sim_node``). Safety: a watchdog sends a zero Twist
-when scan or pose is older than ``max_sensor_age_s``, and on shutdown; commands are clamped to
-the base's limits; ``safety_stop_distance`` forbids forward motion near an obstacle.
+``reset_episode`` call (see ``fl_swarm_sim.sim_node``). Safety (``lockstep:=false``, hardware):
+a watchdog sends a zero Twist when scan or pose is older than ``max_sensor_age_s``; a zero Twist
+on shutdown; commands are clamped to the base's limits; ``safety_stop_distance`` forbids forward
+motion near an obstacle.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 from collections import Counter
@@ -45,6 +47,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 from std_srvs.srv import Trigger
@@ -104,7 +107,6 @@ class AgentNode(Node):
         self._last_answered_ns = -1
         self._min_goal_ns = 0
         self._stopped_by_watchdog = False
-        self._last_command = (0.0, 0.0)
 
         self.create_subscription(LaserScan, topics.SCAN, self._on_scan, SENSOR_QOS)
         self.create_subscription(PoseStamped, topics.POSE, self._on_pose, SENSOR_QOS)
@@ -235,23 +237,22 @@ class AgentNode(Node):
             v = 0.0
         return v, w
 
-    def _send(self, command: tuple[float, float], stamp: Time | None) -> None:
+    def _send(self, command: tuple[float, float], stamp: Time) -> None:
         twist = Twist()
         twist.linear.x, twist.angular.z = command
-        self._cmd_pub.publish(twist)
-        self._last_command = command
         self._stopped_by_watchdog = False
-        if self._stamped_pub is not None and stamp is not None:
-            stamped = TwistStamped()
-            stamped.header.stamp = stamp
-            stamped.twist = twist
-            self._stamped_pub.publish(stamped)
+        if self._stamped_pub is None:
+            self._cmd_pub.publish(twist)
+            return
+        # Lockstep: the stamped answer is the command; plain cmd_vel would only be ignored.
+        stamped = TwistStamped()
+        stamped.header.stamp = stamp
+        stamped.twist = twist
+        self._stamped_pub.publish(stamped)
 
     def _request_reset(self, scan: LaserScan) -> None:
         # The new episode's goal is stamped after this scan.
         self._min_goal_ns = _stamp_ns(scan.header.stamp) + 1
-        zero = Twist()
-        self._cmd_pub.publish(zero)
         if not self._reset_client.service_is_ready():
             self.get_logger().warning(
                 "reset_episode is not available: answering with a zero command instead",
@@ -268,6 +269,8 @@ class AgentNode(Node):
             self.get_logger().error(f"reset_episode failed: {getattr(response, 'message', '')}")
 
     def _watchdog(self) -> None:
+        if self.params.lockstep:
+            return  # the sim waits for every answer and zero-commands a silent robot itself
         now = time.monotonic()
         age = max(now - self._last_scan_wall, now - self._last_pose_wall)
         if age > self.params.max_sensor_age_s and not self._stopped_by_watchdog:
@@ -306,7 +309,7 @@ class AgentNode(Node):
             self.get_logger().info(f"merged {type(message).__name__} of round {message.round}")
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
-        if self.controller.phase is Phase.AWAITING_RESET:
+        if applied and self.controller.phase in (Phase.AWAITING_RESET, Phase.FINISHED):
             self._checkpoint_if_due()
 
     # ------------------------------------------------------------------ records
@@ -329,7 +332,8 @@ class AgentNode(Node):
             self.get_logger().info(f"checkpoint {path}")
 
     def destroy_node(self) -> None:
-        self._cmd_pub.publish(Twist())
+        if self.context.ok():
+            self._cmd_pub.publish(Twist())  # leave the base stopped
         if self.files is not None:
             self.files.close()
         if self.rejected:
@@ -337,8 +341,15 @@ class AgentNode(Node):
         super().destroy_node()
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    # rclpy's own SIGINT handler would shut the context down before destroy_node() could send
+    # the final zero Twist; handle SIGINT and SIGTERM as KeyboardInterrupt instead.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         node = AgentNode()
     except (ParameterError, ValueError) as error:

@@ -27,6 +27,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -282,18 +283,34 @@ def learning_overrides(config: AgentConfig) -> list[str]:
     ]
 
 
-def train_graph(run: RunConfig, *, resume: bool, step_timeout_s: float = 10.0) -> dict[str, Any]:
-    """Start the swarm as separate processes, follow it until every robot is done."""
+def train_graph(
+    run: RunConfig,
+    *,
+    resume: bool,
+    step_timeout_s: float = 10.0,
+    domain_id: int | None = None,
+) -> dict[str, Any]:
+    """Start the swarm as separate processes, follow it until every robot is done.
+
+    The children run on a freshly claimed ROS domain, or on ``domain_id`` when one is given
+    (to watch the run from another terminal); discovery stays on localhost either way.
+    """
+    from fl_swarm_msgs_py.isolation import DomainClaim, localhost_ros_environment
     from fl_swarm_msgs_py.topics import robot_namespace
 
-    claim = isolate_ros_environment()
+    claim: DomainClaim | None = None
+    if domain_id is None:
+        claim = isolate_ros_environment()
+        domain_id = claim.domain_id
+    else:
+        os.environ.update(localhost_ros_environment(domain_id))
     learning, sim = run.learning, run.sim
     logs = run.run_dir / "logs"
     overrides = learning_overrides(learning)
     threads = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     total = learning.training.episodes * learning.training.num_robots
     print(
-        f"fl-swarm: graph run on ROS_DOMAIN_ID={claim.domain_id} (localhost only), logs in {logs}",
+        f"fl-swarm: graph run on ROS_DOMAIN_ID={domain_id} (localhost only), logs in {logs}",
         file=sys.stderr,
     )
     progress = Progress(total)
@@ -368,7 +385,8 @@ def train_graph(run: RunConfig, *, resume: bool, step_timeout_s: float = 10.0) -
         progress.close()
         raise
     finally:
-        claim.release()
+        if claim is not None:
+            claim.release()
     progress.update(total, *_live_from_disk(run), _mb(run), force=True)
     progress.close()
     return finish_run(run, time.monotonic() - started, "graph")
@@ -471,6 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR))
     train.add_argument("--resume", action="store_true", help="continue a run from checkpoints")
     train.add_argument(
+        "--domain-id", type=int, help="ROS domain for the graph (default: a free one)"
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -504,7 +525,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 file=sys.stderr,
             )
             summary = (
-                train_in_process(run) if args.in_process else train_graph(run, resume=args.resume)
+                train_in_process(run)
+                if args.in_process
+                else train_graph(run, resume=args.resume, domain_id=args.domain_id)
             )
             _print_summary(run.run_dir, summary)
             if args.evaluate:

@@ -1,0 +1,256 @@
+"""The ROS graph is the real thing: separate processes, only topics and services between them.
+
+These tests start the colcon-installed executables (sim node, agent nodes, aggregator) the way
+``ros2 run`` would, on the session's isolated domain, and check them against the in-process
+runner and against the federated traffic a test node records from the wire.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import UInt8MultiArray
+
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.run_artifacts import RobotRunFiles
+from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
+from fl_swarm_msgs_py.ros_bridge import from_ros
+from fl_swarm_sim import launcher
+from fl_swarm_sim.reports import load_episodes, load_transfers
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+TINY = [
+    "network.hidden_sizes=[32,32]",
+    "ddpg.batch_size=16",
+    "ddpg.learning_starts=16",
+    "federated.budget_bytes=0",
+    "federated.sync_period=1",
+    "federated.round_timeout_s=20.0",
+]
+
+
+def run_config(tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str):
+    args = launcher.build_parser().parse_args(
+        [
+            "train",
+            "--robots", str(robots),
+            "--episodes", str(episodes),
+            "--steps", str(steps),
+            "--seed", "7",
+            "--runs-dir", str(tmp_path),
+            "--name", name,
+            *[item for override in (*TINY, *extra) for item in ("--set", override)],
+        ]
+    )  # fmt: skip
+    run = launcher.resolve_config(args)
+    launcher.prepare_run_dir(run, resume=False)
+    return run
+
+
+def final_weights(run_dir: Path, config: AgentConfig, robot: int) -> dict[str, np.ndarray]:
+    files = RobotRunFiles(run_dir, robot, tensorboard=False)
+    checkpoint = files.latest_checkpoint()
+    files.close()
+    assert checkpoint is not None, f"robot {robot} left no checkpoint"
+    agent = DDPGAgent(config, robot_id=robot)
+    agent.load(str(checkpoint), restore_global_rng=False)
+    return dict(agent.get_weights())
+
+
+def test_graph_and_in_process_take_identical_decisions(tmp_path):
+    # Prepare: the same FLDDPG configuration, through ROS and in one process.
+    graph = run_config(tmp_path, "graph", 2, 2, 40)
+    inproc = run_config(tmp_path, "inproc", 2, 2, 40)
+    # Execute
+    launcher.train_graph(graph, resume=False)
+    launcher.train_in_process(inproc)
+    # Assert: same episodes, same rewards, same final weights, same bytes.
+    graph_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(graph.run_dir)]
+    inproc_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(inproc.run_dir)]
+    assert len(graph_rewards) == 4
+    assert graph_rewards == inproc_rewards
+    for robot in range(2):
+        a = final_weights(graph.run_dir, graph.learning, robot)
+        b = final_weights(inproc.run_dir, inproc.learning, robot)
+        assert all(np.array_equal(a[k], b[k]) for k in a), f"robot {robot} weights differ"
+    graph_bytes = sorted(
+        (t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(graph.run_dir)
+    )
+    inproc_bytes = sorted(
+        (t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(inproc.run_dir)
+    )
+    assert graph_bytes == inproc_bytes and graph_bytes
+
+
+class WireRecorder:
+    """A test node that records every model upload and global model on the wire."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node("wire_recorder", context=context)
+        self.payloads: dict[str, list[bytes]] = {topics.MODEL_UPLOAD: [], topics.GLOBAL_MODEL: []}
+        for name in self.payloads:
+            self.node.create_subscription(
+                UInt8MultiArray,
+                name,
+                lambda msg, name=name: self.payloads[name].append(from_ros(msg)),
+                FEDERATED_TOPIC_QOS[name],
+            )
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def spin_while(self, condition, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while condition() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+
+def test_four_agents_hard_round_average_the_pre_round_actors(
+    tmp_path, rclpy_context, ros_domain_id
+):
+    # Prepare: 4 robots, one episode each, then one hard (τ = 0) FLDDPG round.
+    run = run_config(tmp_path, "hard", 4, 1, 30, "federated.soft_update_tau=0.0")
+    recorder = WireRecorder(rclpy_context)
+    # Execute: the launcher runs the graph in this thread; the recorder spins meanwhile.
+    import threading
+
+    failure: list[BaseException] = []
+
+    def train():
+        try:
+            launcher.train_graph(run, resume=False, domain_id=ros_domain_id)
+        except BaseException as error:
+            failure.append(error)
+
+    thread = threading.Thread(target=train)
+    thread.start()
+    recorder.spin_while(thread.is_alive, timeout_s=300)
+    thread.join(timeout=5)
+    assert not failure, failure
+    # Assert: every robot uploaded once, and each ends with exactly the average of the uploads.
+    uploads = [wire.decode(p) for p in recorder.payloads[topics.MODEL_UPLOAD]]
+    assert sorted(u.robot_id for u in uploads) == [0, 1, 2, 3]
+    average = {
+        name: np.mean([u.tensors[name].astype(np.float64) for u in uploads], axis=0)
+        for name in uploads[0].tensors
+    }
+    for robot in range(4):
+        weights = final_weights(run.run_dir, run.learning, robot)
+        for name, value in weights.items():
+            np.testing.assert_allclose(value, average[name], rtol=0, atol=2e-7)
+    # Bytes in the run's logs are the exact sizes of what went over the wire.
+    transfers = load_transfers(run.run_dir)
+    ups = sorted(t.bytes for t in transfers if t.direction == "up")
+    assert ups == sorted(len(p) for p in recorder.payloads[topics.MODEL_UPLOAD])
+    (global_payload,) = recorder.payloads[topics.GLOBAL_MODEL]
+    downs = [t.bytes for t in transfers if t.direction == "down"]
+    assert downs == [len(global_payload)] * 4
+    recorder.node.destroy_node()
+
+
+def test_a_killed_agent_does_not_stop_the_round(tmp_path):
+    # Prepare: 3 robots; robot 2 is killed as soon as it has finished its first episode.
+    from fl_swarm_sim.reports import episodes_done
+    from fl_swarm_sim.supervisor import ProcessSpec, Supervisor
+
+    run = run_config(
+        tmp_path,
+        "killed",
+        3,
+        2,
+        25,
+        "federated.min_participants=2",
+        "federated.round_timeout_s=3.0",
+    )
+    overrides = launcher.learning_overrides(run.learning)
+    from fl_swarm_msgs_py.topics import robot_namespace
+
+    with Supervisor() as supervisor:
+        supervisor.start(
+            ProcessSpec(
+                "sim",
+                launcher.node_argv(
+                    "fl_swarm_sim", "sim_node", None,
+                    {**vars(run.sim), "step_timeout_s": 0.5},
+                ),
+                run.run_dir / "sim.log",
+            )
+        )  # fmt: skip
+        supervisor.start(
+            ProcessSpec(
+                "aggregator",
+                launcher.node_argv(
+                    "fl_swarm_aggregator", "aggregator_node", None,
+                    {"overrides": overrides, "run_dir": str(run.run_dir / "aggregator")},
+                ),
+                run.run_dir / "aggregator.log",
+            )
+        )  # fmt: skip
+        for robot in range(3):
+            supervisor.start(
+                ProcessSpec(
+                    f"agent{robot}",
+                    launcher.node_argv(
+                        "fl_swarm_agent", "agent_node", robot_namespace(robot),
+                        {"robot_id": robot, "overrides": overrides, "run_dir": str(run.run_dir),
+                         "use_sim_time": True},
+                    ),
+                    run.run_dir / f"agent{robot}.log",
+                )
+            )  # fmt: skip
+        deadline = time.monotonic() + 240
+        killed = False
+        while time.monotonic() < deadline:
+            supervisor.check(allowed_to_exit=["agent2"])
+            counts = episodes_done(run.run_dir)
+            if not killed and counts.get(2, 0) >= 1:
+                import os
+                import signal
+
+                os.kill(supervisor.pid("agent2"), signal.SIGKILL)
+                killed = True
+            if killed and counts.get(0, 0) >= 2 and counts.get(1, 0) >= 2:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail(f"the surviving robots did not finish: {episodes_done(run.run_dir)}")
+    aggregator_log = (run.run_dir / "aggregator.log").read_text()
+    assert "timeout" in aggregator_log
+    assert episodes_done(run.run_dir)[2] == 1
+
+
+def test_cli_rejects_a_bad_override_clearly(tmp_path, capsys):
+    code = launcher.main(
+        ["train", "--in-process", "--runs-dir", str(tmp_path), "--set", "ddpg.no_such_key=1"]
+    )
+    assert code == 1
+    assert "no_such_key" in capsys.readouterr().err
+
+
+def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
+    code = launcher.main(
+        [
+            "train", "--in-process", "--robots", "2", "--episodes", "2", "--steps", "30",
+            "--runs-dir", str(tmp_path), "--name", "cli", "--evaluate", "1",
+            *[item for override in TINY for item in ("--set", override)],
+        ]
+    )  # fmt: skip
+    assert code == 0
+    run_dir = tmp_path / "cli"
+    for name in (
+        "config.yaml", "episodes.csv", "communication.csv", "summary.json", "reward_curve.png",
+        "robot_rewards.png", "bytes.png", "outcomes.png", "evaluation.json",
+        "eval_train_4x4.png", "eval_eval_real_4x3.png",
+    ):  # fmt: skip
+        assert (run_dir / name).is_file(), name
+    assert list((run_dir / "robot_0" / "tensorboard").glob("events.out.tfevents.*"))
+    assert (tmp_path / "cli" / "robot_1" / "checkpoints" / "latest").is_file()
+    compare = launcher.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
+    assert compare == 0 and (tmp_path / "cmp" / "table.md").is_file()
