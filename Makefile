@@ -59,8 +59,12 @@ pytest: $(BUILD_STAMP)
 
 test: lint typecheck pytest
 
+FL_SWARM := install/fl_swarm_sim/lib/fl_swarm_sim/fl-swarm
+RUN_NAME ?= make-run-$(shell date +%Y%m%d-%H%M%S)
+
 run: $(BUILD_STAMP)
-	$(ENV) $(VPY) -m fl_swarm_sim.make_run
+	$(ENV) $(FL_SWARM) train --config fl_swarm_sim/config/make_run.yaml --name $(RUN_NAME) \
+		--evaluate 20
 
 bench: $(BUILD_STAMP)
 	$(ENV) $(VPY) benchmarks/run_all.py
