@@ -31,6 +31,7 @@ class ResponderNode(Node):
     """Answers each scan of ``/robot_<robot_id>`` with ``(linear_x, angular_z)``."""
 
     def __init__(self, **kwargs: object) -> None:
+        kwargs.setdefault("start_parameter_services", False)  # lean: fewer entities to wait on
         super().__init__("responder", **kwargs)
 
         def param(name: str, default: object, description: str) -> object:

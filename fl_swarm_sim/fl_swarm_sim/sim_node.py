@@ -41,7 +41,7 @@ Lockstep protocol (``mode:=lockstep``, the default for training)
    ``scan`` has a subscriber and its ``cmd_vel_stamped`` a publisher, so no agent misses step 1
    for want of discovery.
 
-Plain ``cmd_vel`` carries no step and is ignored in lockstep (a throttled warning says so).
+Plain ``cmd_vel`` carries no step, so in lockstep the node does not subscribe to it.
 
 Free-run (``mode:=free_run``): the world steps at ``control_rate_hz`` of wall-clock time like
 hardware, applying each robot's latest command from ``cmd_vel`` or ``cmd_vel_stamped``; a
@@ -104,6 +104,10 @@ class SimNode(Node):
     """Serves ``num_robots`` simulated robots; see the module docstring for the protocol."""
 
     def __init__(self, **kwargs: Any) -> None:
+        # Every entity costs the Python executor time on each wake-up (several per step), so
+        # the node carries only what the protocol needs: parameters are read once at start-up
+        # and not served (no parameter services).
+        kwargs.setdefault("start_parameter_services", False)
         super().__init__("sim_node", **kwargs)
         self.config = self._read_parameters()
         cfg = self.config
@@ -117,6 +121,7 @@ class SimNode(Node):
         self._latest_cmd = np.zeros((cfg.num_robots, 2))
         self._latest_cmd_time = np.full(cfg.num_robots, -math.inf)
         self._started = False
+        self._started_at = time.monotonic()
         self._start_deadline = time.monotonic() + cfg.start_timeout_s
 
         self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
@@ -132,9 +137,12 @@ class SimNode(Node):
             self._goal_pubs.append(
                 self.create_publisher(PoseStamped, t(topics.GOAL), LATEST_STATE_QOS)
             )
-            self._cmd_subs.append(
-                self.create_subscription(Twist, t(topics.CMD_VEL), self._on_twist(i), COMMAND_QOS)
-            )
+            if cfg.mode == "free_run":  # lockstep needs the step stamp: cmd_vel_stamped only
+                self._cmd_subs.append(
+                    self.create_subscription(
+                        Twist, t(topics.CMD_VEL), self._on_twist(i), COMMAND_QOS
+                    )
+                )
             self._stamped_subs.append(
                 self.create_subscription(
                     TwistStamped, t(topics.CMD_VEL_STAMPED), self._on_stamped(i), COMMAND_QOS
@@ -160,8 +168,9 @@ class SimNode(Node):
         self._observation: Observation = self.arena.reset()
         self._publish_goals(range(cfg.num_robots), self._period_ns)
         if cfg.mode == "lockstep":
+            # Re-armed (reset) whenever an observation goes out; fires only on a stalled step.
             self._deadline = self.create_timer(
-                cfg.step_timeout_s, self._on_deadline, clock=self._steady, autostart=False
+                cfg.step_timeout_s, self._on_deadline, clock=self._steady
             )
             self._start_timer = self.create_timer(
                 _START_POLL_S, self._try_start, clock=self._steady
@@ -197,13 +206,6 @@ class SimNode(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_twist(self, robot_id: int) -> Callable[[Twist], None]:
         def callback(msg: Twist) -> None:
-            if self.config.mode == "lockstep":
-                self.get_logger().warning(
-                    f"robot_{robot_id}: plain {topics.CMD_VEL} is ignored in lockstep mode; "
-                    f"answer each scan on {topics.CMD_VEL_STAMPED} with its stamp",
-                    throttle_duration_sec=_WARN_PERIOD_S,
-                )
-                return
             self._latest_cmd[robot_id] = (msg.linear.x, msg.angular.z)
             self._latest_cmd_time[robot_id] = time.monotonic()
 
@@ -258,13 +260,15 @@ class SimNode(Node):
         timed_out = time.monotonic() >= self._start_deadline
         if missing and not timed_out:
             return
-        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
         if missing:
             self.get_logger().warning(
                 f"starting without agents for robots {missing} after "
                 f"{self.config.start_timeout_s:g} s; they will be zero-commanded"
             )
         self._started = True
+        self._started_at = time.monotonic()
+        self.get_logger().info("all agents connected, stepping" if not missing else "stepping")
         self._apply_resets()
         self._publish_observation(self._observation)
 
@@ -352,7 +356,11 @@ class SimNode(Node):
             logger = (
                 self.get_logger() if self.context.ok() else rclpy.logging.get_logger("sim_node")
             )
-            logger.info(f"stopped after step {self.step_index} ({summary})")
+            elapsed = time.monotonic() - self._started_at
+            rate = (self.step_index - 1) / elapsed if self._started and elapsed > 0 else 0.0
+            logger.info(
+                f"stopped after step {self.step_index}, {rate:.1f} steps/s since step 1 ({summary})"
+            )
         self.arena.close()
         super().destroy_node()
 

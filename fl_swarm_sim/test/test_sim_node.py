@@ -1,0 +1,279 @@
+"""The sim node as a real process on the test's isolated domain, driven by in-process agents.
+
+Every wait is on a condition (discovery via graph_wait, or a message arriving), never a sleep.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+STEP_TIMEOUT_S = 0.4
+
+
+def sim_command(**params: object) -> list[str]:
+    args = [sys.executable, "-m", "fl_swarm_sim.sim_node", "--ros-args"]
+    for name, value in params.items():
+        args += ["-p", f"{name}:={value}"]
+    return args
+
+
+def sim_env() -> dict[str, str]:
+    env = dict(os.environ)  # the isolated domain, and the ros-wheels bootstrap pair
+    paths = [str(REPO / "fl_swarm_sim"), str(REPO / "fl_swarm_msgs_py")]
+    env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@pytest.fixture
+def start_sim(tmp_path: Path) -> Iterator[Any]:
+    """Start sim_node processes; each is interrupted (then killed if need be) afterwards."""
+    procs: list[tuple[subprocess.Popen[bytes], Path]] = []
+
+    def start(**params: object) -> tuple[subprocess.Popen[bytes], Path]:
+        log = tmp_path / f"sim_{len(procs)}.log"
+        with open(log, "wb") as out:
+            proc = subprocess.Popen(
+                sim_command(**params), env=sim_env(), stdout=out, stderr=subprocess.STDOUT
+            )
+        procs.append((proc, log))
+        return proc, log
+
+    yield start
+    for proc, _ in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+class Agents:
+    """Per-robot scan/pose/goal subscriptions and stamped command publishers in one test node."""
+
+    def __init__(self, make_node: Any, rclpy_context: Any, num_robots: int) -> None:
+        from geometry_msgs.msg import PoseStamped, TwistStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import LaserScan
+        from std_srvs.srv import Trigger
+
+        from fl_swarm_msgs_py import topics
+        from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
+
+        self.node = make_node("test_agents")
+        self.executor = SingleThreadedExecutor(context=rclpy_context)
+        self.executor.add_node(self.node)
+        self.scans: list[list[Any]] = [[] for _ in range(num_robots)]
+        self.poses: list[list[Any]] = [[] for _ in range(num_robots)]
+        self.goals: list[list[Any]] = [[] for _ in range(num_robots)]
+        self.cmd_pubs = []
+        self.reset_clients = []
+        self.scan_subs = []
+        for i in range(num_robots):
+            t = lambda name, i=i: topics.robot_topic(i, name)  # noqa: E731
+            self.scan_subs.append(
+                self.node.create_subscription(
+                    LaserScan, t(topics.SCAN), self.scans[i].append, SENSOR_QOS
+                )
+            )
+            self.node.create_subscription(
+                PoseStamped, t(topics.POSE), self.poses[i].append, SENSOR_QOS
+            )
+            self.node.create_subscription(
+                PoseStamped, t(topics.GOAL), self.goals[i].append, LATEST_STATE_QOS
+            )
+            self.cmd_pubs.append(
+                self.node.create_publisher(TwistStamped, t(topics.CMD_VEL_STAMPED), COMMAND_QOS)
+            )
+            self.reset_clients.append(self.node.create_client(Trigger, t(topics.RESET_EPISODE)))
+        self._twist_type = TwistStamped
+        self._trigger = Trigger
+
+    def spin_until(self, condition: Any, timeout_s: float, what: str) -> None:
+        from fl_swarm_msgs_py.graph_wait import wait_until
+
+        wait_until(condition, timeout_s, what, lambda t: self.executor.spin_once(timeout_sec=t))
+
+    def wait_for_scan(self, robot: int, count: int, timeout_s: float = 20.0) -> Any:
+        self.spin_until(lambda: len(self.scans[robot]) >= count, timeout_s, f"scan {count}")
+        return self.scans[robot][count - 1]
+
+    def answer(self, robot: int, stamp: Any, linear: float, angular: float = 0.0) -> None:
+        msg = self._twist_type()
+        msg.header.stamp = stamp
+        msg.twist.linear.x = linear
+        msg.twist.angular.z = angular
+        self.cmd_pubs[robot].publish(msg)
+
+    def reset(self, robot: int) -> Any:
+        from fl_swarm_msgs_py.graph_wait import wait_until
+
+        client = self.reset_clients[robot]
+        wait_until(client.service_is_ready, 15.0, "reset_episode service")
+        future = client.call_async(self._trigger.Request())
+        self.spin_until(future.done, 10.0, "reset_episode response")
+        return future.result()
+
+
+def stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def test_lockstep_prompt_slow_and_missing_robots(
+    start_sim: Any, make_node: Any, rclpy_context: Any
+) -> None:
+    # Prepare: three robots in separate rooms. Robot 0 answers at once, robot 1 only after the
+    # sim gave up on the step (its answer is late), robot 2 never answers.
+    proc, log = start_sim(
+        num_robots=3, layout="train_4x4", step_timeout_s=STEP_TIMEOUT_S, start_timeout_s=20.0
+    )
+    agents = Agents(make_node, rclpy_context, 3)
+    steps = 6
+
+    # Execute
+    first = agents.wait_for_scan(0, 1)
+    agents.wait_for_scan(1, 1)
+    started = time.monotonic()
+    for k in range(1, steps + 1):
+        scan0 = agents.wait_for_scan(0, k)
+        agents.answer(0, scan0.header.stamp, 0.2)
+        if k > 1:  # robot 1 answers step k-1 only once step k is out: always too late
+            agents.answer(1, agents.wait_for_scan(1, k - 1).header.stamp, 0.2)
+    last = agents.wait_for_scan(0, steps + 1)
+    elapsed = time.monotonic() - started
+    agents.spin_until(lambda: len(agents.poses[1]) >= steps + 1, 10.0, "robot 1 poses")
+
+    # Assert: one step per timeout, stamps exactly one control period apart.
+    assert stamp_ns(first.header.stamp) == 100_000_000
+    assert stamp_ns(last.header.stamp) == (steps + 1) * 100_000_000
+    assert steps * STEP_TIMEOUT_S * 0.9 < elapsed < steps * STEP_TIMEOUT_S + 5.0
+    assert len(first.ranges) == 360 and first.range_max == pytest.approx(3.5)
+    assert first.angle_increment == pytest.approx(2 * 3.141592653589793 / 360)
+    p0 = [p.pose.position for p in agents.poses[0][: steps + 1]]
+    p1 = [p.pose.position for p in agents.poses[1][: steps + 1]]
+    moved0 = ((p0[-1].x - p0[0].x) ** 2 + (p0[-1].y - p0[0].y) ** 2) ** 0.5
+    moved1 = ((p1[-1].x - p1[0].x) ** 2 + (p1[-1].y - p1[0].y) ** 2) ** 0.5
+    assert moved0 > 0.05  # 6 steps towards 0.2 m/s
+    assert moved1 == 0.0  # its late commands were never applied to a later step
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=15) == 0
+    text = log.read_text()
+    assert "no answer within 0.4 s" in text
+    assert "dropped a late command" in text
+    assert "robot_1: 0 answered" in text and "robot_2: 0 answered" in text
+    assert f"robot_0: {steps} answered, 0 missed" in text
+
+
+def run_prompt_episode(
+    start_sim: Any, make_node: Any, rclpy_context: Any, name: str, seed: int
+) -> list[tuple[float, ...]]:
+    proc, log = start_sim(num_robots=2, layout="eval_real_4x3", seed=seed, step_timeout_s=5.0)
+    agents = Agents(make_node, rclpy_context, 2)
+    agents.node.get_logger().info(f"run {name}")
+    trace: list[tuple[float, ...]] = []
+    for k in range(1, 31):
+        for robot, (v, w) in enumerate([(0.15, 0.5), (0.1, -0.3)]):
+            scan = agents.wait_for_scan(robot, k)
+            if robot == 0 and k == 15:
+                response = agents.reset(0)
+                assert response.success and "episode 1 at step 16" in response.message
+                continue
+            agents.answer(robot, scan.header.stamp, v, w)
+    agents.wait_for_scan(0, 31)
+    agents.spin_until(lambda: len(agents.poses[1]) >= 31, 10.0, "poses")
+    agents.spin_until(lambda: len(agents.goals[0]) >= 2, 10.0, "the new goal")
+    for robot in range(2):
+        for p in agents.poses[robot][:31]:
+            trace.append((robot, stamp_ns(p.header.stamp), p.pose.position.x, p.pose.position.y))
+    for g in agents.goals[0]:
+        trace.append((9, stamp_ns(g.header.stamp), g.pose.position.x, g.pose.position.y))
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=15) == 0
+    assert "0 missed, 0 late" in log.read_text()
+    for node in (agents.node,):
+        agents.executor.remove_node(node)
+    return trace
+
+
+def test_lockstep_is_deterministic_with_a_reset(
+    start_sim: Any, make_node: Any, rclpy_context: Any
+) -> None:
+    # Execute: the same seed twice, with a reset of robot 0 at step 15.
+    a = run_prompt_episode(start_sim, make_node, rclpy_context, "a", seed=5)
+    b = run_prompt_episode(start_sim, make_node, rclpy_context, "b", seed=5)
+
+    # Assert
+    assert a == b
+    goals = [t for t in a if t[0] == 9]
+    assert [g[1] for g in goals] == [100_000_000, 1_600_000_000]  # episode 1 starts at step 16
+    robot0 = [t for t in a if t[0] == 0]
+    jump = ((robot0[15][2] - robot0[14][2]) ** 2 + (robot0[15][3] - robot0[14][3]) ** 2) ** 0.5
+    assert jump > 0.05  # teleported to a new start between steps 15 and 16
+
+
+def test_free_run_steps_in_real_time_on_plain_cmd_vel(
+    start_sim: Any, make_node: Any, rclpy_context: Any
+) -> None:
+    from geometry_msgs.msg import Twist
+
+    from fl_swarm_msgs_py import topics
+    from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
+    from fl_swarm_msgs_py.qos import COMMAND_QOS
+
+    # Prepare
+    start_sim(num_robots=1, layout="empty_4x4", mode="free_run", command_timeout_s=5.0)
+    agents = Agents(make_node, rclpy_context, 1)
+    cmd = agents.node.create_publisher(Twist, topics.robot_topic(0, topics.CMD_VEL), COMMAND_QOS)
+    wait_for_subscribers(cmd)
+    twist = Twist()
+    twist.angular.z = 1.0
+
+    # Execute: stream commands while 15 scans arrive (1.5 s of wall clock at 10 Hz).
+    agents.wait_for_scan(0, 1)
+    start_count, started = len(agents.scans[0]), time.monotonic()
+    while len(agents.scans[0]) < start_count + 15:
+        cmd.publish(twist)
+        agents.executor.spin_once(timeout_sec=0.05)
+        assert time.monotonic() - started < 20.0
+    elapsed = time.monotonic() - started
+
+    # Assert
+    assert 1.0 < elapsed < 3.5
+    yaws = [p.pose.orientation.z for p in agents.poses[0][-5:]]
+    assert len(set(yaws)) > 1  # turning
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"mode": "fast"}, "parameter 'mode' must be one of"),
+        ({"physics_rate_hz": 25.0}, "whole multiple"),
+        ({"layout": "atlantis"}, "no packaged layout named 'atlantis'"),
+        ({"num_robots": "many"}, "parameter 'num_robots'"),
+    ],
+)
+def test_bad_parameters_exit_non_zero_with_the_reason(
+    params: dict[str, object], message: str
+) -> None:
+    # Execute
+    result = subprocess.run(
+        sim_command(**params), env=sim_env(), capture_output=True, text=True, timeout=60
+    )
+
+    # Assert
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr + result.stdout
