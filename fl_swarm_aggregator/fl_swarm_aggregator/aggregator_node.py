@@ -156,7 +156,6 @@ class AggregatorNode(Node):
         self._exhausted: set[int] = set()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
-        self._started = time.monotonic()
         run_dir = Path(self.params.run_dir) if self.params.run_dir else None
         self.checkpointer = ServerCheckpointer(run_dir / CHECKPOINT_DIR) if run_dir else None
         restored, rejection_rows = self._restore_or_refuse(run_dir)
@@ -262,10 +261,18 @@ class AggregatorNode(Node):
                 self._publish_payload(TOPIC_BY_KIND[wire.peek_header(payload).kind], payload)
         self._last_download = restored.last_download
         self._last_status = restored.last_status
+        republished = [
+            name
+            for name, payload in (
+                ("the last download", restored.last_download),
+                ("the last round status", restored.last_status),
+            )
+            if payload is not None
+        ]
         self.get_logger().info(
             f"resumed from {restored.name}: collecting round {restored.next_round}; "
-            f"re-published {'the last download and ' if restored.last_download else ''}"
-            f"the round status; {restored.recovered_charges} charge(s) and "
+            f"re-published {' and '.join(republished) or 'nothing'}; "
+            f"{restored.recovered_charges} charge(s) and "
             f"{restored.recovered_rejections} rejection(s) after the checkpoint taken from the "
             f"journals; offering {len(restored.pending)} kept upload(s) again; ledger "
             f"{self.ledger.spent()} B, rejected {sum(self.rejected().values())} so far"
@@ -279,7 +286,8 @@ class AggregatorNode(Node):
             # charge is in the journal already unless a crash came in between.
             verdict = collector.offer(message.robot_id, message.round, message, now)
             if verdict is not Verdict.ACCEPTED:
-                self.checkpointer.discard_pending(message.round, message.robot_id)  # type: ignore[union-attr]
+                assert self.checkpointer is not None
+                self.checkpointer.discard_pending(message.round, message.robot_id)
                 self._log_new_rejections(before, TOPIC_BY_KIND[message.KIND], message, 0)
             elif not kept.charged:
                 self.ledger.charge(
@@ -384,10 +392,8 @@ class AggregatorNode(Node):
                 f"{remaining:.0f} B left, a cycle needs {need} B): its uploads are refused and "
                 "it is charged and sent no more downloads"
             )
-        self._reject(
-            OVER_BUDGET,
-            f"robot {robot} round {message.round}: needs {need} B, {remaining:.0f} left",
-        )
+        detail = f"robot {robot} round {message.round}: needs {need} B, {remaining:.0f} B left"
+        self._reject(OVER_BUDGET, detail, topic=topic, message=message, nbytes=nbytes)
         return True
 
     # ------------------------------------------------------------------ rounds and downloads
@@ -505,7 +511,7 @@ class AggregatorNode(Node):
             return
         row = {
             "seq": total,
-            "wall_time_s": round(time.monotonic() - self._started, 3),
+            "unix_time_s": round(time.time(), 3),
             "topic": topic,
             "reason": reason,
             "robot_id": _robot_id(message) if message is not None else -1,

@@ -220,7 +220,7 @@ REJECTIONS_CSV: Final = "rejections.csv"
 """Journal of rejections in the run directory: one row per rejected message."""
 REJECTION_FIELDS: Final = (
     "seq",
-    "wall_time_s",
+    "unix_time_s",
     "topic",
     "reason",
     "robot_id",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -181,8 +182,7 @@ def aggregated(robots: Robots, round_: int) -> RoundStatus:
 
 
 def ledger_rows(run_dir: Path) -> list[dict[str, str]]:
-    with open(run_dir / "server_ledger.csv", newline="") as stream:
-        return list(csv.DictReader(stream))
+    return read_rows(run_dir / "server_ledger.csv")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -345,6 +345,33 @@ def test_restart_with_resume_republishes_and_collects_the_next_round(
     assert (tmp_path / "aggregator" / "latest.json").read_text().count("round_000002") == 1
 
 
+def test_a_robot_over_its_budget_is_refused_and_charged_nothing_more(robots: Robots) -> None:
+    # Prepare: a budget of one and a half cycles per robot.
+    config = small_config(TWO_ROBOTS)
+    up = len(encode(model_upload(config, 0, 1, 1.0)))
+    tensors = model_tensors(config)
+    model = GlobalModel(round=1, strategy="flddpg", tensors=tensors, contributors=(0, 1))
+    down = len(encode(model))
+    budget = (3 * (up + down)) // 2
+    node = robots.start(
+        overrides=[*TWO_ROBOTS, f"federated.budget_bytes={budget}", "federated.sync_period=1"]
+    )
+
+    # Execute
+    for robot in (0, 1):
+        robots.send(encode(model_upload(config, robot, 1, 1.0)))
+    robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 1)
+    for robot in (0, 1):
+        robots.send(encode(model_upload(config, robot, 2, 1.0)))
+    robots.spin_until(lambda: node.rejected().get("over_budget") == 2, "both refused")
+
+    # Assert
+    assert node.rejected() == {"over_budget": 2}
+    assert node.ledger.spent(0) == node.ledger.spent(1) == up + down <= budget
+    assert node.strategy.collector.payloads == {}
+    assert [m.round for m in robots.messages(topics.GLOBAL_MODEL)] == [1]
+
+
 def test_shared_experience_goes_down_the_experience_topic(robots: Robots) -> None:
     overrides = [*TWO_ROBOTS, "federated.strategy=seddpg", "federated.min_participants=1"]
     robots.start(overrides=overrides)
@@ -394,16 +421,117 @@ def test_refuses_bad_parameters_and_an_existing_run(robots: Robots, tmp_path: Pa
         robots.start(run_dir=str(tmp_path))
 
 
-@pytest.mark.slow
-def test_process_exits_non_zero_with_a_clear_error_on_a_bad_override(tmp_path: Path) -> None:
+def node_env(tmp_path: Path) -> dict[str, str]:
     env = dict(os.environ)  # the isolated domain, and the ros-wheels bootstrap pair
     source_dirs = [str(REPO / package) for package in PACKAGES]
     env["PYTHONPATH"] = os.pathsep.join([*source_dirs, env.get("PYTHONPATH", "")])
-    env["ROS_LOG_DIR"] = str(tmp_path)
-    command = [sys.executable, "-m", "fl_swarm_aggregator.aggregator_node", "--ros-args"]
-    command += ["-p", "overrides:=['training.num_robots=2', 'federated.nope=1']"]
+    env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
 
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=60)
+
+NODE_COMMAND = [sys.executable, "-m", "fl_swarm_aggregator.aggregator_node", "--ros-args"]
+
+
+@pytest.mark.slow
+def test_a_killed_process_resumes_without_losing_what_it_had_received(
+    robots: Robots, tmp_path: Path
+) -> None:
+    # Prepare: parameters in a file (the overrides hold brackets); node output in log files.
+    import yaml
+
+    config = small_config(TWO_ROBOTS)
+    run_dir = tmp_path / "run"
+
+    def start(resume: bool, log: Path) -> subprocess.Popen[bytes]:
+        params = tmp_path / f"params_{resume}.yaml"
+        values = {"overrides": TWO_ROBOTS, "run_dir": str(run_dir), "resume": resume}
+        params.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+        with open(log, "wb") as out:
+            return subprocess.Popen(
+                [*NODE_COMMAND, "--params-file", str(params)],
+                env=node_env(tmp_path),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+
+    def readers() -> set[tuple[int, ...]]:
+        infos = robots.node.get_subscriptions_info_by_topic(topics.MODEL_UPLOAD)
+        return {tuple(info.endpoint_gid) for info in infos}
+
+    first = start(False, tmp_path / "first.log")
+    second: subprocess.Popen[bytes] | None = None
+    try:
+        wait_for_subscribers(robots.pubs[topics.MODEL_UPLOAD])
+        for robot in (0, 1):
+            robots.send(encode(model_upload(config, robot, 1, float(robot))))
+        round_one = robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 1)
+        robots.send(encode(model_upload(config, 0, 2, 4.0)))
+        robots.send(b"junk")
+        kept = run_dir / "aggregator" / "pending" / "round_000002_robot_0.flsw"
+        wait_until(
+            lambda: kept.exists() and len(read_rows(run_dir / "rejections.csv")) == 1,
+            WAIT_S,
+            "robot 0's round-2 upload kept and the junk journaled",
+        )
+        old_readers = readers()
+
+        # Execute: kill -9, then a new process resumes; a late joiner listens.
+        first.kill()
+        first.wait(timeout=10)
+        second = start(True, tmp_path / "second.log")
+        robots.listen(topics.GLOBAL_MODEL, key="late_joiner")
+        republished = robots.wait_for("late_joiner", GlobalModel, 1)
+        robots.spin_until(lambda: bool(readers() - old_readers), "the new node's upload reader")
+        robots.send(encode(model_upload(config, 1, 2, 6.0)))
+        round_two = robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 2)
+        second.send_signal(signal.SIGINT)
+        returncode = second.wait(timeout=20)
+    finally:
+        for process in (first, second):
+            if process is not None and process.poll() is None:
+                process.kill()
+                process.wait()
+
+    # Assert
+    log = (tmp_path / "second.log").read_text()
+    assert returncode == 0, log
+    assert "resumed from round_000001: collecting round 2" in log
+    assert "1 rejection(s) after the checkpoint taken from the journals" in log
+    assert "offering 1 kept upload(s) again" in log
+    assert "rejected 1 (wire_bad_magic=1)" in log.split("stopped:")[-1]
+    for name, tensor in round_one.tensors.items():
+        np.testing.assert_array_equal(republished.tensors[name], tensor)
+    assert round_two.contributors == (0, 1)
+    assert all(np.all(t == 5.0) for t in round_two.tensors.values())
+    rows = read_rows(run_dir / "server_ledger.csv")
+    assert [(r["round"], r["robot_id"], r["direction"]) for r in rows] == [
+        ("1", "0", "up"),
+        ("1", "1", "up"),
+        ("1", "0", "down"),
+        ("1", "1", "down"),
+        ("2", "0", "up"),
+        ("2", "1", "up"),
+        ("2", "0", "down"),
+        ("2", "1", "down"),
+    ]
+    assert "Traceback" not in log
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as stream:
+        return list(csv.DictReader(stream))
+
+
+@pytest.mark.slow
+def test_process_exits_non_zero_with_a_clear_error_on_a_bad_override(tmp_path: Path) -> None:
+    command = [*NODE_COMMAND, "-p", "overrides:=['training.num_robots=2', 'federated.nope=1']"]
+
+    result = subprocess.run(
+        command, env=node_env(tmp_path), capture_output=True, text=True, timeout=60
+    )
 
     assert result.returncode == 2, result.stdout + result.stderr
     assert "unknown key 'federated.nope'" in result.stderr
