@@ -42,14 +42,17 @@ side stops uploading by the same rule and ignores downloads of rounds it did not
 a broadcast that still reaches its reader is not merged and not counted. (Withholding bytes from
 the radio link itself would take per-robot download topics.)
 
-Checkpoints and resume (``run_dir`` set): after each closed round the server state is committed
-atomically to ``<run_dir>/aggregator`` before that round's download is published (see
-:mod:`fl_swarm_aggregator.server_checkpoint`), and each accepted upload of the open round is kept
-until its round closes. With ``resume:=true`` a new node restores the state, re-publishes the
-last download and round status (transient local, for robots still waiting), offers the kept
-uploads again and collects the next round: a round is neither lost nor repeated, and robots
-ignore downloads of rounds they have merged. A fresh start refuses a ``run_dir`` that already
-holds a checkpoint.
+Files and resume (``run_dir`` set): ``server_ledger.csv`` and ``rejections.csv`` are journals,
+one flushed row per charge and per rejection. After each closed round the server state is
+committed atomically to ``<run_dir>/aggregator`` *before* that round's download is published
+(see :mod:`fl_swarm_aggregator.server_checkpoint`), and each upload the open round will accept
+is kept there until its round closes. With ``resume:=true`` a new node (after a stop or a
+``kill -9``) restores the state, takes the journals' rows after the checkpoint (charges and
+rejections counted since), re-publishes the last download and round status (transient local,
+for robots still waiting), offers the kept uploads again and collects the next round: a round is
+neither lost nor repeated, and robots ignore downloads of rounds they have merged. A fresh start
+refuses a ``run_dir`` that holds a checkpoint. IDDPG closes no rounds, so it has nothing to
+resume (it starts over, with a warning).
 
 Parameters (read once, validated; a bad value stops the node with exit code 2): see
 :mod:`fl_swarm_aggregator.aggregator_config`.
