@@ -135,3 +135,34 @@ def test_eval_mode_neither_learns_nor_uploads_and_finishes():
             assert robot.on_observation(OPEN_SPACE, GEOMETRY, (0, 0, 0), (2, 0), 0).reset_requested
     assert robot.phase is Phase.FINISHED
     assert robot.agent.steps == 0 and len(robot.agent.replay) == 0
+
+
+def test_a_saved_controller_resumes_with_identical_decisions(tmp_path):
+    from fl_swarm_agent.robot import load_controller, save_controller
+
+    # Prepare: one robot through an episode and its round; save it between episodes.
+    robot, _ = controller("federated.strategy=flddpg", "federated.soft_update_tau=0.5")
+    drive(robot, [(0.1 * k, 0.0, 0.0) for k in range(21)])
+    upload = robot.strategy.last_sent_round
+    model = GlobalModel(
+        round=upload,
+        strategy="flddpg",
+        tensors={k: v * 0.5 for k, v in robot.agent.get_weights().items()},
+        contributors=(0, 1),
+    )
+    assert robot.on_download(model)
+    save_controller(robot, tmp_path / "ckpt")
+    resumed, _ = controller("federated.strategy=flddpg", "federated.soft_update_tau=0.5")
+    load_controller(resumed, tmp_path / "ckpt")
+    # Execute: both continue with the same observations.
+    poses = [(0.05 * k, 0.01 * k, 0.02 * k) for k in range(25)]
+    original = drive(robot, poses, t0=5.0)
+    again = drive(resumed, poses, t0=5.0)
+    # Assert
+    assert [d.command for d in original] == [d.command for d in again]
+    assert resumed.episodes_done == robot.episodes_done == 2
+    assert resumed.ledger.spent() == robot.ledger.spent() > 0
+    assert resumed.strategy.last_sent_round == robot.strategy.last_sent_round == 2
+    assert resumed.phase is robot.phase is Phase.AWAITING_SYNC
+    for name, value in robot.agent.get_weights().items():
+        assert np.array_equal(value, resumed.agent.get_weights()[name])

@@ -1,0 +1,148 @@
+"""The agent node on a real (isolated, localhost) ROS graph, fed by a test node."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import UInt8MultiArray
+
+from fl_swarm_agent.agent_node import AgentNode
+from fl_swarm_agent.agent_params import ParameterError
+from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
+from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+
+pytestmark = pytest.mark.ros
+
+TINY = ["network.hidden_sizes=[16,16]", "ddpg.batch_size=8", "ddpg.learning_starts=8"]
+
+
+def agent(context, **params):
+    values = {"lockstep": False, "overrides": TINY, "max_sensor_age_s": 0.3, **params}
+    return AgentNode(
+        context=context,
+        namespace="/robot_0",
+        parameter_overrides=[Parameter(k, value=v) for k, v in values.items()],
+    )
+
+
+class Feeder:
+    """Publishes a robot's scan, pose and goal, and records its commands."""
+
+    def __init__(self, make_node, executor):
+        self.node = make_node("feeder", namespace="/robot_0")
+        self.scan_pub = self.node.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
+        self.pose_pub = self.node.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
+        self.goal_pub = self.node.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
+        self.model_pub = self.node.create_publisher(
+            UInt8MultiArray, topics.GLOBAL_MODEL, FEDERATED_TOPIC_QOS[topics.GLOBAL_MODEL]
+        )
+        self.commands: list[tuple[float, float, float]] = []
+        self.node.create_subscription(
+            Twist,
+            topics.CMD_VEL,
+            lambda m: self.commands.append((time.monotonic(), m.linear.x, m.angular.z)),
+            COMMAND_QOS,
+        )
+        self.executor = executor
+        executor.add_node(self.node)
+        self.ranges = np.full(360, np.inf, dtype=np.float32)
+
+    def publish(self):
+        stamp = self.node.get_clock().now().to_msg()
+        scan = LaserScan()
+        scan.header.stamp = stamp
+        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
+        scan.range_min, scan.range_max = 0.12, 3.5
+        scan.ranges = self.ranges.tolist()
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.pose.orientation.w = 1.0
+        goal = PoseStamped()
+        goal.header.stamp = stamp
+        goal.pose.position.x = 3.0
+        self.goal_pub.publish(goal)
+        self.pose_pub.publish(pose)
+        self.scan_pub.publish(scan)
+
+    def run(self, seconds, publish=True, period=0.05):
+        deadline = time.monotonic() + seconds
+        next_publish = time.monotonic()
+        while time.monotonic() < deadline:
+            if publish and time.monotonic() >= next_publish:
+                self.publish()
+                next_publish += period
+            self.executor.spin_once(timeout_sec=0.01)
+
+
+@pytest.fixture
+def graph(rclpy_context, make_node):
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    nodes = []
+
+    def start(**params):
+        node = agent(rclpy_context, **params)
+        nodes.append(node)
+        executor.add_node(node)
+        feeder = Feeder(make_node, executor)
+        wait_for_subscribers(feeder.scan_pub)
+        wait_for_subscribers(feeder.model_pub)
+        return node, feeder
+
+    yield start
+    for node in nodes:
+        node.destroy_node()
+
+
+def test_the_agent_acts_on_scans_and_stops_when_they_stop(graph):
+    node, feeder = graph()
+    feeder.run(1.0)
+    moving = [c for c in feeder.commands if c[1] != 0.0 or c[2] != 0.0]
+    assert moving, "the agent never commanded the robot"
+    assert all(0.0 <= v <= 0.25 and abs(w) <= math.pi / 2 for _, v, w in moving)
+    # The sensors go quiet: a zero Twist must follow within max_sensor_age_s + one period.
+    stopped_at = time.monotonic()
+    feeder.commands.clear()
+    feeder.run(1.0, publish=False)
+    zeros = [t for t, v, w in feeder.commands if v == 0.0 and w == 0.0]
+    assert zeros, "no zero Twist after the sensors stopped"
+    latency = zeros[0] - stopped_at
+    assert latency <= 0.3 + 0.05 + 0.1, f"stopped after {latency:.3f} s"
+
+
+def test_the_safety_stop_forbids_driving_into_a_near_obstacle(graph):
+    node, feeder = graph(safety_stop_distance=0.5, mode="train")
+    feeder.ranges[:] = np.inf
+    feeder.ranges[90] = 0.4  # an obstacle at 0.4 m, inside the 0.5 m stop distance
+    feeder.run(1.0)
+    assert feeder.commands
+    assert all(v == 0.0 for _, v, _ in feeder.commands)
+
+
+def test_a_garbage_global_model_is_counted_and_learning_goes_on(graph):
+    node, feeder = graph()
+    feeder.run(0.5)
+    garbage = UInt8MultiArray()
+    garbage.data = b"not a model at all" * 10
+    feeder.model_pub.publish(garbage)
+    feeder.run(0.8)
+    assert sum(node.rejected.values()) == 1
+    before = node.controller.agent.steps
+    feeder.run(0.5)
+    assert node.controller.agent.steps > before
+
+
+def test_bad_parameters_are_refused_with_their_name(rclpy_context):
+    with pytest.raises(ParameterError, match="mode"):
+        agent(rclpy_context, mode="fly")
+    with pytest.raises(ParameterError, match="policy"):
+        agent(rclpy_context, mode="eval")
+    with pytest.raises(ParameterError, match="no_such_key"):
+        agent(rclpy_context, overrides=["ddpg.no_such_key=1"])
