@@ -22,6 +22,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -162,7 +163,7 @@ def main() -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
     in_process = [bench_in_process(b, seconds) for b in (24, 360, 720)]
-    node = bench_node(4.0 if args.quick else 15.0, REPO / "benchmarks" / "results")
+    node = bench_node(4.0 if args.quick else 15.0, Path(tempfile.gettempdir()) / "fl_swarm_bench")
     ref = next(r for r in in_process if r["beams"] == 360)
     node["ratio_to_in_process_360"] = node["world_steps_per_s"] / ref["world_steps_per_s"]
     paper_world_steps = PAPER_ROBOT_STEPS / NUM_ROBOTS
