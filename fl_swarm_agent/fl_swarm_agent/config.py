@@ -181,10 +181,10 @@ class FederatedConfig:
     """Weight each robot's model by its local sample count (paper: plain mean)."""
     target_merge: TargetMergePolicy = "soft_update"
     """Targets after a merge: the same soft update, a copy of the merged online net, or keep."""
-    min_participants: int = 4
-    """A round closes as soon as this many robots have uploaded."""
+    min_participants: int = 1
+    """Partial participation: after round_timeout_s a round closes once this many uploaded."""
     round_timeout_s: float = 30.0
-    """A round closes this long after it opened with whatever arrived (if at least one upload)."""
+    """Wall-clock seconds a round waits for every robot after its first upload [s]."""
     budget_bytes: int = 132_000_000
     """Communication budget in bytes (paper: 132 MB, 1 MB = 10^6 B); 0 = unlimited."""
     budget_scope: BudgetScope = "per_robot"

@@ -78,9 +78,10 @@ class RoundCollector(Generic[P]):
     expected: tuple[int, ...]
     """Robot ids that may upload."""
     min_count: int
-    """Close as soon as this many robots have uploaded (capped at len(expected))."""
+    """After the timeout, close once at least this many robots have uploaded (capped at
+    len(expected)); before it, only a round every expected robot uploaded to closes."""
     timeout_s: float
-    """Close this long after the round opened, with whatever arrived."""
+    """How long after its first upload a round waits for every expected robot."""
     check: Callable[[P], list[str]] | None = None
     """Returns the problems of a payload (e.g. :func:`tensor_problems`); empty means fine."""
     current_round: int = 1
@@ -134,9 +135,10 @@ class RoundCollector(Generic[P]):
 
     def due(self, now: float) -> CloseReason | None:
         """Why the current round should close now, or None."""
-        if len(self.payloads) >= self.quorum:
+        if len(self.payloads) == len(self.expected):
             return CloseReason.QUORUM
-        if self.opened_at is not None and now - self.opened_at >= self.timeout_s:
+        timed_out = self.opened_at is not None and now - self.opened_at >= self.timeout_s
+        if timed_out and len(self.payloads) >= self.quorum:
             return CloseReason.TIMEOUT
         return None
 

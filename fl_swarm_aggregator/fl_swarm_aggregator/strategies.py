@@ -25,6 +25,7 @@ future and mis-shaped uploads are counted and dropped).
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from collections.abc import Mapping
 from typing import Any
@@ -50,6 +51,7 @@ from fl_swarm_msgs_py.wire import (
     GlobalModel,
     Message,
     ModelUpload,
+    RoundStatus,
     WireFormatError,
     decode,
 )
@@ -119,6 +121,11 @@ class ServerStrategy:
         closed = self.collector.close_if_due(now)
         if closed is None:
             return []
+        # Keep every round's bookkeeping but only the latest round's uploads: at the paper's
+        # sizes each FLDDPG round holds 4 × 2.2 MB.
+        if self.history:
+            last = self.history[-1]
+            self.history[-1] = dataclasses.replace(last, payloads={})
         self.history.append(closed)
         download = self._aggregate(closed)
         out: list[Message] = []
@@ -129,9 +136,14 @@ class ServerStrategy:
                         robot_id, "down", self.name, download, encoding=self.encoding
                     )
             out.append(download)
+        # The status names the round that closed and who is in it, so a robot that is not can
+        # stop waiting, and one that is knows its download is on the way.
         out.append(
-            self.collector.status(
+            RoundStatus(
+                round=closed.round,
                 state="aggregated",
+                expected=self.collector.expected,
+                received=closed.contributors,
                 message=f"round {closed.round} closed by {closed.reason.value} with "
                 f"{list(closed.contributors)}, missing {list(closed.missing)}",
             )

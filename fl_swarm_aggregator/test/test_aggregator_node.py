@@ -271,11 +271,10 @@ def test_bad_input_is_counted_and_the_next_rounds_still_aggregate(robots: Robots
 
 
 def test_round_closes_by_timeout_with_the_robots_that_reported(robots: Robots) -> None:
-    # Prepare: both robots are needed for a quorum; robot 1 never reports.
+    # Prepare: a round waits for both robots, or for one after the timeout; robot 1 never reports.
     config = small_config(TWO_ROBOTS)
-    node = robots.start(
-        overrides=[*TWO_ROBOTS, "federated.round_timeout_s=1.0"], poll_period_s=0.05
-    )
+    partial = [*TWO_ROBOTS, "federated.round_timeout_s=1.0", "federated.min_participants=1"]
+    node = robots.start(overrides=partial, poll_period_s=0.05)
 
     # Execute
     sent_at = time.monotonic()
@@ -373,8 +372,13 @@ def test_a_robot_over_its_budget_is_refused_and_charged_nothing_more(robots: Rob
 
 
 def test_shared_experience_goes_down_the_experience_topic(robots: Robots) -> None:
-    overrides = [*TWO_ROBOTS, "federated.strategy=seddpg", "federated.min_participants=1"]
-    robots.start(overrides=overrides)
+    overrides = [
+        *TWO_ROBOTS,
+        "federated.strategy=seddpg",
+        "federated.min_participants=1",
+        "federated.round_timeout_s=0.5",
+    ]
+    robots.start(overrides=overrides, poll_period_s=0.05)
     rng = np.random.default_rng(0)
     n = 6
     upload = ExperienceUpload(

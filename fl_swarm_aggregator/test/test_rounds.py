@@ -16,40 +16,42 @@ def _collector(min_count: int = 3) -> RoundCollector[dict[str, np.ndarray]]:
     )
 
 
-def test_quorum_closes_the_round_and_reports_contributors() -> None:
+def test_a_round_closes_as_soon_as_every_expected_robot_uploaded() -> None:
     # Prepare
-    rounds = _collector(min_count=3)
+    rounds = _collector(min_count=1)
     good = {"w": np.zeros((2, 2))}
 
-    # Execute
-    verdicts = [rounds.offer(robot, 1, good, now=float(robot)) for robot in (2, 0)]
-    not_yet = rounds.close_if_due(now=2.0)
-    rounds.offer(3, 1, good, now=3.0)
-    closed = rounds.close_if_due(now=3.0)
+    # Execute: three of four robots, well before the timeout, then the fourth.
+    verdicts = [rounds.offer(robot, 1, good, now=float(robot)) for robot in (2, 0, 3)]
+    not_yet = rounds.close_if_due(now=3.0)
+    rounds.offer(1, 1, good, now=4.0)
+    closed = rounds.close_if_due(now=4.0)
 
     # Assert
-    assert verdicts == [Verdict.ACCEPTED, Verdict.ACCEPTED]
+    assert verdicts == [Verdict.ACCEPTED] * 3
     assert not_yet is None
     assert closed is not None and closed.reason is CloseReason.QUORUM
-    assert closed.contributors == (0, 2, 3) and closed.missing == (1,)
+    assert closed.contributors == (0, 1, 2, 3) and closed.missing == ()
     assert rounds.current_round == 2
 
 
-def test_timeout_closes_with_whatever_arrived_and_late_uploads_are_counted() -> None:
-    # Prepare
-    rounds = _collector(min_count=4)
+def test_after_the_timeout_the_minimum_closes_the_round_and_late_uploads_are_counted() -> None:
+    # Prepare: at least two robots after the 10 s timeout.
+    rounds = _collector(min_count=2)
     good = {"w": np.ones((2, 2))}
     rounds.offer(1, 1, good, now=100.0)
 
     # Execute
     early = rounds.close_if_due(now=109.9)
-    closed = rounds.close_if_due(now=110.0)
-    late = rounds.offer(0, 1, good, now=111.0)
+    below_minimum = rounds.close_if_due(now=115.0)
+    rounds.offer(3, 1, good, now=116.0)
+    closed = rounds.close_if_due(now=116.0)
+    late = rounds.offer(0, 1, good, now=117.0)
 
     # Assert
-    assert early is None
+    assert early is None and below_minimum is None
     assert closed is not None and closed.reason is CloseReason.TIMEOUT
-    assert closed.contributors == (1,)
+    assert closed.contributors == (1, 3) and closed.missing == (0, 2)
     assert late is Verdict.LATE and rounds.counts["late"] == 1
     assert rounds.close_if_due(now=1000.0) is None  # an empty round never times out
 

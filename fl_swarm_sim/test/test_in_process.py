@@ -88,9 +88,11 @@ def test_the_run_directory_logs_episodes_and_exact_bytes(tmp_path):
     downs = [t for t in transfers if t.direction == "down"]
     assert len(ups) == 4 and len(downs) == 4  # 2 rounds × 2 robots, each way
     (round_one, round_two) = result.server.history
+    assert round_one.payloads == {}  # only the latest round's uploads are kept
+    assert sorted(t.round for t in ups) == [1, 1, 2, 2]
     for t in ups:
-        upload = (round_one if t.round == 1 else round_two).payloads[t.robot_id]
-        assert t.bytes == encoded_size(upload)
+        if t.round == 2:
+            assert t.bytes == encoded_size(round_two.payloads[t.robot_id])
     assert {t.kind for t in downs} == {GlobalModel.KIND.value}
 
 

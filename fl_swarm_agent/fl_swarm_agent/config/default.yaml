@@ -120,9 +120,9 @@ federated:
   weighted_by_samples: false
   # Targets after a merge: the same soft update, a copy of the merged online net, or keep.
   target_merge: soft_update
-  # A round closes as soon as this many robots have uploaded.
-  min_participants: 4
-  # A round closes this long after it opened with whatever arrived (if at least one upload).
+  # Partial participation: after round_timeout_s a round closes once this many uploaded.
+  min_participants: 1
+  # Wall-clock seconds a round waits for every robot after its first upload [s].
   round_timeout_s: 30.0
   # Communication budget in bytes (paper: 132 MB, 1 MB = 10^6 B); 0 = unlimited.
   budget_bytes: 132000000
