@@ -168,6 +168,7 @@ def bench_speed(track_frames: int, rng: np.random.Generator) -> dict[str, Any]:
 
 def bench_node_latency(seconds: float, rng: np.random.Generator) -> dict[str, Any]:
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -222,6 +223,14 @@ def bench_node_latency(seconds: float, rng: np.random.Generator) -> dict[str, An
         ),
         SENSOR_QOS,
     )
+    node_diag: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if "WhyCode" in st.name:
+                node_diag.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     info = CameraInfo()
     cam = scene.camera
     info.width, info.height, info.distortion_model = cam.width, cam.height, "plumb_bob"
@@ -269,7 +278,12 @@ def bench_node_latency(seconds: float, rng: np.random.Generator) -> dict[str, An
         except subprocess.TimeoutExpired:
             proc.kill()
     lat = _stats_ms(latencies) if latencies else {}
-    return {"frames_sent": n_sent, "poses_received": len(latencies), **lat}
+    own = {
+        k: float(node_diag[k])
+        for k in ("fps", "processing_ms_p50", "processing_ms_p95")
+        if k in node_diag
+    }
+    return {"frames_sent": n_sent, "poses_received": len(latencies), **lat, "node_reported": own}
 
 
 def bench_accuracy(n: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -387,11 +401,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--track-frames", type=int, default=600)
     ap.add_argument("--latency-seconds", type=float, default=15.0)
     ap.add_argument("--skip-node", action="store_true", help="no ROS node latency run")
+    ap.add_argument(
+        "--only-node",
+        action="store_true",
+        help="only the node latency run (printed, results file untouched)",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.soak, args.accuracy, args.track_frames, args.latency_seconds = 300, 300, 200, 5.0
     claim = isolate_ros_environment()
     rng = np.random.default_rng(2024)
+    if args.only_node:
+        print(json.dumps(bench_node_latency(args.latency_seconds, rng), indent=2))
+        return 0
     load_start = _load()
     results: dict[str, Any] = {
         "machine": {
