@@ -77,6 +77,7 @@ from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.lockstep import Answer, LockstepGate, RobotCounters
@@ -340,8 +341,8 @@ class SimNode(Node):
             x, y, yaw = obs.poses[i]
             pose.pose.position.x = float(x)
             pose.pose.position.y = float(y)
-            pose.pose.orientation.z = math.sin(0.5 * yaw)
-            pose.pose.orientation.w = math.cos(0.5 * yaw)
+            orientation = pose.pose.orientation
+            orientation.x, orientation.y, orientation.z, orientation.w = yaw_to_quaternion(yaw)
             self._pose_pubs[i].publish(pose)
         if self.config.mode == "lockstep":
             self._deadline.reset()

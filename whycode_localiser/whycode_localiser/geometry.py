@@ -292,11 +292,6 @@ def rotation_from_normal_and_x(normal: FloatArray, x_axis: FloatArray) -> FloatA
     return out
 
 
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) quaternion of a rotation by ``yaw`` about +z."""
-    return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
-
-
 def wrap_angle(a: float) -> float:
     """Angle wrapped to (-π, π]."""
     return float((a + np.pi) % (2 * np.pi) - np.pi) if a != np.pi else float(np.pi)

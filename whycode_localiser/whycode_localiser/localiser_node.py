@@ -36,9 +36,10 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import SENSOR_QOS
 from whycode_localiser.detector import DetectorConfig, image_to_gray
-from whycode_localiser.geometry import CameraModel, yaw_to_quaternion
+from whycode_localiser.geometry import CameraModel
 from whycode_localiser.localiser import ArenaConfig, FrameResult, Localiser
 from whycode_localiser.tracker import TrackerConfig
 
