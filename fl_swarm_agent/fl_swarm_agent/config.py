@@ -147,8 +147,8 @@ class RewardConfig:
     """λ: r_a = -exp(λ·max(s_laser)) when any inverted laser reading is > 0."""
     goal_radius: float = 0.2
     """Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value)."""
-    collision_distance: float = 0.13
-    """Collision when any valid range is below this [m] (paper silent; ROBOTIS burger value)."""
+    collision_distance: float = 0.15
+    """Collision below this nearest range [m]; > 0.137, what a blocked Burger's lidar reads."""
 
 
 @dataclass

@@ -92,8 +92,8 @@ reward:
   approach_lambda: 0.6931471805599453
   # Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value).
   goal_radius: 0.2
-  # Collision when any valid range is below this [m] (paper silent; ROBOTIS burger value).
-  collision_distance: 0.13
+  # Collision below this nearest range [m]; > 0.137, what a blocked Burger's lidar reads.
+  collision_distance: 0.15
 
 # Episode structure.
 training:
