@@ -32,7 +32,6 @@ motion near an obstacle.
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from collections import Counter
@@ -40,14 +39,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 import torch
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 from std_srvs.srv import Trigger
@@ -62,6 +58,7 @@ from fl_swarm_agent.observation import ScanGeometry, min_valid_range
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
@@ -346,24 +343,7 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def main(args: list[str] | None = None) -> int:
-    # rclpy's own SIGINT handler would shut the context down before destroy_node() could send
-    # the final zero Twist; handle SIGINT and SIGTERM as KeyboardInterrupt instead.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        node = AgentNode()
-    except (ParameterError, ValueError) as error:
-        rclpy.logging.get_logger("agent").fatal(str(error))
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(AgentNode, name="agent", startup_errors=(ParameterError, ValueError), args=args)
 
 
 if __name__ == "__main__":

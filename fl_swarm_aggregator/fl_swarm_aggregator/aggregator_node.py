@@ -74,7 +74,6 @@ import torch
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import UInt8MultiArray
@@ -101,6 +100,7 @@ from fl_swarm_aggregator.server_checkpoint import (
 )
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 
@@ -580,24 +580,12 @@ def _robot_id(message: wire.Message) -> int:
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = AggregatorNode()
-    except (AggregatorConfigError, CheckpointError) as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f"bad parameters: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(
+        AggregatorNode,
+        name=NODE_NAME,
+        startup_errors=(AggregatorConfigError, CheckpointError),
+        args=args,
+    )
 
 
 if __name__ == "__main__":

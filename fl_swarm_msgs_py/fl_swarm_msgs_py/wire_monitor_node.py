@@ -8,6 +8,7 @@ rejected. Rejections are counted per reason and summarised when the node stops.
 
 from __future__ import annotations
 
+import sys
 from collections import Counter
 from dataclasses import dataclass
 from functools import partial
@@ -15,11 +16,11 @@ from functools import partial
 import rclpy
 import rclpy.logging
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_msgs_py import wire
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
 
@@ -108,21 +109,9 @@ class WireMonitorNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = WireMonitorNode()
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    return run_node(WireMonitorNode, name="wire_monitor", args=args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -15,15 +15,14 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.qos import COMMAND_QOS, SENSOR_QOS
 
 
@@ -70,16 +69,7 @@ class ResponderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = ResponderNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ResponderNode, name="responder", args=args)
 
 
 if __name__ == "__main__":

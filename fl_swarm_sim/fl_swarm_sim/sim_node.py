@@ -70,13 +70,13 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_sim.arena import Arena, Observation
@@ -367,21 +367,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = SimNode()
-    except ConfigError as exc:
-        rclpy.logging.get_logger("sim_node").fatal(f"bad parameters: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, name="sim_node", startup_errors=(ConfigError,), args=args)
 
 
 if __name__ == "__main__":

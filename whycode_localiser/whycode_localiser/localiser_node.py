@@ -18,17 +18,16 @@ No TF is broadcast: tf2 is not part of the PyPI ROS wheels this project uses.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, Image
@@ -36,6 +35,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import SENSOR_QOS
 from whycode_localiser.detector import DetectorConfig, image_to_gray
@@ -447,22 +447,9 @@ class LocaliserNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = LocaliserNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as e:
-        rclpy.logging.get_logger("whycode_localiser").fatal(f"bad configuration: {e}")
-        raise SystemExit(2) from e
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    return run_node(LocaliserNode, name="whycode_localiser", args=args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
