@@ -115,8 +115,8 @@ class WireRecorder:
 def test_four_agents_hard_round_average_the_pre_round_actors(
     tmp_path, rclpy_context, ros_domain_id
 ):
-    # Prepare: 4 robots, one episode each, then one hard (τ = 0) FLDDPG round.
-    run = run_config(tmp_path, "hard", 4, 1, 30, "federated.soft_update_tau=0.0")
+    # Prepare: 4 robots, two short episodes each, a hard (τ = 0) FLDDPG round after each.
+    run = run_config(tmp_path, "hard", 4, 2, 30, "federated.soft_update_tau=0.0")
     recorder = WireRecorder(rclpy_context)
     # Execute: the launcher runs the graph in this thread; the recorder spins meanwhile.
     import threading
@@ -134,24 +134,32 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
     recorder.spin_while(thread.is_alive, timeout_s=300)
     thread.join(timeout=5)
     assert not failure, failure
-    # Assert: every robot uploaded once, and each ends with exactly the average of the uploads.
+    # Assert: every robot uploaded once per round; after the last (hard) round each robot holds
+    # exactly the average of that round's uploads.
     uploads = [wire.decode(p) for p in recorder.payloads[topics.MODEL_UPLOAD]]
-    assert sorted(u.robot_id for u in uploads) == [0, 1, 2, 3]
+    assert sorted((u.round, u.robot_id) for u in uploads) == [
+        (r, i) for r in (1, 2) for i in range(4)
+    ]
+    last = [u for u in uploads if u.round == 2]
     average = {
-        name: np.mean([u.tensors[name].astype(np.float64) for u in uploads], axis=0)
-        for name in uploads[0].tensors
+        name: np.mean([u.tensors[name].astype(np.float64) for u in last], axis=0)
+        for name in last[0].tensors
     }
     for robot in range(4):
         weights = final_weights(run.run_dir, run.learning, robot)
         for name, value in weights.items():
             np.testing.assert_allclose(value, average[name], rtol=0, atol=2e-7)
+    # The robots did train apart between the rounds: the uploads differ.
+    assert any(not np.array_equal(last[0].tensors[name], last[1].tensors[name]) for name in average)
     # Bytes in the run's logs are the exact sizes of what went over the wire.
     transfers = load_transfers(run.run_dir)
     ups = sorted(t.bytes for t in transfers if t.direction == "up")
     assert ups == sorted(len(p) for p in recorder.payloads[topics.MODEL_UPLOAD])
-    (global_payload,) = recorder.payloads[topics.GLOBAL_MODEL]
-    downs = [t.bytes for t in transfers if t.direction == "down"]
-    assert downs == [len(global_payload)] * 4
+    globals_by_round = {
+        wire.decode(p).round: len(p) for p in recorder.payloads[topics.GLOBAL_MODEL]
+    }
+    downs = sorted((t.round, t.bytes) for t in transfers if t.direction == "down")
+    assert downs == sorted((r, size) for r, size in globals_by_round.items() for _ in range(4))
     recorder.node.destroy_node()
 
 
