@@ -262,3 +262,68 @@ def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
     assert (tmp_path / "cli" / "robot_1" / "checkpoints" / "latest").is_file()
     compare = launcher.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
     assert compare == 0 and (tmp_path / "cmp" / "table.md").is_file()
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            state = (entry / "stat").read_text().split()[2]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def _our_children_named(text: str) -> list[int]:
+    import os
+
+    def parent(pid: int) -> int:
+        try:
+            return int(Path(f"/proc/{pid}/stat").read_text().split()[3])
+        except OSError:
+            return -1
+
+    return [pid for pid in _processes_mentioning(text) if parent(pid) == os.getpid()]
+
+
+def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
+    import os
+    import signal
+    import threading
+
+    run = run_config(tmp_path, "crash", 2, 50, 200)
+    outcome: list[BaseException | None] = []
+
+    def train():
+        try:
+            launcher.train_graph(run, resume=False)
+            outcome.append(None)
+        except BaseException as error:
+            outcome.append(error)
+
+    thread = threading.Thread(target=train)
+    thread.start()
+    # Wait until the robots are learning, then kill the simulator hard.
+    deadline = time.monotonic() + 120
+    from fl_swarm_sim.reports import episodes_done
+
+    while time.monotonic() < deadline and sum(episodes_done(run.run_dir).values()) < 1:
+        time.sleep(0.2)
+    sim_pids = _our_children_named("lib/fl_swarm_sim/sim_node")
+    assert len(sim_pids) == 1, "this run's sim node is not running"
+    for pid in sim_pids:
+        os.kill(pid, signal.SIGKILL)
+    thread.join(timeout=60)
+    assert not thread.is_alive()
+    (error,) = outcome
+    assert isinstance(error, launcher.LaunchError)
+    assert "sim_node exited" in str(error)
+    # Every other process of the run is gone (its agents name the run directory): no orphan
+    # keeps the domain busy.
+    assert _processes_mentioning(str(run.run_dir)) == []
+    assert _our_children_named("lib/fl_swarm_sim/sim_node") == []
