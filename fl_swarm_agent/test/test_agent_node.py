@@ -102,7 +102,7 @@ def graph(rclpy_context, make_node):
 
 
 def test_the_agent_acts_on_scans_and_stops_when_they_stop(graph):
-    node, feeder = graph()
+    _node, feeder = graph()
     feeder.run(1.0)
     moving = [c for c in feeder.commands if c[1] != 0.0 or c[2] != 0.0]
     assert moving, "the agent never commanded the robot"
@@ -118,7 +118,7 @@ def test_the_agent_acts_on_scans_and_stops_when_they_stop(graph):
 
 
 def test_the_safety_stop_forbids_driving_into_a_near_obstacle(graph):
-    node, feeder = graph(safety_stop_distance=0.5, mode="train")
+    _node, feeder = graph(safety_stop_distance=0.5, mode="train")
     feeder.ranges[:] = np.inf
     feeder.ranges[90] = 0.4  # an obstacle at 0.4 m, inside the 0.5 m stop distance
     feeder.run(1.0)
