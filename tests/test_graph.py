@@ -296,7 +296,7 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
     import signal
     import threading
 
-    run = run_config(tmp_path, "crash", 2, 50, 200)
+    run = run_config(tmp_path, "crash", 2, 500, 30)  # far longer than the test waits
     outcome: list[BaseException | None] = []
 
     def train():
@@ -309,10 +309,11 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
     thread = threading.Thread(target=train)
     thread.start()
     # Wait until the robots are learning, then kill the simulator hard.
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 240
     from fl_swarm_sim.reports import episodes_done
 
     while time.monotonic() < deadline and sum(episodes_done(run.run_dir).values()) < 1:
+        assert thread.is_alive(), f"the run ended early: {outcome}"
         time.sleep(0.2)
     sim_pids = _our_children_named("lib/fl_swarm_sim/sim_node")
     assert len(sim_pids) == 1, "this run's sim node is not running"
