@@ -24,7 +24,7 @@ def find_node_executable(package: str, executable: str) -> Path:
     """
     try:
         prefix = Path(get_package_prefix(package))
-    except PackageNotFoundError as error:
+    except (PackageNotFoundError, OSError) as error:  # OSError: AMENT_PREFIX_PATH unset
         raise ExecutableNotFoundError(
             f"package {package!r} is not in the ament index "
             f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}); "

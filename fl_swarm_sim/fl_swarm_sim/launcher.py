@@ -255,9 +255,12 @@ def node_argv(
     package: str, executable: str, namespace: str | None, params: dict[str, Any]
 ) -> list[str]:
     """The command line ``ros2 run <package> <executable> --ros-args ...`` would execute."""
-    from fl_swarm_msgs_py.executables import find_node_executable
+    from fl_swarm_msgs_py.executables import ExecutableNotFoundError, find_node_executable
 
-    argv = [str(find_node_executable(package, executable)), "--ros-args"]
+    try:
+        argv = [str(find_node_executable(package, executable)), "--ros-args"]
+    except ExecutableNotFoundError as error:
+        raise LaunchError(str(error)) from error
     if namespace:
         argv += ["-r", f"__ns:={namespace}"]
     for name, value in params.items():
