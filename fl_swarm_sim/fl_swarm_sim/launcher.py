@@ -517,6 +517,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
+            if args.resume and args.in_process:
+                raise LaunchError(
+                    "--resume continues a graph run from its nodes' checkpoints; an in-process "
+                    "run cannot be resumed yet"
+                )
             run = resolve_config(args)
             prepare_run_dir(run, resume=args.resume)
             how = "in-process" if args.in_process else "ROS graph"
