@@ -1,0 +1,312 @@
+"""The chunked transfer without ROS: a simulated lossy, rate-limited link in both directions."""
+
+from __future__ import annotations
+
+import heapq
+import random
+import zlib
+from dataclasses import dataclass, field
+
+import pytest
+
+from fl_swarm_msgs_py import transfer
+from fl_swarm_msgs_py.transfer import (
+    Ack,
+    Chunk,
+    FrameError,
+    Outcome,
+    Receiver,
+    Sender,
+    decode_ack,
+    decode_chunk,
+    encode_ack,
+    encode_chunk,
+    split,
+)
+
+
+@dataclass(order=True)
+class _Event:
+    time: float
+    seq: int
+    to_receiver: bool = field(compare=False)
+    frame: bytes = field(compare=False)
+
+
+class LossyLink:
+    """Two directions, each a FIFO at ``rate_bps`` with ``delay_s`` and random frame loss."""
+
+    def __init__(self, *, rate_bps: float, delay_s: float, loss: float, seed: int) -> None:
+        self.rate_bps, self.delay_s, self.loss = rate_bps, delay_s, loss
+        self.rng = random.Random(seed)
+        self.events: list[_Event] = []
+        self.busy_until = {True: 0.0, False: 0.0}
+        self.seq = 0
+        self.wire_bytes = 0
+        self.dropped = 0
+
+    def send(self, frame: bytes, now: float, *, to_receiver: bool) -> None:
+        start = max(now, self.busy_until[to_receiver])
+        self.busy_until[to_receiver] = start + len(frame) * 8 / self.rate_bps
+        self.wire_bytes += len(frame)
+        if self.rng.random() < self.loss:
+            self.dropped += 1
+            return
+        self.seq += 1
+        arrival = self.busy_until[to_receiver] + self.delay_s
+        heapq.heappush(self.events, _Event(arrival, self.seq, to_receiver, frame))
+
+    def due(self, now: float) -> list[_Event]:
+        out = []
+        while self.events and self.events[0].time <= now:
+            out.append(heapq.heappop(self.events))
+        return out
+
+
+def run(
+    sender: Sender,
+    receiver: Receiver,
+    link: LossyLink,
+    payloads: list[bytes],
+    *,
+    deadline_s: float,
+    step_s: float = 0.005,
+    horizon_s: float = 600.0,
+    max_in_flight: list[int] | None = None,
+) -> tuple[dict[int, transfer.TransferResult], dict[int, bytes], float]:
+    """Send ``payloads`` one after another; results by transfer id, deliveries, end time."""
+    now = 0.0
+    queue = list(payloads)
+    results: dict[int, transfer.TransferResult] = {}
+    delivered: dict[int, bytes] = {}
+    while now < horizon_s:
+        if sender.active == 0:
+            if not queue:
+                break
+            sender.start(queue.pop(0), now, deadline_s)
+        for event in link.due(now):
+            if event.to_receiver:
+                for ack in receiver.on_chunk(event.frame, now):
+                    link.send(ack, now, to_receiver=False)
+            else:
+                sender.on_ack(event.frame, now)
+        for ack in receiver.poll(now):
+            link.send(ack, now, to_receiver=False)
+        for frame in sender.poll(now):
+            link.send(frame, now, to_receiver=True)
+        if max_in_flight is not None:
+            max_in_flight.append(sender.in_flight())
+        for result in sender.pop_results():
+            results[result.transfer_id] = result
+        for tid, payload in receiver.pop_completed():
+            assert tid not in delivered, "a payload was delivered twice"
+            delivered[tid] = payload
+        now += step_s
+    return results, delivered, now
+
+
+def _payloads(count: int, size: int, seed: int = 0) -> list[bytes]:
+    rng = random.Random(seed)
+    return [rng.randbytes(size) for _ in range(count)]
+
+
+def test_a_payload_crosses_a_clean_link_once_per_chunk():
+    # Prepare
+    sender, receiver = Sender(rng=random.Random(1)), Receiver()
+    link = LossyLink(rate_bps=8e6, delay_s=0.002, loss=0.0, seed=0)
+    payload = _payloads(1, 100_000)[0]
+
+    # Execute
+    results, delivered, _ = run(sender, receiver, link, [payload], deadline_s=10)
+
+    # Assert
+    (result,) = results.values()
+    assert result.outcome is Outcome.DELIVERED and result.reason == "acknowledged"
+    assert result.chunks == -(-100_000 // transfer.DEFAULT_CHUNK_BYTES)
+    assert result.chunks_sent == result.chunks
+    assert delivered == {result.transfer_id: payload}
+
+
+@pytest.mark.parametrize("loss", [0.05, 0.3])
+def test_every_upload_arrives_intact_and_once_through_loss_both_ways(loss):
+    # Prepare
+    sender, receiver = Sender(rng=random.Random(2)), Receiver()
+    link = LossyLink(rate_bps=1e6, delay_s=0.01, loss=loss, seed=3)
+    payloads = _payloads(10, 60_000, seed=4)
+
+    # Execute
+    results, delivered, _ = run(sender, receiver, link, payloads, deadline_s=60)
+
+    # Assert
+    assert link.dropped > 0
+    assert [r.outcome for r in results.values()] == [Outcome.DELIVERED] * 10
+    assert sorted(delivered.values()) == sorted(payloads)
+    for tid, result in results.items():
+        assert delivered[tid] in payloads and result.chunks_sent > 0
+    assert sum(r.chunks_sent for r in results.values()) > sum(r.chunks for r in results.values())
+
+
+def test_a_dead_link_fails_the_transfer_at_its_deadline_and_the_receiver_forgets_it():
+    # Prepare: the first 5 chunks get through, then the link dies.
+    sender = Sender(rng=random.Random(5))
+    receiver = Receiver(idle_timeout_s=2.0)
+    payload = _payloads(1, 50_000)[0]
+    tid = sender.start(payload, 0.0, deadline_s=3.0)
+    for frame in sender.poll(0.0)[:5]:
+        receiver.on_chunk(frame, 0.01)
+
+    # Execute
+    now, results = 0.0, []
+    while not results:
+        now += 0.01
+        sender.poll(now)  # everything it sends is lost
+        results = sender.pop_results()
+    receiver.poll(2.5)
+
+    # Assert
+    assert results[0].transfer_id == tid and results[0].outcome is Outcome.FAILED
+    assert results[0].reason == "deadline" and 3.0 <= now < 3.02
+    assert sender.active == 0 and sender.poll(now + 1) == []
+    (expired,) = receiver.pop_expired()
+    assert (expired.transfer_id, expired.received, expired.count) == (tid, 5, 44)
+    assert receiver.pop_completed() == []
+
+
+def test_a_lost_final_ack_is_answered_again_and_nothing_is_delivered_twice():
+    # Prepare
+    sender, receiver = Sender(rng=random.Random(6)), Receiver()
+    payload = b"x" * 3000
+    tid = sender.start(payload, 0.0, deadline_s=10)
+    frames = sender.poll(0.0)
+    acks = [a for f in frames for a in receiver.on_chunk(f, 0.01)]
+    assert decode_ack(acks[-1]).complete  # ... and it is lost
+
+    # Execute: the sender times out and retransmits; the receiver re-acks as complete.
+    retransmitted = sender.poll(1.0)
+    again = [a for f in retransmitted for a in receiver.on_chunk(f, 1.01)]
+    sender.on_ack(again[0], 1.02)
+
+    # Assert
+    assert retransmitted and all(decode_chunk(f).transfer_id == tid for f in retransmitted)
+    assert receiver.pop_completed() == [(tid, payload)]
+    (result,) = sender.pop_results()
+    assert result.outcome is Outcome.DELIVERED and result.chunks_sent == 2 * len(frames)
+
+
+def test_the_window_caps_chunks_in_flight():
+    # Prepare
+    sender, receiver = Sender(window=8, rng=random.Random(7)), Receiver()
+    link = LossyLink(rate_bps=1e6, delay_s=0.05, loss=0.1, seed=8)
+    in_flight: list[int] = []
+
+    # Execute
+    results, delivered, _ = run(
+        sender, receiver, link, _payloads(2, 30_000), deadline_s=60, max_in_flight=in_flight
+    )
+
+    # Assert
+    assert max(in_flight) == 8
+    assert len(delivered) == 2 and all(r.outcome is Outcome.DELIVERED for r in results.values())
+
+
+def test_frames_round_trip_and_every_corruption_is_refused():
+    # Prepare
+    chunk = Chunk(9, 1, 3, 4, 10, zlib.crc32(b"0123456789"), b"4567")
+    frame = encode_chunk(chunk)
+    ack = Ack(9, 3, False, b"\x05")
+
+    # Execute / Assert
+    assert decode_chunk(frame) == chunk
+    assert decode_ack(encode_ack(ack)) == ack
+    assert decode_ack(encode_ack(Ack(9, 3, True, b""))).complete
+    for position in range(len(frame)):
+        flipped = bytearray(frame)
+        flipped[position] ^= 0x10
+        with pytest.raises(FrameError):
+            decode_chunk(bytes(flipped))
+    with pytest.raises(FrameError, match="shorter"):
+        decode_chunk(frame[:10])
+    with pytest.raises(FrameError, match="carries"):
+        decode_chunk(encode_chunk(Chunk(9, 1, 3, 4, 10, 0, b"45")))
+    with pytest.raises(FrameError, match="inconsistent"):
+        decode_chunk(encode_chunk(Chunk(9, 1, 5, 4, 10, 0, b"4567")))
+    with pytest.raises(FrameError, match="inconsistent"):
+        decode_chunk(frame, max_bytes=9)
+    with pytest.raises(FrameError, match="magic"):
+        decode_ack(frame)
+    with pytest.raises(FrameError, match="bitmap"):
+        decode_ack(encode_ack(Ack(9, 30, False, b"\x05")))
+
+
+def test_split_covers_the_payload_and_an_empty_one_is_one_chunk():
+    # Prepare
+    payload = bytes(range(256)) * 10
+
+    # Execute
+    chunks = [decode_chunk(f) for f in split(payload, 1, chunk_size=1000)]
+    empty = [decode_chunk(f) for f in split(b"", 2)]
+
+    # Assert
+    assert [len(c.data) for c in chunks] == [1000, 1000, 560]
+    assert b"".join(c.data for c in chunks) == payload
+    assert len(empty) == 1 and empty[0].data == b"" and empty[0].count == 1
+    receiver = Receiver()
+    receiver.on_chunk(split(b"", 2)[0], 0.0)
+    assert receiver.pop_completed() == [(2, b"")]
+
+
+def test_receiver_refuses_inconsistent_chunks_and_ignores_foreign_acks():
+    # Prepare
+    receiver = Receiver()
+    first = split(b"a" * 3000, 11, chunk_size=1000)
+    liar = split(b"b" * 5000, 11, chunk_size=1000)
+    sender = Sender(rng=random.Random(12))
+    tid = sender.start(b"c" * 2000, 0.0, 5.0)
+    sender.poll(0.0)
+
+    # Execute
+    receiver.on_chunk(first[0], 0.0)
+    receiver.on_chunk(liar[1], 0.0)
+    receiver.on_chunk(b"garbage", 0.0)
+    sender.on_ack(encode_ack(Ack(tid + 1, 2, True, b"")), 0.1)
+    sender.on_ack(encode_ack(Ack(tid, 3, True, b"")), 0.1)
+    sender.on_ack(b"FLAK-garbage-garbage-garbage", 0.1)
+
+    # Assert
+    assert receiver.rejected == {"inconsistent": 1, "malformed": 1}
+    assert sender.active == 1 and sender.pop_results() == []
+    assert sender.rejected_frames == 1
+
+
+def test_interleaved_transfers_from_two_senders_reassemble_separately():
+    # Prepare
+    a, b = Sender(rng=random.Random(13)), Sender(rng=random.Random(14))
+    receiver = Receiver()
+    pa, pb = _payloads(2, 20_000, seed=15)
+    ta, tb = a.start(pa, 0.0, 5.0), b.start(pb, 0.0, 5.0)
+
+    # Execute
+    now = 0.0
+    while a.active or b.active:
+        now += 0.01
+        for fa, fb in zip(a.poll(now), b.poll(now), strict=False):
+            for frame in (fa, fb):
+                for ack in receiver.on_chunk(frame, now):
+                    a.on_ack(ack, now)
+                    b.on_ack(ack, now)
+        for ack in receiver.poll(now):
+            a.on_ack(ack, now)
+            b.on_ack(ack, now)
+        assert now < 5
+
+    # Assert
+    assert dict(receiver.pop_completed()) == {ta: pa, tb: pb}
+
+
+def test_bad_configuration_is_refused():
+    with pytest.raises(ValueError, match="positive"):
+        Sender(window=0)
+    with pytest.raises(ValueError, match="rto"):
+        Sender(min_rto_s=1.0, initial_rto_s=0.5)
+    with pytest.raises(ValueError, match="deadline"):
+        Sender().start(b"x", 0.0, 0.0)
