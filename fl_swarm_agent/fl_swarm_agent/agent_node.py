@@ -27,6 +27,19 @@ episode, and the answer is a ``cmd_vel_stamped`` carrying the scan's stamp, or a
 a watchdog sends a zero Twist when scan or pose is older than ``max_sensor_age_s``; a zero Twist
 on shutdown; commands are clamped to the base's limits; ``safety_stop_distance`` forbids forward
 motion near an obstacle.
+
+Sensor faults: a scan without a single usable beam (all NaN, or all below ``range_min``) or
+with a non-finite geometry, a pose or goal with a NaN/inf field, and (``lockstep:=false``) a
+pose farther than ``max_pose_jump_m`` from the previous one are faults. A decision due while a
+fault holds is not taken: the robot gets a zero command, a throttled warning is logged, the
+fault is counted (``sensor_faults``, ``skipped_decisions``) and the controller is interrupted,
+so no transition is ever built from, or across, a faulty sample. Faulty samples do not refresh
+the watchdog's sensor age. An all-+inf scan is valid (REP 117: nothing in range). A command
+that is not finite is never sent (zero instead, counted as ``command_non_finite``).
+
+Authentication (``swarm_key_file``): every federated payload is encoded with the swarm key's
+HMAC-SHA256 tag and decoded with the key, so untagged or wrongly tagged payloads are rejected
+(``auth_failed``); the ledger charges the tag's bytes too.
 """
 
 from __future__ import annotations
@@ -54,13 +67,19 @@ from fl_swarm_agent.agent_params import (
     ParameterError,
     parameter_defaults,
 )
-from fl_swarm_agent.observation import ScanGeometry, min_valid_range
+from fl_swarm_agent.observation import ScanGeometry, clean_ranges, min_valid_range
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
-from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import (
+    COMMAND_QOS,
+    FEDERATED_READER_QOS,
+    FEDERATED_TOPIC_QOS,
+    LATEST_STATE_QOS,
+    SENSOR_QOS,
+)
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 
 _WARN_PERIOD_S = 5.0
@@ -85,8 +104,16 @@ class AgentNode(Node):
         torch.set_num_threads(self.config.training.torch_threads)
         self._started = time.monotonic()
         mode = "eval" if self.params.mode == "eval" else "train"
+        swarm_key = self.params.swarm_key()
+        self._auth_key = swarm_key.key if swarm_key is not None else None
+        for warning in swarm_key.warnings if swarm_key is not None else ():
+            self.get_logger().warning(warning)
         self.controller = RobotController(
-            self.params.robot_id, self.config, mode=mode, clock=self._elapsed
+            self.params.robot_id,
+            self.config,
+            mode=mode,
+            clock=self._elapsed,
+            auth_key=self._auth_key,
         )
         self.files = (
             RobotRunFiles(Path(self.params.run_dir), self.params.robot_id)
@@ -95,6 +122,20 @@ class AgentNode(Node):
         )
         self._load_initial_state()
         self.rejected: Counter[str] = Counter()
+        """Federated messages refused, per reason (wire reasons and the strategy's own)."""
+        self.received: Counter[str] = Counter()
+        """Federated messages received, per topic."""
+        self.rejected_by_topic: Counter[str] = Counter()
+        self.applied: Counter[str] = Counter()
+        """Downloads merged into the learner, per topic."""
+        self.sensor_faults: Counter[str] = Counter()
+        """Faulty sensor samples (and non-finite commands) per kind."""
+        self.skipped_decisions = 0
+        """Decisions not taken (zero command instead) because a sensor fault held."""
+        self._scan_fault: str | None = None
+        self._pose_fault: str | None = None
+        self._goal_fault: str | None = None
+        self._previous_xy: tuple[float, float] | None = None
         self._expected_model = wire.tensor_spec(self.controller.agent.get_weights())
 
         self._scan: LaserScan | None = None
@@ -124,7 +165,7 @@ class AgentNode(Node):
                 UInt8MultiArray,
                 name,
                 lambda msg, topic=name: self._on_download(topic, msg),
-                FEDERATED_TOPIC_QOS[name],
+                FEDERATED_READER_QOS[name],
             )
         self.create_timer(self.params.watchdog_period_s, self._watchdog)
         self.get_logger().info(
@@ -133,6 +174,7 @@ class AgentNode(Node):
             f"{self.config.training.episodes} episodes of up to "
             f"{self.config.training.steps_per_episode} steps"
             + (f", run dir {self.params.run_dir}" if self.params.run_dir else "")
+            + (", federated messages authenticated" if self._auth_key else "")
         )
 
     # ------------------------------------------------------------------ set-up
@@ -170,17 +212,41 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ sensors
     def _on_scan(self, msg: LaserScan) -> None:
         self._scan = msg
-        self._last_scan_wall = time.monotonic()
+        self._scan_fault = self._count_fault(_scan_fault(msg))
+        if self._scan_fault is None:
+            self._last_scan_wall = time.monotonic()
         self._try_decide()
 
     def _on_pose(self, msg: PoseStamped) -> None:
         self._pose = msg
-        self._last_pose_wall = time.monotonic()
+        fault = _pose_fault(msg)
+        if fault is None:
+            xy = (msg.pose.position.x, msg.pose.position.y)
+            jump = self.params.max_pose_jump_m
+            previous, self._previous_xy = self._previous_xy, xy
+            if (
+                not self.params.lockstep
+                and jump > 0.0
+                and previous is not None
+                and math.dist(previous, xy) > jump
+            ):
+                fault = "pose_jump"
+        self._pose_fault = self._count_fault(fault)
+        if self._pose_fault is None:
+            self._last_pose_wall = time.monotonic()
         self._try_decide()
 
     def _on_goal(self, msg: PoseStamped) -> None:
         self._goal = msg
+        position = msg.pose.position
+        finite = math.isfinite(position.x) and math.isfinite(position.y)
+        self._goal_fault = self._count_fault(None if finite else "goal_non_finite")
         self._try_decide()
+
+    def _count_fault(self, fault: str | None) -> str | None:
+        if fault is not None:
+            self.sensor_faults[fault] += 1
+        return fault
 
     def _try_decide(self) -> None:
         scan, pose, goal = self._scan, self._pose, self._goal
@@ -197,7 +263,22 @@ class AgentNode(Node):
             if goal_ns > scan_ns or goal_ns < self._min_goal_ns:
                 return
         self._last_answered_ns = scan_ns
+        fault = self._scan_fault or self._pose_fault or self._goal_fault
+        if fault is not None:
+            self._skip_decision(fault, scan.header.stamp)
+            return
         self._decide(scan, pose, goal, scan_ns)
+
+    def _skip_decision(self, fault: str, stamp: Time) -> None:
+        """Stop the robot instead of deciding on a faulty sample; the learner sees nothing."""
+        self.skipped_decisions += 1
+        self.controller.interrupt()
+        self.get_logger().warning(
+            f"sensor fault ({fault}): stopping the robot until the sensors are plausible again "
+            f"(faults so far: {dict(self.sensor_faults)})",
+            throttle_duration_sec=_WARN_PERIOD_S,
+        )
+        self._send((0.0, 0.0), stamp)
 
     def _decide(self, scan: LaserScan, pose: PoseStamped, goal: PoseStamped, scan_ns: int) -> None:
         ranges = np.frombuffer(scan.ranges, dtype=np.float32)  # array('f'): no copy
@@ -226,6 +307,13 @@ class AgentNode(Node):
     def _safe_command(
         self, command: tuple[float, float], ranges: np.ndarray, geometry: ScanGeometry
     ) -> tuple[float, float]:
+        if not (math.isfinite(command[0]) and math.isfinite(command[1])):
+            self.sensor_faults["command_non_finite"] += 1
+            self.get_logger().error(
+                f"the policy produced a non-finite command {command}: sending zero instead",
+                throttle_duration_sec=_WARN_PERIOD_S,
+            )
+            return 0.0, 0.0
         v_max, w_max = self.params.max_linear_speed, self.params.max_angular_speed
         v = float(np.clip(command[0], -v_max, v_max))
         w = float(np.clip(command[1], -w_max, w_max))
@@ -283,31 +371,46 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ federated
     def _publish_outgoing(self, decision: Decision) -> None:
         for message in decision.outgoing:
-            payload = wire.encode(message, self.controller.strategy.encoding)
+            payload = wire.encode(
+                message, self.controller.strategy.encoding, auth_key=self._auth_key
+            )
             self._upload_pubs[_UPLOAD_TOPIC[type(message)]].publish(to_ros(payload))
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
 
     def _on_download(self, topic: str, msg: UInt8MultiArray) -> None:
+        self.received[topic] += 1
         try:
             message = wire.decode(
                 from_ros(msg),
                 expected_tensors=self._expected_model if topic == topics.GLOBAL_MODEL else None,
+                expected_kind=wire.KIND_BY_TOPIC[topic],
+                auth_key=self._auth_key,
             )
         except wire.WireFormatError as error:
-            self.rejected[error.reason.value] += 1
-            self.get_logger().warning(
-                f"rejected a message on {topic}: {error} (rejected so far: {dict(self.rejected)})",
-                throttle_duration_sec=_WARN_PERIOD_S,
-            )
+            self._reject(topic, error.reason.value, str(error))
             return
+        strategy_rejected = dict(self.controller.strategy.rejected)
         applied = self.controller.on_download(message)
+        for reason, count in self.controller.strategy.rejected.items():
+            if count > strategy_rejected.get(reason, 0):
+                self._reject(topic, reason, f"{type(message).__name__} of round {message.round}")
         if applied:
+            self.applied[topic] += 1
             self.get_logger().info(f"merged {type(message).__name__} of round {message.round}")
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
         if applied and self.controller.phase in (Phase.AWAITING_RESET, Phase.FINISHED):
             self._checkpoint_if_due()
+
+    def _reject(self, topic: str, reason: str, detail: str) -> None:
+        self.rejected[reason] += 1
+        self.rejected_by_topic[topic] += 1
+        self.get_logger().warning(
+            f"rejected a message on {topic} ({reason}): {detail} "
+            f"(rejected so far: {dict(self.rejected)})",
+            throttle_duration_sec=_WARN_PERIOD_S,
+        )
 
     # ------------------------------------------------------------------ records
     def _record(self, decision: Decision) -> None:
@@ -335,7 +438,34 @@ class AgentNode(Node):
             self.files.close()
         if self.rejected:
             self.get_logger().info(f"rejected federated messages: {dict(self.rejected)}")
+        if self.sensor_faults:
+            self.get_logger().info(
+                f"sensor faults: {dict(self.sensor_faults)}, {self.skipped_decisions} decisions "
+                f"skipped, {self.controller.interrupted_transitions} transitions not built"
+            )
         super().destroy_node()
+
+
+def _scan_fault(scan: LaserScan) -> str | None:
+    """Why ``scan`` cannot be decided on, or None: no usable beam, or a non-finite geometry."""
+    geometry = (scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max)
+    if not all(math.isfinite(value) for value in geometry):
+        return "scan_bad_geometry"
+    ranges = np.frombuffer(scan.ranges, dtype=np.float32)
+    cleaned = clean_ranges(ranges, ScanGeometry(*geometry))
+    if not ranges.size or np.isnan(cleaned).all():
+        return "scan_no_valid_beam"
+    return None
+
+
+def _pose_fault(pose: PoseStamped) -> str | None:
+    """``pose_non_finite`` if a position or orientation field is NaN/inf (or the quaternion is
+    zero), else None."""
+    p, q = pose.pose.position, pose.pose.orientation
+    values = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    if not all(math.isfinite(value) for value in values) or q.x == q.y == q.z == q.w == 0.0:
+        return "pose_non_finite"
+    return None
 
 
 def _interrupt(signum: int, frame: object) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
+from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
 
 MODES = ("train", "eval")
 
@@ -40,6 +41,8 @@ class AgentNodeConfig:
     safety_stop_distance: float = 0.0
     max_linear_speed: float = 0.22
     max_angular_speed: float = 2.84
+    max_pose_jump_m: float = 0.5
+    swarm_key_file: str = ""
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> AgentNodeConfig:
@@ -74,8 +77,20 @@ class AgentNodeConfig:
                 raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value}")
         if not (self.safety_stop_distance >= 0.0 and math.isfinite(self.safety_stop_distance)):
             raise ParameterError("parameter 'safety_stop_distance' must be >= 0 (0 = off)")
+        if not (self.max_pose_jump_m >= 0.0 and math.isfinite(self.max_pose_jump_m)):
+            raise ParameterError("parameter 'max_pose_jump_m' must be >= 0 (0 = off)")
         if self.resume and not self.run_dir:
             raise ParameterError("parameter 'resume' needs 'run_dir' (where the checkpoints are)")
+        self.swarm_key()
+
+    def swarm_key(self) -> SwarmKey | None:
+        """The key of ``swarm_key_file`` (None when it is ''); ParameterError if unusable."""
+        if not self.swarm_key_file:
+            return None
+        try:
+            return load_swarm_key(self.swarm_key_file)
+        except SwarmKeyError as error:
+            raise ParameterError(f"parameter 'swarm_key_file': {error}") from error
 
     def learning_config(self) -> AgentConfig:
         """The learning configuration: ``config_file`` (or the defaults) plus ``overrides``."""
@@ -105,6 +120,10 @@ PARAMETER_DESCRIPTIONS: dict[str, str] = {
     "(0 = off; on for hardware).",
     "max_linear_speed": "Clamp of |v| sent to the base [m/s] (Turtlebot3 Burger: 0.22).",
     "max_angular_speed": "Clamp of |ω| sent to the base [rad/s] (Turtlebot3 Burger: 2.84).",
+    "max_pose_jump_m": "With lockstep false: a pose farther than this from the previous one "
+    "[m] is implausible; the robot stops and learns nothing until poses agree again (0 = off).",
+    "swarm_key_file": "File holding the swarm key: every federated message is HMAC-SHA256 "
+    "tagged with it and untagged or wrongly tagged ones are rejected; '' = off.",
 }
 
 

@@ -95,12 +95,15 @@ class CommLedger:
         budget_bytes: int = 0,
         scope: BudgetScope = "per_robot",
         encoding: Encoding = Encoding.FLOAT32,
+        auth_key: bytes | None = None,
     ) -> None:
+        """``auth_key``: the swarm key the messages travel with; their HMAC tag is charged too."""
         if budget_bytes < 0:
             raise ValueError(f"budget_bytes must be >= 0, got {budget_bytes}")
         self.budget_bytes = budget_bytes
         self.scope = scope
         self.encoding = encoding
+        self.auth_key = auth_key
         self._rows: list[LedgerRow] = []
         self._per_robot: defaultdict[int, int] = defaultdict(int)
         self._total = 0
@@ -116,7 +119,7 @@ class CommLedger:
     ) -> int:
         """Record ``message`` sent ``direction`` for ``robot_id``; returns its size in bytes."""
         enc = encoding or self.encoding
-        size = encoded_size(message, enc)
+        size = encoded_size(message, enc, auth_key=self.auth_key)
         self._per_robot[robot_id] += size
         self._total += size
         self._rows.append(
@@ -246,9 +249,16 @@ class CycleSize:
 
 
 def cycle_bytes(
-    strategy: StrategyName, period: int, config: AgentConfig, encoding: Encoding
+    strategy: StrategyName,
+    period: int,
+    config: AgentConfig,
+    encoding: Encoding,
+    *,
+    auth_key: bytes | None = None,
 ) -> CycleSize:
-    """Exact sizes of one robot's sync messages for ``strategy`` at sync ``period``."""
+    """Exact sizes of one robot's sync messages for ``strategy`` at sync ``period``
+    (``auth_key``: with the swarm key's HMAC tag)."""
+    size = functools.partial(encoded_size, encoding=encoding, auth_key=auth_key)
     if strategy == "iddpg":
         return CycleSize(0, 0)
     net = config.network
@@ -263,14 +273,14 @@ def cycle_bytes(
             num_samples=period * config.training.steps_per_episode,
             metrics={"episodic_return": -123.456},
         )
-        return CycleSize(encoded_size(up, encoding), encoded_size(down_model, encoding))
+        return CycleSize(size(up), size(down_model))
     count = experience_per_sync(config, period)
     experience = experience_tensors(count, net.obs_dim, net.action_dim)
     up = ExperienceUpload(robot_id=0, round=1, tensors=experience)
     if strategy == "snddpg":
-        return CycleSize(encoded_size(up, encoding), encoded_size(down_model, encoding))
+        return CycleSize(size(up), size(down_model))
     down = ExperienceDownload(round=1, tensors=experience)
-    return CycleSize(encoded_size(up, encoding), encoded_size(down, encoding))
+    return CycleSize(size(up), size(down))
 
 
 def sync_period(budget_bytes: int, episodes: int, cycle: Callable[[int], int]) -> int | None:
@@ -295,7 +305,13 @@ class SyncPlan:
     total_bytes: int
 
 
-def plan(strategy: StrategyName, config: AgentConfig, encoding: Encoding) -> SyncPlan:
+def plan(
+    strategy: StrategyName,
+    config: AgentConfig,
+    encoding: Encoding,
+    *,
+    auth_key: bytes | None = None,
+) -> SyncPlan:
     """Sync period and volume of ``strategy`` under ``config.federated.budget_bytes``."""
     episodes = config.training.episodes
     if strategy == "iddpg":
@@ -303,17 +319,19 @@ def plan(strategy: StrategyName, config: AgentConfig, encoding: Encoding) -> Syn
     period = sync_period(
         config.federated.budget_bytes,
         episodes,
-        lambda p: cycle_bytes(strategy, p, config, encoding).total,
+        lambda p: cycle_bytes(strategy, p, config, encoding, auth_key=auth_key).total,
     )
     used = period or episodes
-    cycle = cycle_bytes(strategy, used, config, encoding)
+    cycle = cycle_bytes(strategy, used, config, encoding, auth_key=auth_key)
     syncs = episodes // used if period else 0
     return SyncPlan(strategy, period, syncs, cycle, syncs * cycle.total)
 
 
-def effective_sync_period(config: AgentConfig, encoding: Encoding | None = None) -> int | None:
+def effective_sync_period(
+    config: AgentConfig, encoding: Encoding | None = None, *, auth_key: bytes | None = None
+) -> int | None:
     """``federated.sync_period`` or, when it is 0, the budget-derived period of the strategy."""
     fed = config.federated
     if fed.sync_period > 0:
         return fed.sync_period
-    return plan(fed.strategy, config, encoding or Encoding(fed.encoding)).period
+    return plan(fed.strategy, config, encoding or Encoding(fed.encoding), auth_key=auth_key).period

@@ -112,7 +112,10 @@ class RobotController:
         mode: Mode = "train",
         clock: Callable[[], float],
         ledger: CommLedger | None = None,
+        auth_key: bytes | None = None,
     ) -> None:
+        """``auth_key``: the swarm key federated messages travel with, so the default ledger
+        charges their HMAC tag too (the caller encodes and decodes with the same key)."""
         self.robot_id = robot_id
         self.config = config
         self.mode: Mode = mode
@@ -120,7 +123,10 @@ class RobotController:
         self.agent = DDPGAgent(config, robot_id=robot_id)
         fed = config.federated
         self.ledger = ledger or CommLedger(
-            budget_bytes=fed.budget_bytes, scope=fed.budget_scope, encoding=Encoding(fed.encoding)
+            budget_bytes=fed.budget_bytes,
+            scope=fed.budget_scope,
+            encoding=Encoding(fed.encoding),
+            auth_key=auth_key,
         )
         self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
         self.phase = Phase.STARTING
@@ -129,6 +135,8 @@ class RobotController:
         self._sync_started_wall_s = 0.0
         self.sync_timeouts = 0
         """Rounds this robot gave up waiting for (their download never came)."""
+        self.interrupted_transitions = 0
+        """Transitions never built because the sensors failed in between (see interrupt())."""
 
     # -- sensors in, decisions out --------------------------------------------------------------
 
@@ -162,6 +170,11 @@ class RobotController:
             return self._act(observation)
 
         episode = self._episode
+        if episode.observation is None:
+            # The sensors failed since the last action (interrupt()): no transition bridges
+            # the gap; act afresh from here, progress measured from here.
+            episode.goal_distance = goal_distance
+            return self._act(observation)
         nearest = min_valid_range(ranges, geometry)
         outcome = step_outcome(goal_distance, nearest, config.reward)
         terms = compute_reward(
@@ -220,6 +233,16 @@ class RobotController:
         if applied and self.phase is Phase.AWAITING_SYNC and synced:
             self._finish_sync()
         return applied
+
+    def interrupt(self) -> None:
+        """The sensors failed (no valid scan, an implausible pose): the caller stops the robot
+        and does not call :meth:`on_observation` until they are valid again. The pending
+        (observation, action) is dropped, so the learner never sees a transition across the
+        fault; the episode goes on from the next valid observation."""
+        if self.phase is Phase.RUNNING and self._episode.observation is not None:
+            self._episode.observation = None
+            self._episode.action = None
+            self.interrupted_transitions += 1
 
     # -- internals ------------------------------------------------------------------------------
 

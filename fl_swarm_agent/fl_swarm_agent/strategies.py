@@ -73,10 +73,14 @@ class RobotStrategy:
         self.agent = agent
         self.config: AgentConfig = agent.config
         fed = self.config.federated
-        derived = effective_sync_period(self.config) if period is None else period
-        self.period: int = derived or 0
         self.encoding = Encoding(fed.encoding)
         self.ledger = ledger or CommLedger(encoding=self.encoding)
+        derived = (
+            effective_sync_period(self.config, auth_key=self.ledger.auth_key)
+            if period is None
+            else period
+        )
+        self.period: int = derived or 0
         self.robot_id = agent.robot_id
         self.budget_exhausted = False
         self.last_sent_round = 0
@@ -108,7 +112,10 @@ class RobotStrategy:
         upload = self._make_upload(round_, metrics or {})
         if upload is None:
             return []
-        cycle = encoded_size(upload, self.encoding) + self.expected_download_bytes()
+        cycle = (
+            encoded_size(upload, self.encoding, auth_key=self.ledger.auth_key)
+            + self.expected_download_bytes()
+        )
         if not self.ledger.can_afford(self.robot_id, cycle):
             self.budget_exhausted = True
             return []
@@ -117,7 +124,9 @@ class RobotStrategy:
         return [upload]
 
     def expected_download_bytes(self) -> int:
-        return cycle_bytes(self.name, self.period or 1, self.config, self.encoding).down
+        return cycle_bytes(
+            self.name, self.period or 1, self.config, self.encoding, auth_key=self.ledger.auth_key
+        ).down
 
     def _make_upload(self, round_: int, metrics: Mapping[str, float]) -> Message | None:
         return None

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
+from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
 
 
 class AggregatorConfigError(ValueError):
@@ -39,6 +40,8 @@ class AggregatorParams:
     """Wall-clock seconds between checks of the round timeout."""
     status_period_s: float = 10.0
     """Wall-clock seconds between one-line status logs."""
+    swarm_key_file: str = ""
+    """File holding the swarm key that tags and verifies every federated message; '' = off."""
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> AggregatorParams:
@@ -75,6 +78,16 @@ class AggregatorParams:
                 raise AggregatorConfigError(
                     f"parameter 'overrides': {override!r} must look like 'section.key=value'"
                 )
+        self.swarm_key()
+
+    def swarm_key(self) -> SwarmKey | None:
+        """The key of ``swarm_key_file`` (None when it is ''); an error naming the parameter."""
+        if not self.swarm_key_file:
+            return None
+        try:
+            return load_swarm_key(self.swarm_key_file)
+        except SwarmKeyError as exc:
+            raise AggregatorConfigError(f"parameter 'swarm_key_file': {exc}") from exc
 
     def agent_config(self) -> AgentConfig:
         """The learning configuration: ``config_file`` (or the defaults), then ``overrides``."""
@@ -107,5 +120,9 @@ PARAMETER_DESCRIPTIONS = {
     "resume": "Continue from the checkpoint in run_dir: the round after the last closed one.",
     "poll_period_s": "Wall-clock seconds between round-timeout checks.",
     "status_period_s": "Wall-clock seconds between one-line status logs.",
+    "swarm_key_file": (
+        "File holding the swarm key: every federated message is HMAC-SHA256 tagged with it and "
+        "untagged or wrongly tagged ones are rejected (wire_auth_failed); '' = off."
+    ),
 }
 """What ``ros2 param describe aggregator <name>`` shows."""

@@ -54,6 +54,9 @@ neither lost nor repeated, and robots ignore downloads of rounds they have merge
 refuses a ``run_dir`` that holds a checkpoint. IDDPG closes no rounds, so it has nothing to
 resume (it starts over, with a warning).
 
+Authentication (``swarm_key_file``): downloads and statuses carry the swarm key's HMAC-SHA256
+tag, uploads must carry it (else ``wire_auth_failed``), and the ledger charges the tag's bytes.
+
 Parameters (read once, validated; a bad value stops the node with exit code 2): see
 :mod:`fl_swarm_aggregator.aggregator_config`.
 """
@@ -137,19 +140,29 @@ class AggregatorNode(Node):
         torch.set_num_threads(self.config.training.torch_threads)
         fed = self.config.federated
         self.encoding = wire.Encoding(fed.encoding)
+        swarm_key = self.params.swarm_key()
+        self.auth_key = swarm_key.key if swarm_key is not None else None
+        for warning in swarm_key.warnings if swarm_key is not None else ():
+            self.get_logger().warning(warning)
         self.ledger = ServerLedger(
-            budget_bytes=fed.budget_bytes, scope=fed.budget_scope, encoding=self.encoding
+            budget_bytes=fed.budget_bytes,
+            scope=fed.budget_scope,
+            encoding=self.encoding,
+            auth_key=self.auth_key,
         )
         self.strategy: ServerStrategy = make_server_strategy(self.config, ledger=self.ledger)
         self.expected_download_bytes = cycle_bytes(
             self.strategy.name,
-            effective_sync_period(self.config, self.encoding) or 1,
+            effective_sync_period(self.config, self.encoding, auth_key=self.auth_key) or 1,
             self.config,
             self.encoding,
+            auth_key=self.auth_key,
         ).down
         """Bytes of the download an accepted upload will cost its robot (the robot's own rule)."""
         self.rx_bytes: Counter[str] = Counter()
         """Payload bytes received per topic, rejected ones included."""
+        self.received: Counter[str] = Counter()
+        """Payloads received per topic, rejected ones included."""
         self.tx_bytes: Counter[str] = Counter()
         """Payload bytes published per topic."""
         self.failures: Counter[str] = Counter()
@@ -312,6 +325,7 @@ class AggregatorNode(Node):
             f"{self.strategy.name} for robots {list(self.strategy.robot_ids)}: quorum "
             f"{self.strategy.collector.quorum}, round timeout {fed.round_timeout_s:g} s, "
             f"encoding {self.encoding.value}, budget {budget}, run_dir {files}"
+            + (", federated messages authenticated" if self.auth_key else "")
         )
 
     def _idle_text(self) -> str:
@@ -323,11 +337,14 @@ class AggregatorNode(Node):
     def _on_upload(self, topic: str, msg: UInt8MultiArray) -> None:
         payload = from_ros(msg)
         self.rx_bytes[topic] += len(payload)
+        self.received[topic] += 1
         self._process_upload(topic, payload, time.monotonic())
 
     def _process_upload(self, topic: str, payload: bytes, now: float) -> None:
         try:
-            message = wire.decode(payload, expected_kind=wire.KIND_BY_TOPIC[topic])
+            message = wire.decode(
+                payload, expected_kind=wire.KIND_BY_TOPIC[topic], auth_key=self.auth_key
+            )
         except wire.WireFormatError as exc:
             self._reject(
                 WIRE_REJECT_PREFIX + exc.reason.value,
@@ -384,7 +401,10 @@ class AggregatorNode(Node):
         ):
             return False
         robot = message.robot_id
-        need = wire.encoded_size(message, self.encoding) + self.expected_download_bytes
+        need = (
+            wire.encoded_size(message, self.encoding, auth_key=self.auth_key)
+            + self.expected_download_bytes
+        )
         if self.ledger.can_afford(robot, need):
             return False
         remaining = self.ledger.remaining(robot)
@@ -416,7 +436,7 @@ class AggregatorNode(Node):
         encoded: list[tuple[str, bytes]] = []
         for message in out:
             try:
-                payload = wire.encode(message, self.encoding)
+                payload = wire.encode(message, self.encoding, auth_key=self.auth_key)
             except ValueError as exc:  # e.g. a diverged network with non-finite weights
                 self._fail("encode", f"not publishing {type(message).__name__}: {exc}")
                 continue

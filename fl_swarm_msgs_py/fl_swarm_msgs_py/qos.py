@@ -58,6 +58,15 @@ GLOBAL_MODEL_QOS = QoSProfile(
 )
 """Global model and shared-experience downloads: the latest one reaches late joiners too."""
 
+TRANSFER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=64,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Chunks and acks of ``transfer_ros``: best effort, because the transfer layer acknowledges and
+retransmits itself (a reliable writer would repair the same loss twice and block on it)."""
+
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
@@ -76,3 +85,21 @@ FEDERATED_TOPIC_QOS: Mapping[str, QoSProfile] = MappingProxyType(
     }
 )
 """The profile of each swarm-wide federated topic; publishers and subscribers both use it."""
+
+READER_DEPTH = 16
+"""Queue of a federated subscription: its writer may keep one sample (the latest state), but a
+reader keeping one would lose a genuine download whenever any other message on the topic (a
+status burst, a flood of junk) arrives before its callback runs; it must count those instead."""
+
+FEDERATED_READER_QOS: Mapping[str, QoSProfile] = MappingProxyType(
+    {
+        topic: QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=max(profile.depth, READER_DEPTH),
+            reliability=profile.reliability,
+            durability=profile.durability,
+        )
+        for topic, profile in FEDERATED_TOPIC_QOS.items()
+    }
+)
+"""What a subscriber of each federated topic uses: the writer's policies, a deeper queue."""

@@ -83,10 +83,13 @@ class InProcessSwarm:
         tensorboard: bool = True,
         policies: Sequence[Path] | None = None,
         record_trajectories: bool = False,
+        auth_key: bytes | None = None,
     ) -> None:
         """``policies``: one checkpoint per robot whose actor and critic it starts from (how
         evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
-        ``record_trajectories``: keep every robot's (x, y) per step, per episode."""
+        ``record_trajectories``: keep every robot's (x, y) per step, per episode.
+        ``auth_key``: the swarm key, as the nodes' ``swarm_key_file`` gives it: messages are
+        tagged and verified with it and charged with their tag, so bytes match the graph's."""
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
                 f"arena has {arena_config.num_robots} robots, the learning config "
@@ -96,8 +99,15 @@ class InProcessSwarm:
         self.arena = Arena(arena_config)
         self._started = time.monotonic()
         clock = self.elapsed
+        self.auth_key = auth_key
         self.controllers = [
-            RobotController(i, config, mode="train" if mode == "train" else "eval", clock=clock)
+            RobotController(
+                i,
+                config,
+                mode="train" if mode == "train" else "eval",
+                clock=clock,
+                auth_key=auth_key,
+            )
             for i in range(arena_config.num_robots)
         ]
         self.server: ServerStrategy | None = (
@@ -184,7 +194,7 @@ class InProcessSwarm:
     def _deliver_up(self, message: Message) -> None:
         if self.server is None:
             return
-        received = decode(encode(message, self.encoding))
+        received = self._transmit(message)
         self._broadcast(self.server.handle(received, self.elapsed()))
 
     def _poll_server(self) -> None:
@@ -193,10 +203,15 @@ class InProcessSwarm:
 
     def _broadcast(self, downloads: Sequence[Message]) -> None:
         for download in downloads:
-            received = decode(encode(download, self.encoding))
+            received = self._transmit(download)
             for controller in self.controllers:
                 controller.on_download(received)
                 self._log_transfers(controller)
+
+    def _transmit(self, message: Message) -> Message:
+        """``message`` as a receiver decodes it off the wire (tagged and verified with the key)."""
+        payload = encode(message, self.encoding, auth_key=self.auth_key)
+        return decode(payload, auth_key=self.auth_key)
 
     def _log_transfers(self, controller: RobotController) -> None:
         if self.files:

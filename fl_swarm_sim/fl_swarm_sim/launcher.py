@@ -216,10 +216,27 @@ def prepare_run_dir(run: RunConfig, *, resume: bool) -> None:
     (run.run_dir / CONFIG_YAML).write_text(run.to_yaml())
 
 
-def train_in_process(run: RunConfig) -> dict[str, Any]:
+def _swarm_key(path: str) -> bytes | None:
+    """The key of ``--swarm-key`` (None without one); a LaunchError if it is unusable."""
+    if not path:
+        return None
+    from fl_swarm_msgs_py.swarm_key import SwarmKeyError, load_swarm_key
+
+    try:
+        swarm_key = load_swarm_key(path)
+    except SwarmKeyError as error:
+        raise LaunchError(f"--swarm-key: {error}") from error
+    for warning in swarm_key.warnings:
+        print(f"fl-swarm: warning: {warning}", file=sys.stderr)
+    return swarm_key.key
+
+
+def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, Any]:
     import torch
 
     from fl_swarm_sim.in_process import InProcessSwarm
+
+    auth_key = _swarm_key(swarm_key_file)
 
     torch.set_num_threads(run.learning.training.torch_threads)
     total = run.learning.training.episodes * run.learning.training.num_robots
@@ -232,7 +249,11 @@ def train_in_process(run: RunConfig) -> dict[str, Any]:
         progress.update(len(live.rewards), live.average_reward, live.success, _mb(run))
 
     swarm = InProcessSwarm(
-        run.learning, run.sim.to_arena_config(), run_dir=run.run_dir, on_episode=on_episode
+        run.learning,
+        run.sim.to_arena_config(),
+        run_dir=run.run_dir,
+        on_episode=on_episode,
+        auth_key=auth_key,
     )
     started = time.monotonic()
     result = swarm.run()
@@ -292,12 +313,17 @@ def train_graph(
     resume: bool,
     step_timeout_s: float = 10.0,
     domain_id: int | None = None,
+    swarm_key_file: str = "",
 ) -> dict[str, Any]:
     """Start the swarm as separate processes, follow it until every robot is done.
 
     The children run on a freshly claimed ROS domain, or on ``domain_id`` when one is given
     (to watch the run from another terminal); discovery stays on localhost either way.
+    ``swarm_key_file`` goes to the aggregator and every agent (their ``swarm_key_file``).
     """
+    if swarm_key_file:
+        _swarm_key(swarm_key_file)  # refuse a bad key here, not in N child processes
+        swarm_key_file = str(Path(swarm_key_file).resolve())
     from fl_swarm_msgs_py.isolation import DomainClaim, localhost_ros_environment
     from fl_swarm_msgs_py.topics import robot_namespace
 
@@ -340,6 +366,7 @@ def train_graph(
                             "overrides": overrides,
                             "run_dir": str(run.run_dir / "aggregator"),
                             "resume": resume,
+                            "swarm_key_file": swarm_key_file,
                         },
                     ),
                     logs / "aggregator_node.log",
@@ -360,6 +387,7 @@ def train_graph(
                                 "run_dir": str(run.run_dir),
                                 "resume": resume,
                                 "use_sim_time": True,
+                                "swarm_key_file": swarm_key_file,
                             },
                         ),
                         logs / f"agent_node_{robot}.log",
@@ -495,6 +523,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--domain-id", type=int, help="ROS domain for the graph (default: a free one)"
     )
     train.add_argument(
+        "--swarm-key",
+        metavar="FILE",
+        default="",
+        help="HMAC-SHA256 key file for every federated message (default: no authentication)",
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -533,9 +567,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 file=sys.stderr,
             )
             summary = (
-                train_in_process(run)
+                train_in_process(run, swarm_key_file=args.swarm_key)
                 if args.in_process
-                else train_graph(run, resume=args.resume, domain_id=args.domain_id)
+                else train_graph(
+                    run,
+                    resume=args.resume,
+                    domain_id=args.domain_id,
+                    swarm_key_file=args.swarm_key,
+                )
             )
             _print_summary(run.run_dir, summary)
             if args.evaluate:

@@ -1,0 +1,429 @@
+"""Authenticated and hostile federated traffic against a real agent node and aggregator node.
+
+Both nodes run in this process on the session's isolated domain, spun by one executor with a
+feeder (the robot's scan, pose and goal) and an intruder node that publishes on every federated
+topic. Every wait is on a condition.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import UInt8MultiArray
+
+from fl_swarm_agent.agent_node import AgentNode
+from fl_swarm_agent.budget import model_tensors
+from fl_swarm_agent.config import AgentConfig, apply_overrides
+from fl_swarm_aggregator.aggregator_node import AggregatorNode
+from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+pytestmark = pytest.mark.ros
+
+FEDERATED_TOPICS = (
+    topics.MODEL_UPLOAD,
+    topics.EXPERIENCE_UPLOAD,
+    topics.GLOBAL_MODEL,
+    topics.EXPERIENCE_DOWNLOAD,
+    topics.ROUND_STATUS,
+)
+LEARNING = [
+    "network.hidden_sizes=[16,16]",
+    "ddpg.batch_size=8",
+    "ddpg.learning_starts=8",
+    "training.steps_per_episode=5",
+    "training.episodes=1000",
+    "federated.strategy=flddpg",
+    "federated.sync_period=1",
+    "federated.budget_bytes=0",
+]
+WAIT_S = 30.0
+
+
+def write_key(path: Path, key: bytes) -> Path:
+    path.write_bytes(key)
+    path.chmod(0o600)
+    return path
+
+
+class Swarm:
+    """Agent node (robot 0), aggregator node, feeder and intruder on one executor."""
+
+    def __init__(self, context: Any, make_node: Any, learning: list[str], **keys: str) -> None:
+        self.config: AgentConfig = apply_overrides(AgentConfig(), learning)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.aggregator = AggregatorNode(
+            context=context,
+            parameter_overrides=[
+                Parameter("overrides", Parameter.Type.STRING_ARRAY, learning),
+                Parameter("swarm_key_file", value=keys.get("aggregator_key", "")),
+            ],
+        )
+        self.agent = AgentNode(
+            context=context,
+            namespace=topics.robot_namespace(0),
+            parameter_overrides=[
+                Parameter("lockstep", value=False),
+                Parameter("overrides", Parameter.Type.STRING_ARRAY, learning),
+                Parameter("swarm_key_file", value=keys.get("agent_key", "")),
+            ],
+        )
+        self.feeder = make_node("feeder", namespace=topics.robot_namespace(0))
+        self.scan_pub = self.feeder.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
+        self.pose_pub = self.feeder.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
+        self.goal_pub = self.feeder.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
+        self.intruder = make_node("intruder")
+        self.pubs = {
+            topic: self.intruder.create_publisher(
+                UInt8MultiArray, topic, FEDERATED_TOPIC_QOS[topic]
+            )
+            for topic in FEDERATED_TOPICS
+        }
+        self.wire: dict[str, list[bytes]] = {topic: [] for topic in FEDERATED_TOPICS}
+        for topic in FEDERATED_TOPICS:
+            self.intruder.create_subscription(
+                UInt8MultiArray,
+                topic,
+                lambda msg, topic=topic: self.wire[topic].append(from_ros(msg)),
+                FEDERATED_TOPIC_QOS[topic],
+            )
+        for node in (self.aggregator, self.agent, self.feeder, self.intruder):
+            self.executor.add_node(node)
+        for publisher in (self.scan_pub, self.pose_pub, *self.pubs.values()):
+            wait_for_subscribers(publisher)
+        self._next_feed = time.monotonic()
+
+    def feed(self) -> None:
+        """One scan/pose/goal at 20 Hz: open space, the goal 3 m ahead (episodes time out)."""
+        now = time.monotonic()
+        if now < self._next_feed:
+            return
+        self._next_feed = now + 0.05
+        stamp = self.feeder.get_clock().now().to_msg()
+        scan = LaserScan()
+        scan.header.stamp = stamp
+        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
+        scan.range_min, scan.range_max = 0.12, 3.5
+        scan.ranges = [math.inf] * 360
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        goal = PoseStamped()
+        goal.header.stamp = stamp
+        goal.pose.position.x = 3.0
+        self.goal_pub.publish(goal)
+        self.pose_pub.publish(pose)
+        self.scan_pub.publish(scan)
+
+    def spin_until(self, condition: Callable[[], bool], what: str, timeout_s: float = WAIT_S):
+        def spin(timeout: float) -> None:
+            self.feed()
+            self.executor.spin_once(timeout_sec=min(timeout, 0.01))
+
+        wait_until(condition, timeout_s, what, spin)
+
+    def send(self, topic: str, payload: bytes) -> None:
+        self.pubs[topic].publish(to_ros(payload))
+
+    @property
+    def applied_round(self) -> int:
+        return self.agent.controller.strategy.last_applied_round
+
+    def close(self) -> None:
+        for node in (self.agent, self.aggregator):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def swarm(rclpy_context: Any, make_node: Any) -> Iterator[Callable[..., Swarm]]:
+    started: list[Swarm] = []
+
+    def start(learning: list[str], **keys: str) -> Swarm:
+        started.append(Swarm(rclpy_context, make_node, learning, **keys))
+        return started[-1]
+
+    yield start
+    for harness in started:
+        harness.close()
+
+
+def upload(config: AgentConfig, robot_id: int, round_: int, fill: float) -> wire.ModelUpload:
+    tensors = {n: np.full(a.shape, fill, np.float32) for n, a in model_tensors(config).items()}
+    return wire.ModelUpload(
+        robot_id=robot_id,
+        round=round_,
+        strategy="flddpg",
+        tensors=tensors,
+        num_samples=5,
+        metrics={"reward": 0.0},
+    )
+
+
+def global_model(config: AgentConfig, round_: int, fill: float) -> wire.GlobalModel:
+    tensors = {n: np.full(a.shape, fill, np.float32) for n, a in model_tensors(config).items()}
+    return wire.GlobalModel(round=round_, strategy="flddpg", tensors=tensors, contributors=(0, 1))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_without_the_swarm_key_nothing_gets_into_agent_or_aggregator(swarm, tmp_path):
+    # Prepare: two robots, a quorum of two and a long timeout, so round 1 stays open while the
+    # real robot 0 waits for its download; the intruder plays robot 1 and the aggregator.
+    key = write_key(tmp_path / "swarm.key", b"k" * 32)
+    learning = [
+        *LEARNING,
+        "training.num_robots=2",
+        "federated.min_participants=2",
+        "federated.round_timeout_s=600",
+    ]
+    harness = swarm(learning, agent_key=str(key), aggregator_key=str(key))
+    config, agent, aggregator = harness.config, harness.agent, harness.aggregator
+    harness.spin_until(
+        lambda: agent.controller.strategy.last_sent_round == 1, "robot 0's first upload"
+    )
+    harness.spin_until(
+        lambda: aggregator.strategy.collector.payloads.keys() == {0}, "robot 0's upload accepted"
+    )
+    weights_before = {k: v.copy() for k, v in agent.controller.agent.get_weights().items()}
+    forged = {
+        "untagged": None,
+        "wrong key": b"w" * 32,
+    }
+    # Execute: forged downloads to the agent, forged uploads of robot 1 to the aggregator, one
+    # at a time (the global model topic keeps only the latest sample).
+    for count, auth_key in enumerate(forged.values(), start=1):
+        harness.send(
+            topics.GLOBAL_MODEL, wire.encode(global_model(config, 1, 0.5), auth_key=auth_key)
+        )
+        harness.send(topics.MODEL_UPLOAD, wire.encode(upload(config, 1, 1, 0.5), auth_key=auth_key))
+        harness.spin_until(
+            lambda count=count: (
+                agent.rejected["auth_failed"] == count
+                and aggregator.rejected().get("wire_auth_failed", 0) == count
+            ),
+            f"forgery {count} rejected on both sides",
+        )
+    # Assert: rejected as auth_failed, and without effect on either side.
+    assert agent.controller.phase == "awaiting_sync"
+    assert harness.applied_round == 0
+    weights_after = agent.controller.agent.get_weights()
+    assert all(np.array_equal(weights_before[k], weights_after[k]) for k in weights_before)
+    assert aggregator.strategy.collector.payloads.keys() == {0}
+    assert aggregator.strategy.history == []
+    # Control: the same upload tagged with the key is robot 1's; the round closes and the real
+    # robot merges the real download, both tagged, charged at their tagged size.
+    genuine = wire.encode(upload(config, 1, 1, 0.5), auth_key=key.read_bytes())
+    harness.send(topics.MODEL_UPLOAD, genuine)
+    harness.spin_until(lambda: harness.applied_round == 1, "round 1 merged by robot 0")
+    harness.spin_until(lambda: harness.wire[topics.GLOBAL_MODEL], "the global model on the wire")
+    download = harness.wire[topics.GLOBAL_MODEL][-1]
+    assert wire.decode(download, auth_key=key.read_bytes()).round == 1
+    with pytest.raises(wire.WireFormatError) as failure:
+        wire.decode(download, auth_key=b"w" * 32)
+    assert failure.value.reason is wire.RejectReason.AUTH_FAILED
+    own_upload = next(
+        p
+        for p in harness.wire[topics.MODEL_UPLOAD]
+        if (wire.peek_header(p).robot_id, wire.peek_header(p).round) == (0, 1)
+    )
+    rows = [r for r in agent.controller.ledger.rows() if r["round"] == 1]
+    assert [(r["direction"], r["bytes"]) for r in rows] == [
+        ("up", len(own_upload)),
+        ("down", len(download)),
+    ]
+    server_rows = [(r["robot_id"], r["direction"], r["bytes"]) for r in aggregator.ledger.rows()]
+    assert (0, "up", len(own_upload)) in server_rows and (0, "down", len(download)) in server_rows
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def hostile_payloads(
+    config: AgentConfig,
+    real: dict[str, list[bytes]],
+    rng: np.random.Generator,
+    current_round: Callable[[], int],
+) -> list[tuple[str, str, bytes | Callable[[], bytes]]]:
+    """(topic, what, payload or payload maker) of every kind of bad message, on every topic."""
+    old_upload = next(p for p in real[topics.MODEL_UPLOAD] if wire.peek_header(p).round == 1)
+    old_model = next(p for p in real[topics.GLOBAL_MODEL] if wire.peek_header(p).round == 1)
+    old_status = real[topics.ROUND_STATUS][0]
+    shapes = {n: (a.shape[0] + 1, *a.shape[1:]) for n, a in model_tensors(config).items()}
+    wrong_shape = {n: np.zeros(s, np.float32) for n, s in shapes.items()}
+    stranger = wire.encode(upload(config, 99, 1, 0.1))
+    experience = {
+        "obs": np.zeros((4, 26), np.float32),
+        "action": np.zeros((4, 2), np.float32),
+        "reward": np.zeros(4, np.float32),
+        "next_obs": np.zeros((4, 26), np.float32),
+        "done": np.zeros(4, bool),
+    }
+
+    def wrong_shaped_upload() -> bytes:
+        # Robot 1 (known, silent) for the round being collected: only its shapes are wrong.
+        message = wire.ModelUpload(
+            robot_id=1,
+            round=current_round(),
+            strategy="flddpg",
+            tensors=wrong_shape,
+            num_samples=5,
+            metrics={},
+        )
+        return wire.encode(message)
+
+    out: list[tuple[str, str, bytes | Callable[[], bytes]]] = []
+    for topic in FEDERATED_TOPICS:
+        valid_here = {
+            topics.MODEL_UPLOAD: old_upload,
+            topics.EXPERIENCE_UPLOAD: wire.encode(
+                wire.ExperienceUpload(robot_id=0, round=1, tensors=experience)
+            ),
+            topics.GLOBAL_MODEL: old_model,
+            topics.EXPERIENCE_DOWNLOAD: wire.encode(
+                wire.ExperienceDownload(round=1, tensors=experience)
+            ),
+            topics.ROUND_STATUS: old_status,
+        }[topic]
+        out += [
+            (topic, "random", rng.bytes(int(rng.integers(1, 3000)))),
+            (topic, "random_magic", wire.MAGIC + rng.bytes(int(rng.integers(1, 3000)))),
+            (topic, "truncated", valid_here[: int(rng.integers(1, len(valid_here)))]),
+            (topic, "wrong_kind", old_status if topic != topics.ROUND_STATUS else old_model),
+        ]
+        if topic == topics.MODEL_UPLOAD:
+            out += [
+                (topic, "replayed_round", old_upload),
+                (topic, "unknown_robot", stranger),
+                (topic, "wrong_shapes", wrong_shaped_upload),
+            ]
+        elif topic == topics.GLOBAL_MODEL:
+            out += [
+                (topic, "replayed_round", old_model),
+                (topic, "future_round", wire.encode(global_model(config, 10**6, 0.1))),
+                (
+                    topic,
+                    "wrong_shapes",
+                    wire.encode(
+                        wire.GlobalModel(
+                            round=2, strategy="flddpg", tensors=wrong_shape, contributors=(0,)
+                        )
+                    ),
+                ),
+            ]
+        elif topic == topics.ROUND_STATUS:
+            out.append((topic, "replayed_round", old_status))
+        else:
+            out.append((topic, "valid_but_unused", valid_here))
+    return out
+
+
+def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
+    # Prepare: robot 0 and a silent robot 1, rounds closing 0.5 s after robot 0's upload (so
+    # robot 1 is a known robot the intruder can impersonate); record a real round off the wire.
+    learning = [
+        *LEARNING,
+        "training.num_robots=2",
+        "federated.min_participants=1",
+        "federated.round_timeout_s=0.5",
+    ]
+    harness = swarm(learning)
+    config, agent, aggregator = harness.config, harness.agent, harness.aggregator
+
+    def recorded(topic: str) -> bool:
+        return any(wire.peek_header(p).round == 1 for p in harness.wire[topic])
+
+    harness.spin_until(
+        lambda: (
+            harness.applied_round >= 1
+            and all(map(recorded, (topics.MODEL_UPLOAD, topics.GLOBAL_MODEL, topics.ROUND_STATUS)))
+        ),
+        "round 1 merged and recorded",
+    )
+    catalogue = hostile_payloads(
+        config,
+        harness.wire,
+        np.random.default_rng(7),
+        lambda: aggregator.strategy.collector.current_round,
+    )
+    steps_before, round_before = agent.controller.agent.steps, harness.applied_round
+    # Execute: 200 bad messages/s for 4 s, cycling over every kind and topic, while it trains.
+    sent: Counter[str] = Counter()
+    started = time.monotonic()
+    rate, duration = 200.0, 4.0
+    while (elapsed := time.monotonic() - started) < duration:
+        while sum(sent.values()) < elapsed * rate:
+            topic, what, payload = catalogue[sum(sent.values()) % len(catalogue)]
+            harness.send(topic, payload() if callable(payload) else payload)
+            sent[f"{topic} {what}"] += 1
+        harness.feed()
+        harness.executor.spin_once(timeout_sec=0.002)
+    flood_round = harness.applied_round
+    closed_at_flood_end = len(aggregator.strategy.history)
+    # A valid round still completes afterwards.
+    harness.spin_until(lambda: harness.applied_round > flood_round, "a round after the flood")
+    harness.spin_until(
+        lambda: (
+            len(aggregator.strategy.history) > closed_at_flood_end
+            and sum(aggregator.received.values())
+            == aggregator.strategy.collector.counts["accepted"]
+            + sum(aggregator.rejected().values())
+            and all(
+                agent.received[t] == agent.applied[t] + agent.rejected_by_topic[t]
+                for t in (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD)
+            )
+            and harness.applied_round == aggregator.strategy.history[-1].round
+        ),
+        "every message accounted for and the agent up to date",
+        timeout_s=10.0,
+    )
+    # Assert: no crash (a raising callback would have ended spin_once), every received message
+    # of the aggregator accepted or counted, every download to the agent merged or counted.
+    print(f"sent {sum(sent.values())} hostile messages: {dict(sent)}")
+    print(f"aggregator received {dict(aggregator.received)}, rejected {aggregator.rejected()}")
+    print(f"agent received {dict(agent.received)}, rejected {dict(agent.rejected)}")
+    assert sum(sent.values()) >= 0.95 * rate * duration
+    rejected = aggregator.rejected()
+    for reason in (
+        "wire_bad_magic",
+        "wire_truncated",
+        "wire_unexpected_kind",
+        "late",
+        "unknown_robot",
+        "bad_tensors",
+        "wrong_kind",
+    ):
+        assert rejected.get(reason, 0) > 0, f"aggregator counted no {reason}"
+    for reason in ("bad_magic", "truncated", "unexpected_kind", "tensor_mismatch", "wrong_round"):
+        assert agent.rejected[reason] > 0, f"agent counted no {reason}"
+    # The bad messages that reached the nodes are a large part of what was sent.
+    uploads_sent = sum(n for k, n in sent.items() if k.startswith(topics.MODEL_UPLOAD))
+    assert aggregator.received[topics.MODEL_UPLOAD] >= 0.5 * uploads_sent
+    # Training went on with only genuine merges: one per round the server closed, every round.
+    assert agent.controller.agent.steps > steps_before
+    assert harness.applied_round > round_before
+    # A download the flood still pushed out of the queue is a round the robot gave up on.
+    print(
+        f"rounds closed {len(aggregator.strategy.history)}, merged "
+        f"{agent.applied[topics.GLOBAL_MODEL]}, given up {agent.controller.sync_timeouts}"
+    )
+    assert agent.applied[topics.GLOBAL_MODEL] + agent.controller.sync_timeouts == len(
+        aggregator.strategy.history
+    )
+    assert agent.controller.strategy.last_applied_round == aggregator.strategy.history[-1].round
+    replay = agent.controller.agent.replay.added_since(0)
+    assert all(np.isfinite(values).all() for values in replay.values())
