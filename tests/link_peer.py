@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 for _package in ("fl_swarm_msgs_py", "fl_swarm_agent"):
@@ -110,11 +111,11 @@ def send(node: rclpy.node.Node, executor: SingleThreadedExecutor, args: argparse
             emit("result", round=round_, outcome="published")
             time.sleep(args.gap)
             continue
-        outcome: list[str] = []
+        outcome: list[Any] = []
         sender.send(payload, deadline_s=args.deadline, on_result=outcome.append)
         while not outcome:
             executor.spin_once(timeout_sec=0.05)
-        emit("result", round=round_, outcome=outcome[0], **sender.last_stats)
+        emit("result", round=round_, outcome=outcome[0].value, **sender.last_stats)
 
 
 def main() -> int:

@@ -178,6 +178,17 @@ class Link:
             out[ns] = int(match.group(1)) if match else 0
         return out
 
+    def dropped_by_rate_limit(self) -> dict[str, int]:
+        """namespace -> frames its tbf queue dropped (the link's queue overflowed)."""
+        out = {}
+        for ns in self.namespaces:
+            text = _run(
+                ["ip", "netns", "exec", ns, "tc", "-s", "qdisc", "show", "dev", self.interfaces[ns]]
+            )
+            match = re.search(r"dropped (\d+)", text)
+            out[ns] = int(match.group(1)) if match else 0
+        return out
+
     # ------------------------------------------------------------------ processes
     def ros_env(self, namespace: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
         """``base`` (default os.environ) plus what ROS needs to use this link (module doc)."""
@@ -319,6 +330,7 @@ def measure_uploads(
     events: dict[str, list[dict[str, object]]] = {"send": [], "recv": []}
     before = link.tx_bytes()
     drops_before = link.dropped_by_loss()
+    queue_before = link.dropped_by_rate_limit()
     recv = link.popen(
         link.aggregator,
         [python, PEER_SCRIPT, "recv", "--scheme", scheme],
@@ -351,7 +363,9 @@ def measure_uploads(
         intact = {e.get("round") for e in events["recv"] if e.get("ok")}
         results = [e for e in events["send"] if e["event"] == "result"]
         if scheme == "chunked":
-            return len(results) >= count
+            # Every upload reported, and each one reported delivered was also decoded.
+            delivered = {e["round"] for e in results if e.get("outcome") == "delivered"}
+            return len(results) >= count and delivered <= intact
         # dds: nothing says "failed"; wait for every round or the timeout.
         return len(intact) >= count
 
@@ -371,6 +385,7 @@ def measure_uploads(
     time.sleep(0.5)
     after = link.tx_bytes()
     drops_after = link.dropped_by_loss()
+    queue_after = link.dropped_by_rate_limit()
     link.stop_processes()
     sent = {e["round"]: e for e in events["send"] if e["event"] == "sent"}
     results = {e["round"]: e for e in events["send"] if e["event"] == "result"}
@@ -400,6 +415,10 @@ def measure_uploads(
         "wire_over_payload": round(sum(wire.values()) / max(1, sum(payload_bytes)), 3),
         "frames_dropped_by_loss": {
             role: drops_after[ns] - drops_before[ns]
+            for role, ns in (("robot", link.robot), ("aggregator", link.aggregator))
+        },
+        "frames_dropped_by_rate_limit": {
+            role: queue_after[ns] - queue_before[ns]
             for role, ns in (("robot", link.robot), ("aggregator", link.aggregator))
         },
         "delivered": len(intact),

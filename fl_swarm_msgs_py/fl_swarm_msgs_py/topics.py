@@ -52,3 +52,13 @@ def robot_namespace(robot_id: int) -> str:
 def robot_topic(robot_id: int, name: str) -> str:
     """The absolute name of a per-robot topic, e.g. ``robot_topic(2, SCAN) == '/robot_2/scan'``."""
     return f"{robot_namespace(robot_id)}/{name}"
+
+
+def chunks_topic(name: str) -> str:
+    """Where :mod:`fl_swarm_msgs_py.transfer_ros` sends ``name``'s payloads as chunks."""
+    return f"{name}/chunks"
+
+
+def acks_topic(name: str) -> str:
+    """Where the receiver of ``chunks_topic(name)`` acknowledges the chunks it holds."""
+    return f"{name}/acks"

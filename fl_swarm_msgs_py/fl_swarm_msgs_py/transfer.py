@@ -248,7 +248,7 @@ class Sender:
         self,
         *,
         chunk_size: int = DEFAULT_CHUNK_BYTES,
-        window: int = 32,
+        window: int = 16,
         initial_rto_s: float = 0.5,
         min_rto_s: float = 0.2,
         max_rto_s: float = 3.0,
@@ -257,7 +257,7 @@ class Sender:
         """
         Args:
             chunk_size: data bytes per chunk (default 1160: one frame on a 1500 B MTU).
-            window: chunks in flight at most, over all transfers (default 32, ~40 kB).
+            window: chunks in flight at most, over all transfers (default 16, ~21 kB).
             initial_rto_s: retransmission timeout before any RTT sample (default 0.5 s).
             min_rto_s / max_rto_s: bounds of the timeout (defaults 0.2 s / 3 s).
             rng: source of transfer ids (default: a ``random.SystemRandom``).
@@ -439,7 +439,7 @@ class Receiver:
         *,
         max_bytes: int = DEFAULT_MAX_BYTES,
         idle_timeout_s: float = 10.0,
-        ack_every: int = 16,
+        ack_every: int = 8,
         ack_period_s: float = 0.05,
         max_transfers: int = 64,
         remember_s: float = 60.0,
@@ -449,7 +449,7 @@ class Receiver:
         Args:
             max_bytes: largest payload accepted (default 64 MiB, as ``wire``).
             idle_timeout_s: a partial transfer without a new chunk this long is dropped.
-            ack_every: ack after this many new chunks of a transfer (default 16)...
+            ack_every: ack after this many new chunks of a transfer (default 8, half the window)...
             ack_period_s: ...or this long after an unacknowledged one arrived (default 50 ms).
             max_transfers: partial transfers held at once; the oldest is dropped beyond.
             remember_s: how long a finished transfer is re-acknowledged as complete (never
