@@ -30,8 +30,9 @@ motion near an obstacle.
 
 Sensor faults: a scan without a single usable beam (all NaN, or all below ``range_min``) or
 with a non-finite geometry, a pose or goal with a NaN/inf field, and (``lockstep:=false``) a
-pose farther than ``max_pose_jump_m`` from the previous one are faults. A decision due while a
-fault holds is not taken: the robot gets a zero command, a throttled warning is logged, the
+pose farther than ``max_pose_jump_m`` from the previous one are faults, and so (hardware) is
+a scan that arrives when the last valid pose is older than ``max_sensor_age_s``. A decision due
+while a fault holds is not taken: the robot gets a zero command, a throttled warning is logged, the
 fault is counted (``sensor_faults``, ``skipped_decisions``) and the controller is interrupted,
 so no transition is ever built from, or across, a faulty sample. Faulty samples do not refresh
 the watchdog's sensor age. An all-+inf scan is valid (REP 117: nothing in range). A command
@@ -264,6 +265,11 @@ class AgentNode(Node):
                 return
         self._last_answered_ns = scan_ns
         fault = self._scan_fault or self._pose_fault or self._goal_fault
+        pose_age = time.monotonic() - self._last_pose_wall
+        if fault is None and not self.params.lockstep and pose_age > self.params.max_sensor_age_s:
+            # A scan arriving while the pose stream is dead must not drive the robot on a
+            # stale pose (the watchdog's zero would be overwritten at the lidar's rate).
+            fault = self._count_fault("pose_stale")
         if fault is not None:
             self._skip_decision(fault, scan.header.stamp)
             return
