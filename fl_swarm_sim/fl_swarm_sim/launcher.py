@@ -321,9 +321,11 @@ def train_graph(
     (to watch the run from another terminal); discovery stays on localhost either way.
     ``swarm_key_file`` goes to the aggregator and every agent (their ``swarm_key_file``).
     """
+    # An empty string cannot be written as "-p name:=" on a command line: pass it only if set.
+    key_param: dict[str, Any] = {}
     if swarm_key_file:
         _swarm_key(swarm_key_file)  # refuse a bad key here, not in N child processes
-        swarm_key_file = str(Path(swarm_key_file).resolve())
+        key_param["swarm_key_file"] = str(Path(swarm_key_file).resolve())
     from fl_swarm_msgs_py.isolation import DomainClaim, localhost_ros_environment
     from fl_swarm_msgs_py.topics import robot_namespace
 
@@ -366,7 +368,7 @@ def train_graph(
                             "overrides": overrides,
                             "run_dir": str(run.run_dir / "aggregator"),
                             "resume": resume,
-                            "swarm_key_file": swarm_key_file,
+                            **key_param,
                         },
                     ),
                     logs / "aggregator_node.log",
@@ -387,7 +389,7 @@ def train_graph(
                                 "run_dir": str(run.run_dir),
                                 "resume": resume,
                                 "use_sim_time": True,
-                                "swarm_key_file": swarm_key_file,
+                                **key_param,
                             },
                         ),
                         logs / f"agent_node_{robot}.log",
