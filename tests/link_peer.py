@@ -64,6 +64,9 @@ def receive(node: rclpy.node.Node, scheme: str) -> None:
     spec = wire.tensor_spec(model_tensors(AgentConfig()))
 
     def on_payload(payload: bytes) -> None:
+        if not payload:  # the sender's probe: both directions are matched
+            emit("probe")
+            return
         try:
             message = wire.decode(
                 payload, expected_tensors=spec, expected_kind=wire.Kind.MODEL_UPLOAD
@@ -103,6 +106,17 @@ def send(node: rclpy.node.Node, executor: SingleThreadedExecutor, args: argparse
     deadline = time.monotonic() + 30.0
     while not matched() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
+    if args.scheme == "chunked":
+        # Best-effort discovery is asymmetric: a probe that comes back acknowledged proves
+        # chunks reach the receiver and its acks reach us.
+        probe: list[Any] = []
+        while matched() and not probe and time.monotonic() < deadline:
+            probe.clear()
+            sender.send(b"", deadline_s=2.0, on_result=probe.append)
+            while not probe:
+                executor.spin_once(timeout_sec=0.05)
+            if probe[0] is not probe[0].DELIVERED:
+                probe.clear()
     emit("ready", matched=matched())
     for round_, payload in enumerate(payloads):
         emit("sent", round=round_, bytes=len(payload))
