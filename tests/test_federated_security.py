@@ -230,8 +230,20 @@ def test_without_the_swarm_key_nothing_gets_into_agent_or_aggregator(swarm, tmp_
     genuine = wire.encode(upload(config, 1, 1, 0.5), auth_key=key.read_bytes())
     harness.send(topics.MODEL_UPLOAD, genuine)
     harness.spin_until(lambda: harness.applied_round == 1, "round 1 merged by robot 0")
-    harness.spin_until(lambda: harness.wire[topics.GLOBAL_MODEL], "the global model on the wire")
-    download = harness.wire[topics.GLOBAL_MODEL][-1]
+
+    def genuine_downloads() -> list[bytes]:
+        # The recorder also saw the forgeries on this topic: keep what the key authenticates.
+        found = []
+        for payload in harness.wire[topics.GLOBAL_MODEL]:
+            try:
+                wire.decode(payload, auth_key=key.read_bytes())
+            except wire.WireFormatError:
+                continue
+            found.append(payload)
+        return found
+
+    harness.spin_until(genuine_downloads, "the genuine global model on the wire")
+    download = genuine_downloads()[-1]
     assert wire.decode(download, auth_key=key.read_bytes()).round == 1
     with pytest.raises(wire.WireFormatError) as failure:
         wire.decode(download, auth_key=b"w" * 32)
