@@ -133,6 +133,10 @@ class RobotController:
         self.episodes_done = 0
         self._episode = _Episode(index=0, start_time_s=0.0)
         self._sync_started_wall_s = 0.0
+        self._early_download: Message | None = None
+        self._closed_round = 0
+        """The newest round the server announced as aggregated."""
+        self._closed_without_me = False
         self.sync_timeouts = 0
         """Rounds this robot gave up waiting for (their download never came)."""
         self.interrupted_transitions = 0
@@ -153,7 +157,7 @@ class RobotController:
             return Decision(ZERO_COMMAND)
         if self.phase is Phase.AWAITING_SYNC:
             self._give_up_sync_if_late()
-        if self.phase is Phase.AWAITING_SYNC:
+        if self.phase in (Phase.AWAITING_SYNC, Phase.FINISHED):
             return Decision(ZERO_COMMAND)
         if self.phase is Phase.AWAITING_RESET:
             self.phase = Phase.STARTING
@@ -217,8 +221,16 @@ class RobotController:
         return self._end_episode(result, time_s, losses)
 
     def on_download(self, message: Message) -> bool:
-        """Merge a federated message; True if it was applied. Ends a sync wait when it can."""
+        """Merge a federated message; True if it was applied. Ends a sync wait when it can.
+
+        A slower robot can hear of a round before it has uploaded to it (the round closed
+        without it): the download is kept and merged as soon as this robot reaches that round,
+        instead of being refused and waited for in vain.
+        """
         if isinstance(message, RoundStatus):
+            if message.state == "aggregated" and message.round > self._closed_round:
+                self._closed_round = message.round
+                self._closed_without_me = self.robot_id not in message.received
             if (
                 self.phase is Phase.AWAITING_SYNC
                 and message.state == "aggregated"
@@ -227,6 +239,10 @@ class RobotController:
             ):
                 # The round closed without this robot's upload: no download will come.
                 self._finish_sync()
+            return False
+        if message.round > self.strategy.last_sent_round:
+            if self._early_download is None or message.round > self._early_download.round:
+                self._early_download = message
             return False
         applied = self.strategy.receive(message)
         synced = self.strategy.last_applied_round >= self.strategy.last_sent_round
@@ -275,11 +291,26 @@ class RobotController:
         if outgoing:
             self.phase = Phase.AWAITING_SYNC
             self._sync_started_wall_s = self._clock()
+            self._catch_up(self.strategy.last_sent_round)
         elif self.episodes_done >= self.config.training.episodes:
             self.phase = Phase.FINISHED
         else:
             self.phase = Phase.AWAITING_RESET
         return Decision(ZERO_COMMAND, episode=record, outgoing=outgoing, losses=losses)
+
+    def _catch_up(self, round_: int) -> None:
+        """This robot just uploaded to ``round_``: is that round already over?"""
+        early = self._early_download
+        if early is not None and early.round <= round_:
+            self._early_download = None
+            if self.strategy.receive(early):
+                self._finish_sync()
+                return
+        if self._closed_round >= round_ and (
+            self._closed_round > round_ or self._closed_without_me
+        ):
+            # The swarm has closed this round (or a later one) without this upload.
+            self._finish_sync()
 
     def _finish_sync(self) -> None:
         done = self.episodes_done >= self.config.training.episodes
