@@ -133,7 +133,6 @@ class RobotController:
         self.episodes_done = 0
         self._episode = _Episode(index=0, start_time_s=0.0)
         self._sync_started_wall_s = 0.0
-        self._early_download: Message | None = None
         self._closed_round = 0
         """The newest round the server announced as aggregated."""
         self._closed_without_me = False
@@ -223,9 +222,9 @@ class RobotController:
     def on_download(self, message: Message) -> bool:
         """Merge a federated message; True if it was applied. Ends a sync wait when it can.
 
-        A slower robot can hear of a round before it has uploaded to it (the round closed
-        without it): the download is kept and merged as soon as this robot reaches that round,
-        instead of being refused and waited for in vain.
+        A robot slower than the round timeout can hear that a round closed before it uploaded to
+        it; it then does not wait for that round's download (it carries on with its own weights,
+        partial participation) instead of waiting in vain until its patience runs out.
         """
         if isinstance(message, RoundStatus):
             if message.state == "aggregated" and message.round > self._closed_round:
@@ -239,10 +238,6 @@ class RobotController:
             ):
                 # The round closed without this robot's upload: no download will come.
                 self._finish_sync()
-            return False
-        if message.round > self.strategy.last_sent_round:
-            if self._early_download is None or message.round > self._early_download.round:
-                self._early_download = message
             return False
         applied = self.strategy.receive(message)
         synced = self.strategy.last_applied_round >= self.strategy.last_sent_round
@@ -300,12 +295,6 @@ class RobotController:
 
     def _catch_up(self, round_: int) -> None:
         """This robot just uploaded to ``round_``: is that round already over?"""
-        early = self._early_download
-        if early is not None and early.round <= round_:
-            self._early_download = None
-            if self.strategy.receive(early):
-                self._finish_sync()
-                return
         if self._closed_round >= round_ and (
             self._closed_round > round_ or self._closed_without_me
         ):

@@ -168,27 +168,6 @@ def test_a_saved_controller_resumes_with_identical_decisions(tmp_path):
         assert np.array_equal(value, resumed.agent.get_weights()[name])
 
 
-def test_a_download_that_arrives_before_this_robots_upload_is_merged_when_it_catches_up():
-    # Prepare: the round closed without this (slow) robot; its download is already here.
-    robot, _ = controller("federated.strategy=flddpg", "federated.soft_update_tau=0.0")
-    shapes = {k: v.shape for k, v in robot.agent.get_weights().items()}
-    early = GlobalModel(
-        round=1,
-        strategy="flddpg",
-        tensors={k: np.full(shape, 0.25, dtype=np.float32) for k, shape in shapes.items()},
-        contributors=(1,),
-    )
-    assert not robot.on_download(early)  # kept, not refused
-    assert robot.strategy.rejected == {}
-    # Execute: the robot finishes its episode and uploads round 1.
-    decisions = drive(robot, [(0.0, 0.0, 0.0)] * 21)
-    # Assert: it merged the kept model at once instead of waiting for one that will not come.
-    assert decisions[-1].outgoing and decisions[-1].outgoing[0].round == 1
-    assert robot.strategy.last_applied_round == 1
-    assert all(np.all(v == 0.25) for v in robot.agent.get_weights().values())
-    assert robot.on_observation(OPEN_SPACE, GEOMETRY, (0, 0, 0), (2, 0), 9.0).reset_requested
-
-
 def test_a_round_announced_closed_without_this_robot_is_not_waited_for():
     robot, _ = controller("federated.strategy=flddpg")
     robot.on_download(RoundStatus(round=1, state="aggregated", expected=(0, 1), received=(1,)))
