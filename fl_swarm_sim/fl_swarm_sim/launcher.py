@@ -42,7 +42,7 @@ from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_msgs_py.isolation import isolate_ros_environment
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
-from fl_swarm_sim.reports import episodes_done, load_transfers, write_report
+from fl_swarm_sim.reports import episodes_done, write_report
 from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -191,11 +191,17 @@ class LiveMetrics:
         self.window = window
         self.rewards: list[float] = []
         self.successes: list[bool] = []
-        self.bytes = 0
+        self._bytes_by_robot: dict[int, int] = {}
 
     def add(self, record: EpisodeRecord) -> None:
         self.rewards.append(record.reward)
         self.successes.append(record.outcome == "goal")
+        # Each record carries its robot's cumulative federated bytes.
+        self._bytes_by_robot[record.robot_id] = record.bytes_sent + record.bytes_received
+
+    @property
+    def megabytes(self) -> float:
+        return sum(self._bytes_by_robot.values()) / 1e6
 
     @property
     def average_reward(self) -> float:
@@ -245,8 +251,7 @@ def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, A
 
     def on_episode(record: EpisodeRecord) -> None:
         live.add(record)
-        live.bytes = record.bytes_sent + record.bytes_received
-        progress.update(len(live.rewards), live.average_reward, live.success, _mb(run))
+        progress.update(len(live.rewards), live.average_reward, live.success, live.megabytes)
 
     swarm = InProcessSwarm(
         run.learning,
@@ -257,7 +262,9 @@ def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, A
     )
     started = time.monotonic()
     result = swarm.run()
-    progress.update(len(live.rewards), live.average_reward, live.success, _mb(run), force=True)
+    progress.update(
+        len(live.rewards), live.average_reward, live.success, live.megabytes, force=True
+    )
     progress.close()
     for controller in result.controllers:
         from fl_swarm_agent.run_artifacts import RobotRunFiles
@@ -266,10 +273,6 @@ def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, A
         files.save_controller(controller)
         files.close()
     return finish_run(run, time.monotonic() - started, "in-process", steps=result.steps)
-
-
-def _mb(run: RunConfig) -> float:
-    return sum(t.bytes for t in load_transfers(run.run_dir)) / 1e6 if run.run_dir else 0.0
 
 
 def node_argv(
@@ -400,7 +403,7 @@ def train_graph(
                 supervisor.check()
                 counts = episodes_done(run.run_dir)
                 done = sum(min(c, learning.training.episodes) for c in counts.values())
-                progress.update(done, *_live_from_disk(run), _mb(run))
+                progress.update(done, *_live_from_disk(run))
                 if len(counts) == learning.training.num_robots and all(
                     c >= learning.training.episodes for c in counts.values()
                 ):
@@ -420,18 +423,19 @@ def train_graph(
     finally:
         if claim is not None:
             claim.release()
-    progress.update(total, *_live_from_disk(run), _mb(run), force=True)
+    progress.update(total, *_live_from_disk(run), force=True)
     progress.close()
     return finish_run(run, time.monotonic() - started, "graph")
 
 
-def _live_from_disk(run: RunConfig) -> tuple[float, float]:
+def _live_from_disk(run: RunConfig) -> tuple[float, float, float]:
+    """Average reward, success share and megabytes so far, from the robots' episode logs."""
     from fl_swarm_sim.reports import load_episodes
 
     live = LiveMetrics()
     for record in sorted(load_episodes(run.run_dir), key=lambda r: r.wall_time_s):
         live.add(record)
-    return live.average_reward, live.success
+    return live.average_reward, live.success, live.megabytes
 
 
 def _wait_for_final_checkpoints(run: RunConfig, deadline_s: float) -> None:
