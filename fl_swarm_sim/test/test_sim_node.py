@@ -184,6 +184,9 @@ def run_prompt_episode(
     proc, log = start_sim(num_robots=2, layout="eval_real_4x3", seed=seed, step_timeout_s=5.0)
     agents = Agents(make_node, rclpy_context, 2)
     agents.node.get_logger().info(f"run {name}")
+    # The goal topic keeps only its latest sample for a late joiner: wait for episode 0's goal
+    # so a goal subscription matched after the reset cannot miss it.
+    agents.spin_until(lambda: len(agents.goals[0]) >= 1, 20.0, "the first goal")
     trace: list[tuple[float, ...]] = []
     for k in range(1, 31):
         for robot, (v, w) in enumerate([(0.15, 0.5), (0.1, -0.3)]):
