@@ -13,20 +13,35 @@ partial transfer that stays idle for ``idle_timeout_s`` and reports it expired.
 Frames (all little-endian)::
 
     chunk: b"FLCK" u8 version u8 0 u16 0 | u64 transfer_id | u32 index | u32 count
-           u32 chunk_size | u32 total_size | u32 payload_crc32 | u32 frame_crc32 | data
-    ack:   b"FLAK" u8 version u8 flags u16 0 | u64 transfer_id | u32 count | u32 frame_crc32
-           | bitmap (ceil(count / 8) bytes, bit i of byte i // 8 = chunk i held; empty when
-           flags & ACK_COMPLETE)
+           u32 chunk_size | u32 total_size | u32 payload_crc32 | u32 send_seq
+           | u32 frame_crc32 | data
+    ack:   b"FLAK" u8 version u8 flags u16 0 | u64 transfer_id | u32 count
+           | u32 highest_seq | u32 frame_crc32 | bitmap (ceil(count / 8) bytes, bit i of byte
+           i // 8 = chunk i held; empty when flags & ACK_COMPLETE)
+
+``send_seq`` numbers every transmission of a sender (from 1; a retransmission gets a new one);
+``highest_seq`` is the highest ``send_seq`` of the transfer the receiver has seen (0: none). It
+tells the sender which copy of a retransmitted chunk arrived, so a late first copy cannot make
+the chunks sent after it look lost.
 
 ``frame_crc32`` covers the frame with that field zeroed. Every chunk but the last carries
 exactly ``chunk_size`` bytes and ``count == ceil(total_size / chunk_size)``.
 
-Sending: at most ``window`` chunks are in flight (sent, not yet acknowledged, not yet judged
-lost); that caps the bytes queued on a slow link (choose ``window * ~1.3 kB`` below the link's
-queue). A chunk is judged lost when three chunks sent after it are acknowledged (acks are
-selective, so a gap is visible) or when the retransmission timeout passes: RTO = SRTT + 4
-RTTVAR from unretransmitted chunks (RFC 6298), doubling on each timeout, within
-``[min_rto_s, max_rto_s]``. Lost chunks go before new ones.
+Sending: at most ``cwnd`` chunks are in flight (sent, not yet acknowledged, not yet judged
+lost), and ``cwnd`` follows the link (congestion control, TCP Westwood+ style, because radio
+links lose frames at random and loss alone says little about congestion): it starts at
+``initial_window``, grows by one per acknowledged chunk (slow start) up to ``ssthresh``, then by
+one per window; on a loss event (at most one per round trip) it drops to the measured
+bandwidth-delay product (recent peak delivery rate x (minimum RTT + the receiver's ack delay)),
+not to half, so random loss does not starve a link the sender is filling; on a timeout it
+restarts from two chunks. ``window`` caps ``cwnd`` (default 64 chunks, ~80 kB). A chunk is
+judged lost when a chunk sent three transmissions after it has arrived (``highest_seq``; the
+link keeps order) or, for the oldest chunk in flight only, when the retransmission timeout
+passes: RTO = SRTT + 4 RTTVAR from unretransmitted chunks
+(RFC 6298), doubling on each timeout, within ``[min_rto_s, max_rto_s]``. Only the oldest goes on
+a timeout: after a delayed or lost ack the rest of the window is usually still on its way, and
+resending it all would double the load of a link that is already late. Lost chunks go before
+new ones.
 
 The caller owns the clock and the link: it passes ``now`` (seconds, monotonic) to every call
 and sends the frames ``poll`` / ``on_chunk`` return.
@@ -44,7 +59,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Final
 
-VERSION: Final = 1
+VERSION: Final = 2
 CHUNK_MAGIC: Final = b"FLCK"
 ACK_MAGIC: Final = b"FLAK"
 ACK_COMPLETE: Final = 1
@@ -52,10 +67,16 @@ DEFAULT_CHUNK_BYTES: Final = 1160
 """Data per chunk: frame 1200 B + ~90 B DDS/CDR + 28 B IP/UDP stay under a 1500 B MTU."""
 DEFAULT_MAX_BYTES: Final = 64 * 1024 * 1024
 REORDER_THRESHOLD: Final = 3
+ACK_BATCH: Final = 8
+ACK_PERIOD_S: Final = 0.05
+"""Longest a :class:`Receiver` holds an ack back (its default ``ack_period_s``)."""
+RATE_SAMPLES: Final = 10
+"""New chunks a :class:`Receiver` takes before it acks (its default ``ack_every``)."""
 """A chunk is lost once this many chunks sent after it have been acknowledged."""
 
-_CHUNK = struct.Struct("<4sBBHQIIIIII")
-_ACK = struct.Struct("<4sBBHQII")
+_CHUNK = struct.Struct("<4sBBHQIIIIIII")
+_ACK = struct.Struct("<4sBBHQIII")
+_SEQ_AT_CHUNK: Final = _CHUNK.size - 8
 _CRC_AT_CHUNK: Final = _CHUNK.size - 4
 _CRC_AT_ACK: Final = _ACK.size - 4
 
@@ -78,6 +99,7 @@ class Chunk:
     total_size: int
     payload_crc: int
     data: bytes
+    send_seq: int = 0
 
 
 @dataclass(frozen=True)
@@ -87,6 +109,7 @@ class Ack:
     complete: bool
     bitmap: bytes
     """Empty when ``complete``."""
+    highest_seq: int = 0
 
 
 @dataclass(frozen=True)
@@ -139,6 +162,7 @@ def encode_chunk(chunk: Chunk) -> bytes:
             chunk.chunk_size,
             chunk.total_size,
             chunk.payload_crc,
+            chunk.send_seq,
             0,
         )
     )
@@ -149,7 +173,7 @@ def encode_chunk(chunk: Chunk) -> bytes:
 def decode_chunk(frame: bytes, max_bytes: int = DEFAULT_MAX_BYTES) -> Chunk:
     if len(frame) < _CHUNK.size:
         raise FrameError(f"chunk frame of {len(frame)} bytes is shorter than its header")
-    magic, version, _, _, tid, index, count, size, total, crc, _ = _CHUNK.unpack_from(frame)
+    magic, version, _, _, tid, index, count, size, total, crc, seq, _ = _CHUNK.unpack_from(frame)
     if magic != CHUNK_MAGIC:
         raise FrameError(f"chunk magic {magic!r}")
     if version != VERSION:
@@ -163,12 +187,14 @@ def decode_chunk(frame: bytes, max_bytes: int = DEFAULT_MAX_BYTES) -> Chunk:
     expected = size if index < count - 1 else total - size * (count - 1)
     if len(data) != expected:
         raise FrameError(f"chunk {index} carries {len(data)} bytes, expected {expected}")
-    return Chunk(tid, index, count, size, total, crc, data)
+    return Chunk(tid, index, count, size, total, crc, data, seq)
 
 
 def encode_ack(ack: Ack) -> bytes:
     flags = ACK_COMPLETE if ack.complete else 0
-    frame = bytearray(_ACK.pack(ACK_MAGIC, VERSION, flags, 0, ack.transfer_id, ack.count, 0))
+    frame = bytearray(
+        _ACK.pack(ACK_MAGIC, VERSION, flags, 0, ack.transfer_id, ack.count, ack.highest_seq, 0)
+    )
     frame += b"" if ack.complete else ack.bitmap
     return _with_crc(frame, _CRC_AT_ACK)
 
@@ -176,7 +202,7 @@ def encode_ack(ack: Ack) -> bytes:
 def decode_ack(frame: bytes) -> Ack:
     if len(frame) < _ACK.size:
         raise FrameError(f"ack frame of {len(frame)} bytes is shorter than its header")
-    magic, version, flags, _, tid, count, _ = _ACK.unpack_from(frame)
+    magic, version, flags, _, tid, count, highest, _ = _ACK.unpack_from(frame)
     if magic != ACK_MAGIC:
         raise FrameError(f"ack magic {magic!r}")
     if version != VERSION:
@@ -186,7 +212,7 @@ def decode_ack(frame: bytes) -> Ack:
     complete = bool(flags & ACK_COMPLETE)
     if len(bitmap) != (0 if complete else (count + 7) // 8):
         raise FrameError(f"ack bitmap of {len(bitmap)} bytes for {count} chunks")
-    return Ack(tid, count, complete, bitmap)
+    return Ack(tid, count, complete, bitmap, highest)
 
 
 def split(payload: bytes, transfer_id: int, chunk_size: int = DEFAULT_CHUNK_BYTES) -> list[bytes]:
@@ -248,33 +274,55 @@ class Sender:
         self,
         *,
         chunk_size: int = DEFAULT_CHUNK_BYTES,
-        window: int = 16,
+        window: int = 64,
+        initial_window: int = 4,
         initial_rto_s: float = 0.5,
-        min_rto_s: float = 0.2,
+        min_rto_s: float = 0.3,
         max_rto_s: float = 3.0,
         rng: random.Random | None = None,
     ) -> None:
         """
         Args:
             chunk_size: data bytes per chunk (default 1160: one frame on a 1500 B MTU).
-            window: chunks in flight at most, over all transfers (default 16, ~21 kB).
+            window: chunks in flight at most, over all transfers (default 64, ~80 kB): the cap
+                of the congestion window; keep ``window * ~1.3 kB`` below the link's queue.
+            initial_window: congestion window before any ack (default 4 chunks).
             initial_rto_s: retransmission timeout before any RTT sample (default 0.5 s).
-            min_rto_s / max_rto_s: bounds of the timeout (defaults 0.2 s / 3 s).
+            min_rto_s / max_rto_s: bounds of the timeout (defaults 0.3 s / 3 s; the floor
+                leaves room for the receiver's 50 ms ack delay and a loaded host's timers).
             rng: source of transfer ids (default: a ``random.SystemRandom``).
         """
         if chunk_size <= 0 or window <= 0:
             raise ValueError(f"chunk_size and window must be positive: {chunk_size}, {window}")
+        if not 1 <= initial_window <= window:
+            raise ValueError(f"need 1 <= initial_window <= window, got {initial_window}")
         if not 0 < min_rto_s <= initial_rto_s <= max_rto_s:
             raise ValueError("need 0 < min_rto_s <= initial_rto_s <= max_rto_s")
         self.chunk_size = chunk_size
         self.window = window
+        self.cwnd = float(initial_window)
+        """Congestion window in chunks (module doc); ``window`` caps it."""
+        self.ssthresh = float(window)
+        self.min_rtt_s: float | None = None
+        self.delivery_rate: float | None = None
+        """Bandwidth estimate in chunks/s: the highest of the last ``RATE_SAMPLES`` per-RTT
+        delivery rates (a windowed maximum, as BBR: random loss and idle gaps only lower
+        single samples)."""
+        self._rate_samples: deque[float] = deque(maxlen=RATE_SAMPLES)
+        self._rate_mark: tuple[float, int] | None = None
+        """(time, chunks acknowledged so far) at the start of the current rate sample."""
+        self._acked_total = 0
+        self._recovery_seq = -1
+        """Losses of chunks sent before this sequence number belong to the last loss event."""
+        self.loss_events = 0
+        self.timeouts = 0
         self.min_rto_s = min_rto_s
         self.max_rto_s = max_rto_s
         self.rto_s = initial_rto_s
         self.srtt_s: float | None = None
         self.rttvar_s = 0.0
         self._rng = rng or random.SystemRandom()
-        self._seq = 0
+        self._seq = 1
         self._transfers: dict[int, _Outgoing] = {}
         self._results: deque[TransferResult] = deque()
         self.rejected_frames = 0
@@ -324,6 +372,7 @@ class Sender:
         count = len(transfer.frames)
         bits = (1 << count) - 1 if ack.complete else int.from_bytes(ack.bitmap, "little")
         new = bits & ~transfer.acked
+        newly_acked = new.bit_count()
         sample_seq, sample_rtt = -1, 0.0
         while new:
             low = new & -new
@@ -334,11 +383,13 @@ class Sender:
             transfer.outstanding.pop(index, None)
             transfer.lost.discard(index)
             seq = transfer.seq[index]
-            transfer.max_acked_seq = max(transfer.max_acked_seq, seq)
             if not transfer.retransmitted[index] and seq > sample_seq and seq >= 0:
                 sample_seq, sample_rtt = seq, now - transfer.sent_at[index]
+        transfer.max_acked_seq = max(transfer.max_acked_seq, ack.highest_seq)
         if sample_seq >= 0:
             self._rtt_sample(sample_rtt)
+        if newly_acked:
+            self._on_delivered(newly_acked, now)
         if transfer.acked_count == count:
             self._finish(transfer, Outcome.DELIVERED, now, "acknowledged")
 
@@ -347,21 +398,21 @@ class Sender:
         for transfer in list(self._transfers.values()):
             if now >= transfer.deadline:
                 self._finish(transfer, Outcome.FAILED, now, "deadline")
-        timed_out = False
+        lost_seq = -1
         for transfer in self._transfers.values():
             while transfer.outstanding:
                 index = next(iter(transfer.outstanding))
-                by_order = transfer.seq[index] + REORDER_THRESHOLD < transfer.max_acked_seq
-                by_time = now - transfer.sent_at[index] >= self.rto_s
-                if not (by_order or by_time):
+                if transfer.seq[index] + REORDER_THRESHOLD >= transfer.max_acked_seq:
                     break
-                timed_out |= by_time and not by_order
+                lost_seq = max(lost_seq, transfer.seq[index])
                 del transfer.outstanding[index]
                 transfer.lost.add(index)
-        if timed_out:
-            self.rto_s = min(self.max_rto_s, self.rto_s * 2)
-        budget = self.window - self.in_flight()
-        frames: list[bytes] = []
+        if lost_seq > self._recovery_seq:
+            self._on_loss_event()
+        # A timed-out chunk goes at once, window or not: a full window of chunks that may all
+        # be lost must not block the one probe that can bring the acks back.
+        frames = self._retransmit_oldest_if_timed_out(now)
+        budget = int(self.cwnd) - self.in_flight()
         for transfer in self._transfers.values():
             if budget <= 0:
                 break
@@ -376,6 +427,57 @@ class Sender:
                 budget -= 1
         return frames
 
+    def _retransmit_oldest_if_timed_out(self, now: float) -> list[bytes]:
+        oldest: tuple[float, _Outgoing, int] | None = None
+        for transfer in self._transfers.values():
+            if transfer.outstanding:
+                index = next(iter(transfer.outstanding))
+                if oldest is None or transfer.sent_at[index] < oldest[0]:
+                    oldest = (transfer.sent_at[index], transfer, index)
+        if oldest is None or now - oldest[0] < self.rto_s:
+            return []
+        _, transfer, index = oldest
+        self.timeouts += 1
+        self.rto_s = min(self.max_rto_s, self.rto_s * 2)
+        self.ssthresh = self._bdp_chunks()
+        self.cwnd = 2.0
+        self._recovery_seq = self._seq
+        transfer.retransmitted[index] = True
+        return [self._send(transfer, index, now)]
+
+    def _on_loss_event(self) -> None:
+        """Chunks sent after the last loss event were lost: back off to the measured BDP."""
+        self.loss_events += 1
+        self.ssthresh = self._bdp_chunks()
+        self.cwnd = min(self.cwnd, self.ssthresh)
+        self._recovery_seq = self._seq
+
+    def _bdp_chunks(self) -> float:
+        """The window that keeps the link busy without a queue: delivery rate x minimum RTT,
+        plus the chunks a receiver holds before it acks (they are in flight but not yet on the
+        wire)."""
+        if self.delivery_rate is None or self.min_rtt_s is None:
+            return max(2.0, self.cwnd / 2)
+        bdp = self.delivery_rate * (self.min_rtt_s + ACK_PERIOD_S) + ACK_BATCH
+        return min(float(self.window), max(2.0, bdp))
+
+    def _on_delivered(self, chunks: int, now: float) -> None:
+        self._acked_total += chunks
+        if self.cwnd < self.ssthresh:
+            self.cwnd = min(float(self.window), self.cwnd + chunks)
+        else:
+            self.cwnd = min(float(self.window), self.cwnd + chunks / self.cwnd)
+        # Westwood+: one delivery-rate sample per round trip, low-pass filtered.
+        if self._rate_mark is None:
+            self._rate_mark = (now, self._acked_total)
+            return
+        started, acked_then = self._rate_mark
+        interval = now - started
+        if interval >= max(self.srtt_s or 0.0, 0.05):
+            self._rate_samples.append((self._acked_total - acked_then) / interval)
+            self.delivery_rate = max(self._rate_samples)
+            self._rate_mark = (now, self._acked_total)
+
     def _send(self, transfer: _Outgoing, index: int, now: float) -> bytes:
         transfer.seq[index] = self._seq
         self._seq += 1
@@ -383,9 +485,12 @@ class Sender:
         transfer.outstanding.pop(index, None)
         transfer.outstanding[index] = None
         transfer.sent += 1
-        return transfer.frames[index]
+        frame = bytearray(transfer.frames[index])
+        struct.pack_into("<II", frame, _SEQ_AT_CHUNK, transfer.seq[index] & 0xFFFFFFFF, 0)
+        return _with_crc(frame, _CRC_AT_CHUNK)
 
     def _rtt_sample(self, rtt: float) -> None:
+        self.min_rtt_s = rtt if self.min_rtt_s is None else min(self.min_rtt_s, rtt)
         if self.srtt_s is None:
             self.srtt_s, self.rttvar_s = rtt, rtt / 2
         else:
@@ -423,6 +528,7 @@ class _Incoming:
     chunks: dict[int, bytes]
     unacked: int = 0
     last_ack: float = -math.inf
+    highest_seq: int = 0
 
     def bitmap(self) -> bytes:
         bits = bytearray((self.count + 7) // 8)
@@ -439,8 +545,8 @@ class Receiver:
         *,
         max_bytes: int = DEFAULT_MAX_BYTES,
         idle_timeout_s: float = 10.0,
-        ack_every: int = 8,
-        ack_period_s: float = 0.05,
+        ack_every: int = ACK_BATCH,
+        ack_period_s: float = ACK_PERIOD_S,
         max_transfers: int = 64,
         remember_s: float = 60.0,
         on_payload: Callable[[int, bytes], None] | None = None,
@@ -494,7 +600,8 @@ class Receiver:
         tid = chunk.transfer_id
         if tid in self._done:
             count, _ = self._done[tid]
-            return [encode_ack(Ack(tid, count, True, b""))] if count == chunk.count else []
+            complete = Ack(tid, count, True, b"", chunk.send_seq)
+            return [encode_ack(complete)] if count == chunk.count else []
         state = self._partial.get(tid)
         if state is None:
             if len(self._partial) >= self.max_transfers:
@@ -512,9 +619,11 @@ class Receiver:
         ):
             return self._reject("inconsistent")
         state.last_activity = now
+        state.highest_seq = max(state.highest_seq, chunk.send_seq)
         if chunk.index not in state.chunks:
             state.chunks[chunk.index] = chunk.data
-            state.unacked += 1
+        # A duplicate counts too: it means the sender missed an ack, so it needs one soon.
+        state.unacked += 1
         if len(state.chunks) == state.count:
             return self._complete(tid, state, now)
         if state.unacked >= self.ack_every:
@@ -537,7 +646,7 @@ class Receiver:
     def _ack(self, tid: int, state: _Incoming, now: float) -> bytes:
         state.unacked = 0
         state.last_ack = now
-        return encode_ack(Ack(tid, state.count, False, state.bitmap()))
+        return encode_ack(Ack(tid, state.count, False, state.bitmap(), state.highest_seq))
 
     def _complete(self, tid: int, state: _Incoming, now: float) -> list[bytes]:
         del self._partial[tid]
@@ -549,7 +658,7 @@ class Receiver:
         self._completed.append((tid, payload))
         if self.on_payload is not None:
             self.on_payload(tid, payload)
-        return [encode_ack(Ack(tid, state.count, True, b""))]
+        return [encode_ack(Ack(tid, state.count, True, b"", state.highest_seq))]
 
     def _expire(self, tid: int) -> None:
         state = self._partial.pop(tid)

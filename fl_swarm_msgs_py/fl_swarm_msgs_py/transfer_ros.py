@@ -9,10 +9,15 @@ create their publisher, subscription and a steady-clock timer on that node, and 
 executor. Many senders may share one topic with one receiver (robots uploading to the
 aggregator); each sender ignores acks of transfers it did not start. One receiver per topic:
 acks carry no receiver id, so a second receiver's acks would be taken for the first's.
+
+Their timers run only while there is work (a sender with a transfer in flight, a receiver within
+``idle_timeout_s`` of its last chunk): each wake-up of an rclpy executor costs ~0.7 ms of CPU here,
+so ten idle 100 Hz timers would take most of a core from the learner.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -54,6 +59,7 @@ class ReliableSender:
         self._timer = node.create_timer(
             poll_period_s, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+        self._timer.cancel()  # started by send()
 
     def matched(self) -> bool:
         """A receiver is discovered both ways (chunks can go, acks can come back)."""
@@ -68,6 +74,8 @@ class ReliableSender:
         (at the latest ``deadline_s`` from now). The transfer id."""
         transfer_id = self.sender.start(payload, time.monotonic(), deadline_s)
         self._callbacks[transfer_id] = on_result
+        if self._timer.is_canceled():
+            self._timer.reset()
         self._pump()
         return transfer_id
 
@@ -86,6 +94,9 @@ class ReliableSender:
                 "elapsed_s": round(result.elapsed_s, 3),
                 "reason": result.reason,
                 "rto_s": round(self.sender.rto_s, 3),
+                "cwnd": round(self.sender.cwnd, 1),
+                "timeouts": self.sender.timeouts,
+                "loss_events": self.sender.loss_events,
             }
             if result.outcome is transfer.Outcome.FAILED:
                 self.node.get_logger().warning(
@@ -95,6 +106,8 @@ class ReliableSender:
             callback = self._callbacks.pop(result.transfer_id, None)
             if callback is not None:
                 callback(result.outcome)
+        if not self.sender.active:
+            self._timer.cancel()
 
     def destroy(self) -> None:
         self.node.destroy_timer(self._timer)
@@ -126,14 +139,21 @@ class ReliableReceiver:
         self._timer = node.create_timer(
             poll_period_s, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+        self._timer.cancel()  # started by the first chunk
+        self._last_chunk = -math.inf
 
     def _on_chunk(self, msg: UInt8MultiArray) -> None:
-        for ack in self.receiver.on_chunk(from_ros(msg), time.monotonic()):
+        now = time.monotonic()
+        self._last_chunk = now
+        if self._timer.is_canceled():
+            self._timer.reset()
+        for ack in self.receiver.on_chunk(from_ros(msg), now):
             self._acks.publish(to_ros(ack))
         self._deliver()
 
     def _tick(self) -> None:
-        for ack in self.receiver.poll(time.monotonic()):
+        now = time.monotonic()
+        for ack in self.receiver.poll(now):
             self._acks.publish(to_ros(ack))
         for expired in self.receiver.pop_expired():
             self.node.get_logger().warning(
@@ -143,6 +163,9 @@ class ReliableReceiver:
             if self.on_expired is not None:
                 self.on_expired(expired.transfer_id, expired.received, expired.count)
         self._deliver()
+        if now - self._last_chunk > self.receiver.idle_timeout_s:
+            # Every partial transfer has just expired (idle that long): nothing left to poll.
+            self._timer.cancel()
 
     def _deliver(self) -> None:
         for _, payload in self.receiver.pop_completed():

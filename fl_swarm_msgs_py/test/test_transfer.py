@@ -34,26 +34,52 @@ class _Event:
 
 
 class LossyLink:
-    """Two directions, each a FIFO at ``rate_bps`` with ``delay_s`` and random frame loss."""
+    """Two directions, each a FIFO at ``rate_bps`` with ``delay_s`` and random frame loss.
 
-    def __init__(self, *, rate_bps: float, delay_s: float, loss: float, seed: int) -> None:
+    Optionally like the tbf-shaped veth of ``tests/netns.py``: each frame costs
+    ``overhead_bytes`` more on the wire (RTPS, UDP, IP, Ethernet headers), a frame that finds
+    more than ``queue_bytes`` queued is tail-dropped, and each arrival is late by up to
+    ``jitter_s`` (a loaded host's scheduling), never overtaking an earlier frame.
+    """
+
+    def __init__(
+        self,
+        *,
+        rate_bps: float,
+        delay_s: float,
+        loss: float,
+        seed: int,
+        queue_bytes: float = float("inf"),
+        overhead_bytes: int = 0,
+        jitter_s: float = 0.0,
+    ) -> None:
         self.rate_bps, self.delay_s, self.loss = rate_bps, delay_s, loss
+        self.queue_bytes, self.overhead_bytes, self.jitter_s = queue_bytes, overhead_bytes, jitter_s
         self.rng = random.Random(seed)
         self.events: list[_Event] = []
         self.busy_until = {True: 0.0, False: 0.0}
+        self.last_arrival = {True: 0.0, False: 0.0}
         self.seq = 0
         self.wire_bytes = 0
         self.dropped = 0
+        self.tail_dropped = 0
 
     def send(self, frame: bytes, now: float, *, to_receiver: bool) -> None:
+        size = len(frame) + self.overhead_bytes
+        queued = max(0.0, self.busy_until[to_receiver] - now) * self.rate_bps / 8
+        if queued + size > self.queue_bytes:
+            self.tail_dropped += 1
+            return
         start = max(now, self.busy_until[to_receiver])
-        self.busy_until[to_receiver] = start + len(frame) * 8 / self.rate_bps
-        self.wire_bytes += len(frame)
+        self.busy_until[to_receiver] = start + size * 8 / self.rate_bps
+        self.wire_bytes += size
         if self.rng.random() < self.loss:
             self.dropped += 1
             return
         self.seq += 1
-        arrival = self.busy_until[to_receiver] + self.delay_s
+        arrival = self.busy_until[to_receiver] + self.delay_s + self.rng.random() * self.jitter_s
+        arrival = max(arrival, self.last_arrival[to_receiver])
+        self.last_arrival[to_receiver] = arrival
         heapq.heappush(self.events, _Event(arrival, self.seq, to_receiver, frame))
 
     def due(self, now: float) -> list[_Event]:
@@ -147,12 +173,13 @@ def test_every_upload_arrives_intact_and_once_through_loss_both_ways(loss):
 
 
 def test_a_dead_link_fails_the_transfer_at_its_deadline_and_the_receiver_forgets_it():
-    # Prepare: the first 5 chunks get through, then the link dies.
+    # Prepare: the first window of chunks gets through, then the link dies.
     sender = Sender(rng=random.Random(5))
     receiver = Receiver(idle_timeout_s=2.0)
     payload = _payloads(1, 50_000)[0]
     tid = sender.start(payload, 0.0, deadline_s=3.0)
-    for frame in sender.poll(0.0)[:5]:
+    first = sender.poll(0.0)
+    for frame in first:
         receiver.on_chunk(frame, 0.01)
 
     # Execute
@@ -168,7 +195,7 @@ def test_a_dead_link_fails_the_transfer_at_its_deadline_and_the_receiver_forgets
     assert results[0].reason == "deadline" and 3.0 <= now < 3.02
     assert sender.active == 0 and sender.poll(now + 1) == []
     (expired,) = receiver.pop_expired()
-    assert (expired.transfer_id, expired.received, expired.count) == (tid, 5, 44)
+    assert (expired.transfer_id, expired.received, expired.count) == (tid, len(first), 44)
     assert receiver.pop_completed() == []
 
 
@@ -181,16 +208,18 @@ def test_a_lost_final_ack_is_answered_again_and_nothing_is_delivered_twice():
     acks = [a for f in frames for a in receiver.on_chunk(f, 0.01)]
     assert decode_ack(acks[-1]).complete  # ... and it is lost
 
-    # Execute: the sender times out and retransmits; the receiver re-acks as complete.
+    # Execute: the sender times out and probes with its oldest chunk; the receiver re-acks as
+    # complete.
     retransmitted = sender.poll(1.0)
     again = [a for f in retransmitted for a in receiver.on_chunk(f, 1.01)]
     sender.on_ack(again[0], 1.02)
 
     # Assert
-    assert retransmitted and all(decode_chunk(f).transfer_id == tid for f in retransmitted)
+    assert [decode_chunk(f).index for f in retransmitted] == [0]
+    assert decode_chunk(retransmitted[0]).transfer_id == tid
     assert receiver.pop_completed() == [(tid, payload)]
     (result,) = sender.pop_results()
-    assert result.outcome is Outcome.DELIVERED and result.chunks_sent == 2 * len(frames)
+    assert result.outcome is Outcome.DELIVERED and result.chunks_sent == len(frames) + 1
 
 
 def test_the_window_caps_chunks_in_flight():
@@ -310,3 +339,77 @@ def test_bad_configuration_is_refused():
         Sender(min_rto_s=1.0, initial_rto_s=0.5)
     with pytest.raises(ValueError, match="deadline"):
         Sender().start(b"x", 0.0, 0.0)
+
+
+# A model of the benchmark link (tests/netns.py): 1 Mbit/s tbf with a 300 ms queue, ~130 B of
+# headers per frame, a loaded host's timers.
+RADIO = {"rate_bps": 1e6, "delay_s": 0.001, "overhead_bytes": 132, "jitter_s": 0.02}
+RADIO_QUEUE_BYTES = 1e6 / 8 * 0.3 + 15_000
+FLOAT32_MODEL_BYTES = 2_223_280
+
+
+def _line_rate_s(payload_bytes: int, rate_bps: float) -> float:
+    chunks = -(-payload_bytes // transfer.DEFAULT_CHUNK_BYTES)
+    return (payload_bytes + chunks * RADIO["overhead_bytes"]) * 8 / rate_bps
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_float32_model_crosses_a_lossy_1_mbit_link_near_its_line_rate(seed: int) -> None:
+    # Prepare: 5 % of the frames lost at random in both directions.
+    sender, receiver = Sender(rng=random.Random(seed)), Receiver()
+    link = LossyLink(**RADIO, loss=0.05, seed=seed, queue_bytes=RADIO_QUEUE_BYTES)
+    payload = _payloads(1, FLOAT32_MODEL_BYTES, seed)[0]
+
+    # Execute
+    results, delivered, _ = run(sender, receiver, link, [payload], deadline_s=60)
+
+    # Assert: within 25 % of the line rate, resending little more than what was lost.
+    (result,) = results.values()
+    assert result.outcome is Outcome.DELIVERED and list(delivered.values()) == [payload]
+    assert result.elapsed_s < 1.25 * _line_rate_s(len(payload), RADIO["rate_bps"])
+    assert result.chunks_sent < result.chunks * 1.12
+    assert link.tail_dropped < result.chunks * 0.01
+
+
+def test_no_chunk_is_resent_when_nothing_is_lost_however_long_the_queue() -> None:
+    # Prepare: no random loss; the 300 ms queue delays chunks past the first timeouts.
+    sender, receiver = Sender(rng=random.Random(3)), Receiver()
+    link = LossyLink(**RADIO, loss=0.0, seed=3, queue_bytes=RADIO_QUEUE_BYTES)
+    payload = _payloads(1, 600_000, 3)[0]
+
+    # Execute
+    results, delivered, _ = run(sender, receiver, link, [payload], deadline_s=60)
+
+    # Assert: only the chunks the full queue dropped and a few timeout probes went twice (before
+    # acks told which copy arrived, one late first copy made the whole window look lost).
+    (result,) = results.values()
+    assert result.outcome is Outcome.DELIVERED and list(delivered.values()) == [payload]
+    assert sender.timeouts <= 5
+    assert result.chunks_sent - result.chunks <= link.tail_dropped + sender.timeouts
+
+
+def test_the_window_shrinks_to_a_slow_link_instead_of_flooding_its_queue() -> None:
+    # Prepare: 256 kbit/s with a short 16 kB queue: 64 chunks in flight would overflow it.
+    sender, receiver = Sender(rng=random.Random(4)), Receiver()
+    link = LossyLink(**{**RADIO, "rate_bps": 256e3}, loss=0.02, seed=4, queue_bytes=16_000)
+    payload = _payloads(1, 300_000, 4)[0]
+    windows: list[float] = []
+
+    # Execute
+    original_poll = sender.poll
+
+    def poll(now: float) -> list[bytes]:
+        windows.append(sender.cwnd)
+        return original_poll(now)
+
+    sender.poll = poll  # type: ignore[method-assign]
+    results, delivered, _ = run(sender, receiver, link, [payload], deadline_s=60)
+
+    # Assert: delivered near the line rate; the window settled well below its cap.
+    (result,) = results.values()
+    assert result.outcome is Outcome.DELIVERED and list(delivered.values()) == [payload]
+    assert result.elapsed_s < 1.3 * _line_rate_s(len(payload), 256e3)
+    assert result.chunks_sent < result.chunks * 1.15
+    late = windows[len(windows) // 2 :]
+    assert max(late) < 0.5 * sender.window
+    assert sender.loss_events > 0
