@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 PREFIX = "flsw_"
 SUBNET_FIRST_OCTETS = "10.213"
-_NAME = re.compile(r"^flsw_(\d+)_[0-9a-f]+_(rob|agg)$")
+_NAME = re.compile(r"^flsw_(\d+)_[0-9a-f]+_(rob|agg|hub|world|r\d+)$")
 
 
 def _run(argv: Sequence[str], *, check: bool = True, input_text: str | None = None) -> str:
@@ -85,6 +85,63 @@ def remove_stale_namespaces() -> list[str]:
     return removed
 
 
+# ---------------------------------------------------------------------------------------------
+# Shaping one end of a veth, inside its namespace.
+
+
+def shape_rate(namespace: str, dev: str, rate_mbit: float | None) -> None:
+    """tbf at ``rate_mbit`` on ``dev``'s egress (None removes the limit).
+
+    burst: a few full frames; latency: the queue holds 300 ms of traffic.
+    """
+    exec_ns = ["ip", "netns", "exec", namespace]
+    _run([*exec_ns, "tc", "qdisc", "del", "dev", dev, "root"], check=False)
+    if rate_mbit is not None:
+        tbf = ["tbf", "rate", f"{int(rate_mbit * 1000)}kbit", "burst", "15kb", "latency", "300ms"]
+        _run([*exec_ns, "tc", "qdisc", "add", "dev", dev, "root", *tbf])
+
+
+def _loss_table(dev: str) -> str:
+    return f"flsw_{dev}"
+
+
+def shape_loss(namespace: str, dev: str, loss_percent: int) -> None:
+    """Drop ``loss_percent`` % of the frames arriving on ``dev``, at random (100: link down)."""
+    if not 0 <= loss_percent <= 100:
+        raise ValueError(f"loss must be 0-100 %, got {loss_percent}")
+    exec_ns = ["ip", "netns", "exec", namespace]
+    _run([*exec_ns, "nft", "delete", "table", "netdev", _loss_table(dev)], check=False)
+    if loss_percent:
+        rules = (
+            f"table netdev {_loss_table(dev)} {{\n"
+            f'  chain loss {{ type filter hook ingress device "{dev}" priority 0;\n'
+            f"    numgen random mod 100 < {loss_percent} counter drop\n"
+            "  }\n}\n"
+        )
+        _run([*exec_ns, "nft", "-f", "-"], input_text=rules)
+
+
+def interface_counter(namespace: str, dev: str, name: str) -> int:
+    """A statistic of ``dev`` (e.g. ``tx_bytes``), read inside ``namespace``."""
+    path = f"/sys/class/net/{dev}/statistics/{name}"
+    return int(_run(["ip", "netns", "exec", namespace, "cat", path]).strip())
+
+
+def frames_dropped_by_loss(namespace: str, dev: str) -> int:
+    text = _run(
+        ["ip", "netns", "exec", namespace, "nft", "list", "table", "netdev", _loss_table(dev)],
+        check=False,
+    )
+    match = re.search(r"counter packets (\d+)", text)
+    return int(match.group(1)) if match else 0
+
+
+def frames_dropped_by_queue(namespace: str, dev: str) -> int:
+    text = _run(["ip", "netns", "exec", namespace, "tc", "-s", "qdisc", "show", "dev", dev])
+    match = re.search(r"dropped (\d+)", text)
+    return int(match.group(1)) if match else 0
+
+
 @dataclass
 class Link:
     """Two namespaces joined by a veth pair: ``robot`` (``.2``) and ``aggregator`` (``.1``)."""
@@ -110,58 +167,19 @@ class Link:
     def set_rate(self, rate_mbit: float | None) -> None:
         """tbf at ``rate_mbit`` on both veths' egress (None removes the limit)."""
         for ns in self.namespaces:
-            dev = self.interfaces[ns]
-            _run(["ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", dev, "root"], check=False)
-            if rate_mbit is not None:
-                # burst: a few full frames; latency: the queue holds 300 ms of traffic.
-                rate = f"{int(rate_mbit * 1000)}kbit"
-                _run(
-                    [
-                        "ip",
-                        "netns",
-                        "exec",
-                        ns,
-                        "tc",
-                        "qdisc",
-                        "add",
-                        "dev",
-                        dev,
-                        "root",
-                        "tbf",
-                        "rate",
-                        rate,
-                        "burst",
-                        "15kb",
-                        "latency",
-                        "300ms",
-                    ]
-                )
+            shape_rate(ns, self.interfaces[ns], rate_mbit)
         self.rate_mbit = rate_mbit
 
     def set_loss(self, loss_percent: int) -> None:
         """Drop ``loss_percent`` % of the frames arriving on each veth, at random."""
-        if not 0 <= loss_percent <= 100:
-            raise ValueError(f"loss must be 0-100 %, got {loss_percent}")
         for ns in self.namespaces:
-            _run(
-                ["ip", "netns", "exec", ns, "nft", "delete", "table", "netdev", "flsw"], check=False
-            )
-            if loss_percent:
-                dev = self.interfaces[ns]
-                rules = (
-                    "table netdev flsw {\n"
-                    f'  chain loss {{ type filter hook ingress device "{dev}" priority 0;\n'
-                    f"    numgen random mod 100 < {loss_percent} counter drop\n"
-                    "  }\n}\n"
-                )
-                _run(["ip", "netns", "exec", ns, "nft", "-f", "-"], input_text=rules)
+            shape_loss(ns, self.interfaces[ns], loss_percent)
         self.loss_percent = loss_percent
 
     # ------------------------------------------------------------------ counters
     def counter(self, namespace: str, name: str) -> int:
         """A statistic of ``namespace``'s veth, e.g. ``tx_bytes``, read inside the namespace."""
-        path = f"/sys/class/net/{self.interfaces[namespace]}/statistics/{name}"
-        return int(_run(["ip", "netns", "exec", namespace, "cat", path]).strip())
+        return interface_counter(namespace, self.interfaces[namespace], name)
 
     def tx_bytes(self) -> dict[str, int]:
         """namespace -> bytes its veth has sent (Ethernet frames, as the link carries them)."""
@@ -169,25 +187,11 @@ class Link:
 
     def dropped_by_loss(self) -> dict[str, int]:
         """namespace -> frames the loss rule dropped on arrival there."""
-        out = {}
-        for ns in self.namespaces:
-            text = _run(
-                ["ip", "netns", "exec", ns, "nft", "list", "table", "netdev", "flsw"], check=False
-            )
-            match = re.search(r"counter packets (\d+)", text)
-            out[ns] = int(match.group(1)) if match else 0
-        return out
+        return {ns: frames_dropped_by_loss(ns, self.interfaces[ns]) for ns in self.namespaces}
 
     def dropped_by_rate_limit(self) -> dict[str, int]:
         """namespace -> frames its tbf queue dropped (the link's queue overflowed)."""
-        out = {}
-        for ns in self.namespaces:
-            text = _run(
-                ["ip", "netns", "exec", ns, "tc", "-s", "qdisc", "show", "dev", self.interfaces[ns]]
-            )
-            match = re.search(r"dropped (\d+)", text)
-            out[ns] = int(match.group(1)) if match else 0
-        return out
+        return {ns: frames_dropped_by_queue(ns, self.interfaces[ns]) for ns in self.namespaces}
 
     # ------------------------------------------------------------------ processes
     def ros_env(self, namespace: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -288,6 +292,144 @@ def point_to_point(
         yield link
     finally:
         link.stop_processes()
+        for ns in created:
+            _run(["ip", "netns", "del", ns], check=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# A whole swarm: every robot on its own radio link to the server, sensors on a local bus.
+
+
+@dataclass(frozen=True)
+class VethEnd:
+    namespace: str
+    dev: str
+    address: str
+
+
+@dataclass(frozen=True)
+class Veth:
+    """One veth pair: ``near`` (the robot's end) and ``far`` (the server's or the world's)."""
+
+    near: VethEnd
+    far: VethEnd
+
+    @property
+    def ends(self) -> tuple[VethEnd, VethEnd]:
+        return (self.near, self.far)
+
+
+@dataclass
+class SwarmNet:
+    """``hub`` (aggregator), ``world`` (sim node) and one namespace per robot (its agent).
+
+    Robot ``i`` reaches the hub over ``radios[i]`` (shaped: the link the issue is about) and the
+    world over ``buses[i]`` (not shaped: on a real robot the lidar and the base are on board,
+    so sensor traffic never crosses the radio). The hub and the world share no link. Each /24
+    exists only on its one veth, so a process reaches exactly the peers it has a link to, and
+    ``ROS_STATIC_PEERS`` (:meth:`ros_env`) names exactly those.
+    """
+
+    hub: str
+    world: str
+    robots: list[str]
+    radios: list[Veth]
+    buses: list[Veth]
+    _processes: list[subprocess.Popen[bytes]] = field(default_factory=list)
+
+    @property
+    def namespaces(self) -> list[str]:
+        return [self.hub, self.world, *self.robots]
+
+    def peers(self, namespace: str) -> list[str]:
+        """The addresses ``namespace`` has a link to."""
+        out = []
+        for veth in (*self.radios, *self.buses):
+            if veth.near.namespace == namespace:
+                out.append(veth.far.address)
+            elif veth.far.namespace == namespace:
+                out.append(veth.near.address)
+        return out
+
+    def ros_env(self, namespace: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
+        """``base`` (default os.environ) plus UDP-only, unicast discovery of its peers."""
+        env = dict(os.environ if base is None else base)
+        env.update(
+            FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_STATIC_PEERS=";".join(self.peers(namespace)),
+        )
+        return env
+
+    def wrap(self, namespace: str, argv: Sequence[str]) -> list[str]:
+        """``argv`` run inside ``namespace``."""
+        return ["ip", "netns", "exec", namespace, *argv]
+
+    def shape_radio(self, robot: int, *, rate_mbit: float | None, loss_percent: int) -> None:
+        """Rate and random loss of robot ``robot``'s radio, both directions."""
+        for end in self.radios[robot].ends:
+            shape_rate(end.namespace, end.dev, rate_mbit)
+            shape_loss(end.namespace, end.dev, loss_percent)
+
+    def radio_loss(self, robot: int, loss_percent: int) -> None:
+        """Change only the loss of robot ``robot``'s radio (100: out of range)."""
+        for end in self.radios[robot].ends:
+            shape_loss(end.namespace, end.dev, loss_percent)
+
+    def radio_bytes(self, robot: int) -> dict[str, int]:
+        """Bytes robot ``robot``'s radio carried so far: ``up`` (robot -> hub) and ``down``."""
+        veth = self.radios[robot]
+        return {
+            "up": interface_counter(veth.near.namespace, veth.near.dev, "tx_bytes"),
+            "down": interface_counter(veth.far.namespace, veth.far.dev, "tx_bytes"),
+        }
+
+    def radio_drops(self, robot: int) -> dict[str, int]:
+        """Frames robot ``robot``'s radio lost: to the loss rule and to a full tbf queue."""
+        veth = self.radios[robot]
+        return {
+            "loss": sum(frames_dropped_by_loss(e.namespace, e.dev) for e in veth.ends),
+            "queue": sum(frames_dropped_by_queue(e.namespace, e.dev) for e in veth.ends),
+        }
+
+
+@contextlib.contextmanager
+def swarm_star(num_robots: int, *, mtu: int = 1500) -> Iterator[SwarmNet]:
+    """Fresh namespaces for a swarm (see :class:`SwarmNet`), all removed afterwards."""
+    if not 1 <= num_robots <= 32:
+        raise ValueError(f"1-32 robots, got {num_robots}")
+    remove_stale_namespaces()
+    token = f"{random.getrandbits(24):06x}"
+    stem = f"{PREFIX}{os.getpid()}_{token}"
+    hub, world = f"{stem}_hub", f"{stem}_world"
+    robots = [f"{stem}_r{i}" for i in range(num_robots)]
+    octets = random.sample(range(1, 255), 2 * num_robots)
+    created: list[str] = []
+    radios: list[Veth] = []
+    buses: list[Veth] = []
+    net = SwarmNet(hub, world, robots, radios, buses)
+    try:
+        for ns in net.namespaces:
+            _run(["ip", "netns", "add", ns])
+            created.append(ns)
+            _run(["ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up"])
+        for i, robot in enumerate(robots):
+            for kind, far_ns, octet, out in (
+                ("a", hub, octets[2 * i], radios),
+                ("w", world, octets[2 * i + 1], buses),
+            ):
+                subnet = f"{SUBNET_FIRST_OCTETS}.{octet}"
+                near = VethEnd(robot, f"fl{token}{i}{kind}r", f"{subnet}.2")
+                far = VethEnd(far_ns, f"fl{token}{i}{kind}f", f"{subnet}.1")
+                veth = ["type", "veth", "peer", "name", far.dev, "netns", far_ns, "mtu", str(mtu)]
+                _run(["ip", "link", "add", near.dev, "netns", robot, "mtu", str(mtu), *veth])
+                for end in (near, far):
+                    exec_ns = ["ip", "netns", "exec", end.namespace]
+                    _run([*exec_ns, "ip", "addr", "add", f"{end.address}/24", "dev", end.dev])
+                    _run([*exec_ns, "ip", "link", "set", end.dev, "up"])
+                out.append(Veth(near, far))
+        yield net
+    finally:
         for ns in created:
             _run(["ip", "netns", "del", ns], check=False)
 
