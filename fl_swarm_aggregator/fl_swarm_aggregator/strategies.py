@@ -108,11 +108,13 @@ class ServerStrategy:
             self.counts["wrong_kind"] += 1
             return []
         robot_id = message.robot_id
-        if self.ledger is not None and robot_id in self.robot_ids:
-            self.ledger.charge(robot_id, "up", self.name, message, encoding=self.encoding)
         verdict = self.collector.offer(robot_id, message.round, message, now)
         out: list[Message] = []
         if verdict is Verdict.ACCEPTED:
+            # Only what the round took is charged: a replayed, duplicate or mis-shaped upload
+            # in a robot's name (anyone can publish one) must not spend that robot's budget.
+            if self.ledger is not None:
+                self.ledger.charge(robot_id, "up", self.name, message, encoding=self.encoding)
             out.append(self.collector.status())
         return out + self.poll(now)
 

@@ -335,8 +335,7 @@ def test_restart_with_resume_republishes_and_collects_the_next_round(
         ("1", "down"),
         ("1", "down"),
         ("2", "up"),  # robot 0's upload before the restart, charged once
-        ("1", "up"),  # the late one
-        ("2", "up"),
+        ("2", "up"),  # (the late round-1 upload was refused and not charged)
         ("2", "down"),
         ("2", "down"),
     ]

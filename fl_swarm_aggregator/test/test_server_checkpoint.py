@@ -311,7 +311,7 @@ def test_journals_restore_what_happened_after_the_checkpoint(
     kept = uploads(config, 2)[0]
     checkpointer.save_pending(2, 0, encode(kept))
     original.handle(kept, 0.0)
-    original.handle(uploads(config, 1)[1], 0.0)  # late, and charged
+    original.handle(uploads(config, 1)[1], 0.0)  # late: refused, not charged
     original.handle_bytes(b"garbage", 0.0)
     ledger_csv = tmp_path / "server_ledger.csv"
     CsvJournal(ledger_csv, LEDGER_FIELDS, original.ledger.rows()).close()
@@ -335,7 +335,7 @@ def test_journals_restore_what_happened_after_the_checkpoint(
 
     # Assert
     assert info.journal_problems == ()
-    assert info.recovered_charges == 2 and info.recovered_rejections == 2
+    assert info.recovered_charges == 1 and info.recovered_rejections == 2
     assert restored.ledger is not None and restored.ledger.rows() == original.ledger.rows()
     assert list(info.ledger_rows) == original.ledger.rows()
     assert restored.rejected() == original.rejected() == {"late": 1, "wire_bad_magic": 1}

@@ -238,6 +238,35 @@ def test_server_survives_garbage_and_bad_uploads(make_config: MakeConfig) -> Non
     assert server.rejected() == {"wire_bad_magic": 1, "bad_tensors": 1, "unknown_robot": 1}
 
 
+def test_replayed_and_duplicate_uploads_do_not_spend_the_robots_budget(
+    make_config: MakeConfig,
+) -> None:
+    # Prepare: one round closed; an eavesdropper kept robot 0's genuine round-1 upload.
+    swarm = Swarm(make_config(federated={"strategy": "flddpg"}))
+    swarm.run_episode()
+    replay = next(u for u in swarm.uploads if isinstance(u, ModelUpload) and u.robot_id == 0)
+    spent = swarm.server_ledger.spent(0)
+
+    # Execute: it is replayed into the closed round and, relabelled, twice into the open one.
+    out = swarm.server.handle(replay, 1.0)
+    current = ModelUpload(
+        robot_id=0,
+        round=2,
+        strategy=replay.strategy,
+        tensors=replay.tensors,
+        num_samples=replay.num_samples,
+        metrics={},
+    )
+    out += swarm.server.handle(current, 1.0)
+    out += swarm.server.handle(current, 1.0)
+
+    # Assert: only the one upload the open round took is charged.
+    assert swarm.server.rejected() == {"late": 1, "duplicate": 1}
+    up = len(encode(current, Encoding.FLOAT32))
+    assert swarm.server_ledger.spent(0) == spent + up
+    assert len(out) == 1  # the status naming robot 0 in round 2
+
+
 def test_robot_rejects_downloads_of_the_wrong_round_or_shape(make_config: MakeConfig) -> None:
     # Prepare
     config = make_config(federated={"strategy": "flddpg"})
