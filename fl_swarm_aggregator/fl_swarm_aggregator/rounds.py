@@ -54,6 +54,10 @@ class ClosedRound(Generic[P]):
     missing: tuple[int, ...]
     reason: CloseReason
     closed_at: float
+    opened_at: float | None = None
+    """When its first upload was accepted (None for a round closed without one)."""
+    arrived_at: Mapping[int, float] = field(default_factory=dict)
+    """robot id -> when its upload was accepted, on the clock the caller passed in."""
 
 
 def tensor_problems(
@@ -89,6 +93,8 @@ class RoundCollector(Generic[P]):
     opened_at: float | None = None
     """When the first upload of the current round was accepted."""
     payloads: dict[int, P] = field(default_factory=dict)
+    arrived_at: dict[int, float] = field(default_factory=dict)
+    """robot id -> when its upload to the current round was accepted."""
     counts: Counter[str] = field(default_factory=Counter)
     """Uploads per :class:`Verdict` value since start."""
     last_problem: str = ""
@@ -111,6 +117,7 @@ class RoundCollector(Generic[P]):
         self.counts[verdict.value] += 1
         if verdict is Verdict.ACCEPTED:
             self.payloads[robot_id] = payload
+            self.arrived_at[robot_id] = now
             if self.opened_at is None:
                 self.opened_at = now
         return verdict
@@ -155,9 +162,12 @@ class RoundCollector(Generic[P]):
             missing=tuple(r for r in self.expected if r not in self.payloads),
             reason=reason,
             closed_at=now,
+            opened_at=self.opened_at,
+            arrived_at=dict(self.arrived_at),
         )
         self.current_round += 1
         self.payloads = {}
+        self.arrived_at = {}
         self.opened_at = None
         return closed
 
@@ -202,6 +212,7 @@ class RoundCollector(Generic[P]):
         self.counts = Counter(counts)
         self.last_problem = str(state.get("last_problem", ""))
         self.payloads = {}
+        self.arrived_at = {}
         self.opened_at = None
 
 

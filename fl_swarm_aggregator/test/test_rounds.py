@@ -32,7 +32,9 @@ def test_a_round_closes_as_soon_as_every_expected_robot_uploaded() -> None:
     assert not_yet is None
     assert closed is not None and closed.reason is CloseReason.QUORUM
     assert closed.contributors == (0, 1, 2, 3) and closed.missing == ()
-    assert rounds.current_round == 2
+    assert closed.opened_at == 0.0 and closed.closed_at == 4.0
+    assert closed.arrived_at == {2: 2.0, 0: 0.0, 3: 3.0, 1: 4.0}
+    assert rounds.current_round == 2 and rounds.arrived_at == {}
 
 
 def test_after_the_timeout_the_minimum_closes_the_round_and_late_uploads_are_counted() -> None:
@@ -52,6 +54,7 @@ def test_after_the_timeout_the_minimum_closes_the_round_and_late_uploads_are_cou
     assert early is None and below_minimum is None
     assert closed is not None and closed.reason is CloseReason.TIMEOUT
     assert closed.contributors == (1, 3) and closed.missing == (0, 2)
+    assert closed.arrived_at == {1: 100.0, 3: 116.0}  # the late robot 0 never arrived
     assert late is Verdict.LATE and rounds.counts["late"] == 1
     assert rounds.close_if_due(now=1000.0) is None  # an empty round never times out
 
