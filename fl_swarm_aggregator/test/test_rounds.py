@@ -32,7 +32,7 @@ def test_a_round_closes_as_soon_as_every_expected_robot_uploaded() -> None:
     assert not_yet is None
     assert closed is not None and closed.reason is CloseReason.QUORUM
     assert closed.contributors == (0, 1, 2, 3) and closed.missing == ()
-    assert closed.opened_at == 0.0 and closed.closed_at == 4.0
+    assert closed.opened_at == 2.0 and closed.closed_at == 4.0  # robot 2 came first
     assert closed.arrived_at == {2: 2.0, 0: 0.0, 3: 3.0, 1: 4.0}
     assert rounds.current_round == 2 and rounds.arrived_at == {}
 
