@@ -41,6 +41,14 @@ that is not finite is never sent (zero instead, counted as ``command_non_finite`
 Authentication (``swarm_key_file``): every federated payload is encoded with the swarm key's
 HMAC-SHA256 tag and decoded with the key, so untagged or wrongly tagged payloads are rejected
 (``auth_failed``); the ledger charges the tag's bytes too.
+
+Transport (``transport``, see :mod:`fl_swarm_msgs_py.transport`): with ``chunked`` each upload
+goes as acknowledged chunks (``/fl_swarm/model_upload/chunks``, acks on ``.../acks``) and ends
+delivered or failed within ``transfer_deadline_s``; a failure is logged and counted
+(``transfers``) and changes nothing else: as for an upload DDS lost, the robot waits until the
+round status says the round closed without it, or gives up after twice the round timeout.
+Downloads come on this robot's own chunk topics (``/robot_<id>/fl_swarm/global_model/chunks``,
+``.../experience_download/chunks``); round status stays on DDS.
 """
 
 from __future__ import annotations
@@ -49,6 +57,7 @@ import math
 import sys
 import time
 from collections import Counter
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +80,7 @@ from fl_swarm_agent.agent_params import (
 from fl_swarm_agent.observation import ScanGeometry, clean_ranges, min_valid_range
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
-from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import (
@@ -82,13 +91,15 @@ from fl_swarm_msgs_py.qos import (
     SENSOR_QOS,
 )
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
+from fl_swarm_msgs_py.transport import CHUNKED
 
 _WARN_PERIOD_S = 5.0
 _UPLOAD_TOPIC = {
     wire.ModelUpload: topics.MODEL_UPLOAD,
     wire.ExperienceUpload: topics.EXPERIENCE_UPLOAD,
 }
-_DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
+_DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD)
 
 
 def _stamp_ns(stamp: Time) -> int:
@@ -133,6 +144,8 @@ class AgentNode(Node):
         """Faulty sensor samples (and non-finite commands) per kind."""
         self.skipped_decisions = 0
         """Decisions not taken (zero command instead) because a sensor fault held."""
+        self.transfers: Counter[str] = Counter()
+        """Chunked uploads by outcome (``delivered``, ``failed``); empty with transport dds."""
         self._scan_fault: str | None = None
         self._pose_fault: str | None = None
         self._goal_fault: str | None = None
@@ -157,15 +170,33 @@ class AgentNode(Node):
             else None
         )
         self._reset_client = self.create_client(Trigger, topics.RESET_EPISODE)
-        self._upload_pubs = {
-            name: self.create_publisher(UInt8MultiArray, name, FEDERATED_TOPIC_QOS[name])
-            for name in set(_UPLOAD_TOPIC.values())
-        }
-        for name in _DOWNLOAD_TOPICS:
+        self._upload_pubs: dict[str, Any] = {}
+        self._upload_senders: dict[str, ReliableSender] = {}
+        self._download_receivers: list[ReliableReceiver] = []
+        dds_downloads: tuple[str, ...] = (*_DOWNLOAD_TOPICS, topics.ROUND_STATUS)
+        if self.params.transport == CHUNKED:
+            self._upload_senders = {
+                name: ReliableSender(self, name) for name in sorted(set(_UPLOAD_TOPIC.values()))
+            }
+            self._download_receivers = [
+                ReliableReceiver(
+                    self,
+                    topics.robot_download_topic(self.params.robot_id, name),
+                    partial(self._on_download, name),
+                )
+                for name in _DOWNLOAD_TOPICS
+            ]
+            dds_downloads = (topics.ROUND_STATUS,)
+        else:
+            self._upload_pubs = {
+                name: self.create_publisher(UInt8MultiArray, name, FEDERATED_TOPIC_QOS[name])
+                for name in set(_UPLOAD_TOPIC.values())
+            }
+        for name in dds_downloads:
             self.create_subscription(
                 UInt8MultiArray,
                 name,
-                lambda msg, topic=name: self._on_download(topic, msg),
+                lambda msg, topic=name: self._on_download(topic, from_ros(msg)),
                 FEDERATED_READER_QOS[name],
             )
         self.create_timer(self.params.watchdog_period_s, self._watchdog)
@@ -176,6 +207,7 @@ class AgentNode(Node):
             f"{self.config.training.steps_per_episode} steps"
             + (f", run dir {self.params.run_dir}" if self.params.run_dir else "")
             + (", federated messages authenticated" if self._auth_key else "")
+            + (", chunked transport" if self._upload_senders else "")
         )
 
     # ------------------------------------------------------------------ set-up
@@ -186,8 +218,9 @@ class AgentNode(Node):
             if name == "overrides":
                 from rclpy.parameter import Parameter
 
-                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
-                value = self.get_parameter(name).value
+                # Declared by type (an empty list would be a byte array); unset, it reads None
+                # (get_parameter would raise ParameterUninitializedException).
+                value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
                 values[name] = list(value) if value else []
             else:
                 values[name] = self.declare_parameter(name, default, descriptor).value
@@ -380,15 +413,35 @@ class AgentNode(Node):
             payload = wire.encode(
                 message, self.controller.strategy.encoding, auth_key=self._auth_key
             )
-            self._upload_pubs[_UPLOAD_TOPIC[type(message)]].publish(to_ros(payload))
+            topic = _UPLOAD_TOPIC[type(message)]
+            if self._upload_senders:
+                self._upload_senders[topic].send(
+                    payload,
+                    deadline_s=self.params.transfer_deadline_s,
+                    on_result=partial(self._on_upload_result, topic, message.round),
+                )
+            else:
+                self._upload_pubs[topic].publish(to_ros(payload))
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
 
-    def _on_download(self, topic: str, msg: UInt8MultiArray) -> None:
+    def _on_upload_result(self, topic: str, round_: int, outcome: transfer.Outcome) -> None:
+        self.transfers[outcome.value] += 1
+        if outcome is transfer.Outcome.DELIVERED:
+            self.get_logger().info(f"upload of round {round_} delivered on {topic}")
+            return
+        # The robot's sync is untouched: the round's close (or its patience) ends the wait.
+        self.get_logger().warning(
+            f"upload of round {round_} on {topic} failed within "
+            f"{self.params.transfer_deadline_s:g} s; waiting for the round to close without it "
+            f"(chunked uploads so far: {dict(self.transfers)})"
+        )
+
+    def _on_download(self, topic: str, payload: bytes) -> None:
         self.received[topic] += 1
         try:
             message = wire.decode(
-                from_ros(msg),
+                payload,
                 expected_tensors=self._expected_model if topic == topics.GLOBAL_MODEL else None,
                 expected_kind=wire.KIND_BY_TOPIC[topic],
                 auth_key=self._auth_key,
@@ -444,6 +497,8 @@ class AgentNode(Node):
             self.files.close()
         if self.rejected:
             self.get_logger().info(f"rejected federated messages: {dict(self.rejected)}")
+        if self.transfers:
+            self.get_logger().info(f"chunked uploads: {dict(self.transfers)}")
         if self.sensor_faults:
             self.get_logger().info(
                 f"sensor faults: {dict(self.sensor_faults)}, {self.skipped_decisions} decisions "

@@ -15,6 +15,7 @@ from typing import Any
 
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
 from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
+from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, transport_parameter_problem
 
 MODES = ("train", "eval")
 
@@ -43,6 +44,8 @@ class AgentNodeConfig:
     max_angular_speed: float = 2.84
     max_pose_jump_m: float = 0.5
     swarm_key_file: str = ""
+    transport: str = DDS
+    transfer_deadline_s: float = DEFAULT_TRANSFER_DEADLINE_S
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> AgentNodeConfig:
@@ -81,6 +84,9 @@ class AgentNodeConfig:
             raise ParameterError("parameter 'max_pose_jump_m' must be >= 0 (0 = off)")
         if self.resume and not self.run_dir:
             raise ParameterError("parameter 'resume' needs 'run_dir' (where the checkpoints are)")
+        problem = transport_parameter_problem(self.transport, self.transfer_deadline_s)
+        if problem is not None:
+            raise ParameterError(problem)
         self.swarm_key()
 
     def swarm_key(self) -> SwarmKey | None:
@@ -124,6 +130,13 @@ PARAMETER_DESCRIPTIONS: dict[str, str] = {
     "[m] is implausible; the robot stops and learns nothing until poses agree again (0 = off).",
     "swarm_key_file": "File holding the swarm key: every federated message is HMAC-SHA256 "
     "tagged with it and untagged or wrongly tagged ones are rejected; '' = off.",
+    "transport": "How federated payloads travel: 'dds' (one reliable DDS sample each; "
+    "simulation) or 'chunked' (acknowledged chunks for slow or lossy radio links: uploads on "
+    "/fl_swarm/<upload>/chunks, downloads on /robot_<id>/fl_swarm/<download>/chunks). Every "
+    "node of the swarm must use the same.",
+    "transfer_deadline_s": "With transport 'chunked': seconds an upload may take before it is "
+    "reported failed (counted and logged; the robot then waits for the round's close as when "
+    "an upload is lost) [s].",
 }
 
 

@@ -18,6 +18,7 @@ import yaml
 
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
 from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
+from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, transport_parameter_problem
 
 
 class AggregatorConfigError(ValueError):
@@ -42,6 +43,10 @@ class AggregatorParams:
     """Wall-clock seconds between one-line status logs."""
     swarm_key_file: str = ""
     """File holding the swarm key that tags and verifies every federated message; '' = off."""
+    transport: str = DDS
+    """How federated payloads travel: 'dds' or 'chunked' (see :mod:`fl_swarm_msgs_py.transport`)."""
+    transfer_deadline_s: float = DEFAULT_TRANSFER_DEADLINE_S
+    """With 'chunked': seconds a download to one robot may take before it counts as failed."""
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> AggregatorParams:
@@ -78,6 +83,9 @@ class AggregatorParams:
                 raise AggregatorConfigError(
                     f"parameter 'overrides': {override!r} must look like 'section.key=value'"
                 )
+        problem = transport_parameter_problem(self.transport, self.transfer_deadline_s)
+        if problem is not None:
+            raise AggregatorConfigError(problem)
         self.swarm_key()
 
     def swarm_key(self) -> SwarmKey | None:
@@ -123,6 +131,16 @@ PARAMETER_DESCRIPTIONS = {
     "swarm_key_file": (
         "File holding the swarm key: every federated message is HMAC-SHA256 tagged with it and "
         "untagged or wrongly tagged ones are rejected (wire_auth_failed); '' = off."
+    ),
+    "transport": (
+        "How federated payloads travel: 'dds' (one reliable DDS sample each; simulation) or "
+        "'chunked' (acknowledged chunks for slow or lossy radio links: uploads on "
+        "/fl_swarm/<upload>/chunks, each robot's download on /robot_<id>/fl_swarm/<download>/"
+        "chunks). Every node of the swarm must use the same."
+    ),
+    "transfer_deadline_s": (
+        "With transport 'chunked': seconds a download to one robot may take before it is "
+        "reported failed (counted, logged, in the status line) [s]."
     ),
 }
 """What ``ros2 param describe aggregator <name>`` shows."""

@@ -17,6 +17,8 @@ topic                             direction   QoS                             pa
 ``/fl_swarm/round_status``        out         reliable, transient local, 1    RoundStatus
 ================================  ==========  ==============================  ==================
 
+That is transport ``dds``; with ``chunked`` all but round status travel as chunks (Transport).
+
 FLDDPG averages the model uploads of a round into a GlobalModel; SNDDPG trains the server's
 network on the shared memory and sends it as a GlobalModel; SEDDPG pools experience and sends an
 ExperienceDownload; IDDPG has no communication: the node runs, counts whatever arrives as
@@ -39,8 +41,19 @@ the round's contributors only, and an upload from a robot whose remaining budget
 the upload plus the download it asks for is refused (``over_budget``), so an exhausted robot is
 never a contributor again and is never charged, or sent, a download meant for it. Its robot
 side stops uploading by the same rule and ignores downloads of rounds it did not upload to, so
-a broadcast that still reaches its reader is not merged and not counted. (Withholding bytes from
-the radio link itself would take per-robot download topics.)
+a broadcast that still reaches its reader is not merged and not counted. (With transport
+``chunked`` downloads go per robot, to the round's contributors only, so the radio link does not
+carry them to an exhausted robot either.)
+
+Transport (``transport``, see :mod:`fl_swarm_msgs_py.transport`): with ``chunked`` one
+:class:`~fl_swarm_msgs_py.transfer_ros.ReliableReceiver` per upload topic reassembles uploads
+(``/fl_swarm/model_upload/chunks``, acks on ``.../acks``) and hands each payload to the same
+path as a DDS upload (decode, budget, keep, strategy). Each download goes to every contributor
+of its round on that robot's own topic (``/robot_<id>/fl_swarm/global_model/chunks``, one
+:class:`~fl_swarm_msgs_py.transfer_ros.ReliableSender` per robot and download topic) and ends
+delivered or failed within ``transfer_deadline_s``; failures are logged and counted in the
+status line. A robot whose download failed gives up waiting after twice the round timeout, as
+when DDS loses it. Round status stays on DDS.
 
 Files and resume (``run_dir`` set): ``server_ledger.csv`` and ``rejections.csv`` are journals,
 one flushed row per charge and per rejection. After each closed round the server state is
@@ -102,14 +115,18 @@ from fl_swarm_aggregator.server_checkpoint import (
     read_journal,
 )
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
-from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
+from fl_swarm_msgs_py.transport import CHUNKED
 
 NODE_NAME = "aggregator"
 UPLOAD_TOPICS = (topics.MODEL_UPLOAD, topics.EXPERIENCE_UPLOAD)
 DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
+CHUNKED_DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD)
+"""What goes per robot with transport chunked; round status stays a DDS latest-state topic."""
 TOPIC_BY_KIND = {kind: topic for topic, kind in wire.KIND_BY_TOPIC.items()}
 CHECKPOINT_DIR = "aggregator"
 """Subdirectory of ``run_dir`` holding the server checkpoints."""
@@ -167,6 +184,8 @@ class AggregatorNode(Node):
         """Payload bytes published per topic."""
         self.failures: Counter[str] = Counter()
         """Server-side failures (a download that would not encode, a checkpoint not written)."""
+        self.downloads: Counter[str] = Counter()
+        """Chunked downloads by outcome (``delivered``, ``failed``); empty with transport dds."""
         self._last_download: bytes | None = None
         self._last_status: bytes | None = None
         self._exhausted: set[int] = set()
@@ -189,19 +208,35 @@ class AggregatorNode(Node):
                 raise AggregatorConfigError(f"parameter 'run_dir': {exc}") from exc
         self._csv_rows = len(self.ledger)
 
+        self._download_senders: dict[tuple[str, int], ReliableSender] = {}
+        self._upload_receivers: list[ReliableReceiver] = []
+        self._upload_subs: list[Any] = []
+        chunked = self.params.transport == CHUNKED
+        if chunked:
+            self._download_senders = {
+                (topic, robot): ReliableSender(self, topics.robot_download_topic(robot, topic))
+                for topic in CHUNKED_DOWNLOAD_TOPICS
+                for robot in self.strategy.robot_ids
+            }
+            self._upload_receivers = [
+                ReliableReceiver(self, topic, partial(self._on_upload_payload, topic))
+                for topic in UPLOAD_TOPICS
+            ]
+        else:
+            self._upload_subs = [
+                self.create_subscription(
+                    UInt8MultiArray,
+                    topic,
+                    partial(self._on_upload, topic),
+                    FEDERATED_TOPIC_QOS[topic],
+                )
+                for topic in UPLOAD_TOPICS
+            ]
         self._download_pubs = {
             topic: self.create_publisher(UInt8MultiArray, topic, FEDERATED_TOPIC_QOS[topic])
             for topic in DOWNLOAD_TOPICS
+            if not (chunked and topic in CHUNKED_DOWNLOAD_TOPICS)
         }
-        self._upload_subs = [
-            self.create_subscription(
-                UInt8MultiArray,
-                topic,
-                partial(self._on_upload, topic),
-                FEDERATED_TOPIC_QOS[topic],
-            )
-            for topic in UPLOAD_TOPICS
-        ]
         self._poll_timer = self.create_timer(
             self.params.poll_period_s, self._on_poll, clock=self._steady
         )
@@ -274,7 +309,8 @@ class AggregatorNode(Node):
         """After a restart: re-publish the last download and status, re-offer kept uploads."""
         for payload in (restored.last_download, restored.last_status):
             if payload is not None:
-                self._publish_payload(TOPIC_BY_KIND[wire.peek_header(payload).kind], payload)
+                header = wire.peek_header(payload)
+                self._publish_payload(TOPIC_BY_KIND[header.kind], payload, header.round)
         self._last_download = restored.last_download
         self._last_status = restored.last_status
         republished = [
@@ -326,6 +362,7 @@ class AggregatorNode(Node):
             f"{self.strategy.collector.quorum}, round timeout {fed.round_timeout_s:g} s, "
             f"encoding {self.encoding.value}, budget {budget}, run_dir {files}"
             + (", federated messages authenticated" if self.auth_key else "")
+            + (", chunked transport" if self._download_senders else "")
         )
 
     def _idle_text(self) -> str:
@@ -335,7 +372,10 @@ class AggregatorNode(Node):
 
     # ------------------------------------------------------------------ uploads
     def _on_upload(self, topic: str, msg: UInt8MultiArray) -> None:
-        payload = from_ros(msg)
+        self._on_upload_payload(topic, from_ros(msg))
+
+    def _on_upload_payload(self, topic: str, payload: bytes) -> None:
+        """A whole upload, from a DDS sample or reassembled from chunks."""
         self.rx_bytes[topic] += len(payload)
         self.received[topic] += 1
         self._process_upload(topic, payload, time.monotonic())
@@ -433,7 +473,7 @@ class AggregatorNode(Node):
 
     def _after_strategy(self, out: Sequence[wire.Message], closed_before: int) -> None:
         """Encode ``out``, log the ledger, checkpoint a closed round, then publish."""
-        encoded: list[tuple[str, bytes]] = []
+        encoded: list[tuple[str, bytes, int]] = []
         for message in out:
             try:
                 payload = wire.encode(message, self.encoding, auth_key=self.auth_key)
@@ -441,7 +481,7 @@ class AggregatorNode(Node):
                 self._fail("encode", f"not publishing {type(message).__name__}: {exc}")
                 continue
             topic = TOPIC_BY_KIND[message.KIND]
-            encoded.append((topic, payload))
+            encoded.append((topic, payload, message.round))
             if topic == topics.ROUND_STATUS:
                 self._last_status = payload
             else:
@@ -450,12 +490,12 @@ class AggregatorNode(Node):
         closed = self.strategy.history[closed_before:]
         if closed:
             self._checkpoint()
-        for topic, payload in encoded:
-            self._publish_payload(topic, payload)
+        for topic, payload, round_number in encoded:
+            self._publish_payload(topic, payload, round_number)
         for round_ in closed:
             sent = ", ".join(
-                f"{topic} {len(payload)} B"
-                for topic, payload in encoded
+                self._sent_text(topic, payload, number)
+                for topic, payload, number in encoded
                 if topic != topics.ROUND_STATUS
             )
             self.get_logger().info(
@@ -463,12 +503,46 @@ class AggregatorNode(Node):
                 f"{list(round_.contributors)}, missing {list(round_.missing)}; published {sent}"
             )
 
+    def _sent_text(self, topic: str, payload: bytes, round_: int) -> str:
+        text = f"{topic} {len(payload)} B"
+        if topic in self._download_pubs:
+            return text
+        return f"{text} to robots {list(self._download_recipients(round_))}"
+
     def _publish(self, messages: Sequence[wire.Message]) -> None:
         self._after_strategy(messages, len(self.strategy.history))
 
-    def _publish_payload(self, topic: str, payload: bytes) -> None:
-        self._download_pubs[topic].publish(to_ros(payload))
-        self.tx_bytes[topic] += len(payload)
+    def _publish_payload(self, topic: str, payload: bytes, round_: int) -> None:
+        if topic in self._download_pubs:
+            self._download_pubs[topic].publish(to_ros(payload))
+            self.tx_bytes[topic] += len(payload)
+            return
+        for robot in self._download_recipients(round_):
+            self._download_senders[topic, robot].send(
+                payload,
+                deadline_s=self.params.transfer_deadline_s,
+                on_result=partial(self._on_download_result, topic, robot, round_),
+            )
+            self.tx_bytes[topic] += len(payload)
+
+    def _download_recipients(self, round_: int) -> tuple[int, ...]:
+        """Who a chunked download of ``round_`` goes to: the round's contributors (any other
+        robot refuses it), or every robot if this run has not closed it (re-sent on resume)."""
+        for closed in reversed(self.strategy.history):
+            if closed.round == round_:
+                return closed.contributors
+        return self.strategy.robot_ids
+
+    def _on_download_result(
+        self, topic: str, robot: int, round_: int, outcome: transfer.Outcome
+    ) -> None:
+        self.downloads[outcome.value] += 1
+        if outcome is transfer.Outcome.FAILED:
+            self.get_logger().warning(
+                f"download of round {round_} on {topic} to robot {robot} failed within "
+                f"{self.params.transfer_deadline_s:g} s; that robot will stop waiting for it "
+                f"(chunked downloads so far: {dict(self.downloads)})"
+            )
 
     def _append_ledger_rows(self) -> None:
         if self.ledger_csv is None or len(self.ledger) == self._csv_rows:
@@ -569,12 +643,18 @@ class AggregatorNode(Node):
         up = sum(int(str(row["bytes"])) for row in self.ledger.totals() if row["direction"] == "up")
         down = self.ledger.spent() - up
         failures = f"; failures {dict(self.failures)}" if self.failures else ""
+        chunked = ""
+        if self._download_senders:
+            delivered = self.downloads[transfer.Outcome.DELIVERED.value]
+            failed = self.downloads[transfer.Outcome.FAILED.value]
+            chunked = f"; chunked downloads delivered {delivered}, failed {failed}"
         return (
             f"{prefix}round {collector.current_round}: uploaded {sorted(collector.payloads)} "
             f"of {list(collector.expected)} (quorum {collector.quorum}{age}); closed "
             f"{collector.current_round - 1}; rejected {sum(rejected.values())} "
             f"({reasons or 'none'}); ledger up {up} B, down {down} B; "
             f"received {self.rx_bytes.total()} B, published {self.tx_bytes.total()} B{failures}"
+            f"{chunked}"
         )
 
     def _on_status(self) -> None:

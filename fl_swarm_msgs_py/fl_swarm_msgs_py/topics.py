@@ -54,6 +54,17 @@ def robot_topic(robot_id: int, name: str) -> str:
     return f"{robot_namespace(robot_id)}/{name}"
 
 
+def robot_download_topic(robot_id: int, name: str) -> str:
+    """Robot ``robot_id``'s own copy of the swarm-wide download topic ``name`` for the chunked
+    transport, e.g. ``robot_download_topic(2, GLOBAL_MODEL) == '/robot_2/fl_swarm/global_model'``.
+
+    A chunk topic has one receiver (acks carry no receiver id), so the aggregator sends each
+    robot its download on that robot's own topic."""
+    if not name.startswith("/"):
+        raise ValueError(f"{name!r} is not a swarm-wide (absolute) topic name")
+    return f"{robot_namespace(robot_id)}{name}"
+
+
 def chunks_topic(name: str) -> str:
     """Where :mod:`fl_swarm_msgs_py.transfer_ros` sends ``name``'s payloads as chunks."""
     return f"{name}/chunks"

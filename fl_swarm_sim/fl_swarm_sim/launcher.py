@@ -40,6 +40,7 @@ import yaml
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, from_dict, to_dict
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_msgs_py.isolation import isolate_ros_environment
+from fl_swarm_msgs_py.transport import DDS, TRANSPORTS
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.reports import episodes_done, write_report
@@ -317,18 +318,22 @@ def train_graph(
     step_timeout_s: float = 10.0,
     domain_id: int | None = None,
     swarm_key_file: str = "",
+    transport: str = DDS,
 ) -> dict[str, Any]:
     """Start the swarm as separate processes, follow it until every robot is done.
 
     The children run on a freshly claimed ROS domain, or on ``domain_id`` when one is given
     (to watch the run from another terminal); discovery stays on localhost either way.
-    ``swarm_key_file`` goes to the aggregator and every agent (their ``swarm_key_file``).
+    ``swarm_key_file`` and ``transport`` go to the aggregator and every agent (their
+    parameters of the same names).
     """
+    if transport not in TRANSPORTS:
+        raise LaunchError(f"--transport must be one of {TRANSPORTS}, got {transport!r}")
+    federated_params: dict[str, Any] = {"transport": transport}
     # An empty string cannot be written as "-p name:=" on a command line: pass it only if set.
-    key_param: dict[str, Any] = {}
     if swarm_key_file:
         _swarm_key(swarm_key_file)  # refuse a bad key here, not in N child processes
-        key_param["swarm_key_file"] = str(Path(swarm_key_file).resolve())
+        federated_params["swarm_key_file"] = str(Path(swarm_key_file).resolve())
     from fl_swarm_msgs_py.isolation import DomainClaim, localhost_ros_environment
     from fl_swarm_msgs_py.topics import robot_namespace
 
@@ -371,7 +376,7 @@ def train_graph(
                             "overrides": overrides,
                             "run_dir": str(run.run_dir / "aggregator"),
                             "resume": resume,
-                            **key_param,
+                            **federated_params,
                         },
                     ),
                     logs / "aggregator_node.log",
@@ -392,7 +397,7 @@ def train_graph(
                                 "run_dir": str(run.run_dir),
                                 "resume": resume,
                                 "use_sim_time": True,
-                                **key_param,
+                                **federated_params,
                             },
                         ),
                         logs / f"agent_node_{robot}.log",
@@ -425,7 +430,7 @@ def train_graph(
             claim.release()
     progress.update(total, *_live_from_disk(run), force=True)
     progress.close()
-    return finish_run(run, time.monotonic() - started, "graph")
+    return finish_run(run, time.monotonic() - started, "graph", transport=transport)
 
 
 def _live_from_disk(run: RunConfig) -> tuple[float, float, float]:
@@ -535,6 +540,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="HMAC-SHA256 key file for every federated message (default: no authentication)",
     )
     train.add_argument(
+        "--transport",
+        choices=TRANSPORTS,
+        default=DDS,
+        help="how the graph's nodes carry federated payloads: dds (default) or chunked "
+        "(acknowledged chunks, for slow or lossy radio links)",
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -562,6 +574,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "--resume continues a graph run from its nodes' checkpoints; an in-process "
                     "run cannot be resumed yet"
                 )
+            if args.in_process and args.transport != DDS:
+                raise LaunchError(
+                    f"--transport {args.transport} chooses how the graph's nodes carry federated "
+                    "payloads; an in-process run hands them over in memory and has no transport "
+                    "(drop --in-process or --transport)"
+                )
             run = resolve_config(args)
             prepare_run_dir(run, resume=args.resume)
             how = "in-process" if args.in_process else "ROS graph"
@@ -580,6 +598,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     resume=args.resume,
                     domain_id=args.domain_id,
                     swarm_key_file=args.swarm_key,
+                    transport=args.transport,
                 )
             )
             _print_summary(run.run_dir, summary)

@@ -1,0 +1,37 @@
+"""How federated payloads travel: the ``transport`` parameter of agent_node and aggregator_node.
+
+- ``dds`` (default, simulation): each payload is one reliable DDS sample on the swarm-wide
+  topics of :mod:`fl_swarm_msgs_py.topics`.
+- ``chunked`` (slow or lossy radio links): each payload goes through
+  :mod:`fl_swarm_msgs_py.transfer_ros` as acknowledged chunks and ends delivered or failed, known
+  to its sender, within ``transfer_deadline_s``. Uploads travel on ``chunks_topic`` of the
+  upload topics to the aggregator's one receiver; downloads on each robot's own
+  ``robot_download_topic``. Round status stays on DDS (small, transient-local latest state).
+
+Every node of a swarm must use the same transport: nothing bridges the two.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final
+
+DDS: Final = "dds"
+CHUNKED: Final = "chunked"
+TRANSPORTS: Final = (DDS, CHUNKED)
+DEFAULT_TRANSFER_DEADLINE_S: Final = 60.0
+"""Room for a 2.2 MB float32 model on a ~1 Mbit/s link (18 s of air time without loss); an
+int8 model crossed 1 Mbit/s with 5 % loss in 8.9 s at p95 (tests/test_lossy_link.py)."""
+
+
+def transport_parameter_problem(transport: str, transfer_deadline_s: float) -> str | None:
+    """What is wrong with the ``transport`` / ``transfer_deadline_s`` parameters, naming the
+    parameter, or None if both are usable."""
+    if transport not in TRANSPORTS:
+        return f"parameter 'transport' must be one of {TRANSPORTS}, got {transport!r}"
+    if not (math.isfinite(transfer_deadline_s) and transfer_deadline_s > 0.0):
+        return (
+            "parameter 'transfer_deadline_s' must be a finite number > 0, "
+            f"got {transfer_deadline_s}"
+        )
+    return None

@@ -1,0 +1,86 @@
+"""``fl-swarm train --transport chunked``: uploads and downloads go as acknowledged chunks, and
+the graph still takes exactly the in-process runner's decisions (lockstep is deterministic)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.run_artifacts import RobotRunFiles
+from fl_swarm_sim import launcher
+from fl_swarm_sim.reports import load_episodes, load_transfers
+
+TINY = [
+    "network.hidden_sizes=[32,32]",
+    "ddpg.batch_size=16",
+    "ddpg.learning_starts=16",
+    "federated.budget_bytes=0",
+    "federated.sync_period=1",
+    "federated.round_timeout_s=20.0",
+]
+
+
+def run_config(tmp_path: Path, name: str) -> launcher.RunConfig:
+    argv = ["train", "--robots", "2", "--episodes", "2", "--steps", "40", "--seed", "7"]
+    argv += ["--runs-dir", str(tmp_path), "--name", name]
+    argv += [item for override in TINY for item in ("--set", override)]
+    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
+    launcher.prepare_run_dir(run, resume=False)
+    return run
+
+
+def final_weights(run: launcher.RunConfig, robot: int) -> dict[str, np.ndarray]:
+    files = RobotRunFiles(run.run_dir, robot, tensorboard=False)
+    checkpoint = files.latest_checkpoint()
+    files.close()
+    assert checkpoint is not None, f"robot {robot} left no checkpoint"
+    agent = DDPGAgent(run.learning, robot_id=robot)
+    agent.load(str(checkpoint), restore_global_rng=False)
+    return dict(agent.get_weights())
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
+    # Prepare
+    graph, inproc = run_config(tmp_path, "graph"), run_config(tmp_path, "inproc")
+
+    # Execute
+    launcher.train_graph(graph, resume=False, transport="chunked")
+    launcher.train_in_process(inproc)
+
+    # Assert: same rewards, weights and bytes; the federated payloads went as chunks.
+    rewards = [
+        [(e.robot_id, e.episode, e.reward) for e in load_episodes(r.run_dir)]
+        for r in (graph, inproc)
+    ]
+    assert len(rewards[0]) == 4 and rewards[0] == rewards[1]
+    for robot in range(2):
+        a, b = final_weights(graph, robot), final_weights(inproc, robot)
+        assert all(np.array_equal(a[k], b[k]) for k in a), f"robot {robot} weights differ"
+    transfers = [
+        sorted((t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(r.run_dir))
+        for r in (graph, inproc)
+    ]
+    assert transfers[0] and transfers[0] == transfers[1]
+    logs = graph.run_dir / "logs"
+    aggregator_log = (logs / "aggregator_node.log").read_text()
+    assert "chunked transport" in aggregator_log and "failed within" not in aggregator_log
+    for robot in range(2):
+        agent_log = (logs / f"agent_node_{robot}.log").read_text()
+        assert "upload of round 2 delivered on /fl_swarm/model_upload" in agent_log
+        assert "merged GlobalModel of round 2" in agent_log
+
+
+def test_in_process_runs_refuse_a_transport(tmp_path, capsys):
+    code = launcher.main(
+        ["train", "--in-process", "--transport", "chunked", "--runs-dir", str(tmp_path)]
+    )
+
+    assert code == 1
+    error = capsys.readouterr().err
+    assert "--transport chunked" in error and "in-process run" in error
+    assert not any(tmp_path.iterdir()), "nothing may be written for a refused run"
