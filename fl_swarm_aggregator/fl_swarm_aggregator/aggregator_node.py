@@ -56,16 +56,17 @@ status line. A robot whose download failed gives up waiting after twice the roun
 when DDS loses it. Round status stays on DDS.
 
 Files and resume (``run_dir`` set): ``server_ledger.csv`` and ``rejections.csv`` are journals,
-one flushed row per charge and per rejection. After each closed round the server state is
-committed atomically to ``<run_dir>/aggregator`` *before* that round's download is published
-(see :mod:`fl_swarm_aggregator.server_checkpoint`), and each upload the open round will accept
-is kept there until its round closes. With ``resume:=true`` a new node (after a stop or a
-``kill -9``) restores the state, takes the journals' rows after the checkpoint (charges and
-rejections counted since), re-publishes the last download and round status (transient local,
-for robots still waiting), offers the kept uploads again and collects the next round: a round is
-neither lost nor repeated, and robots ignore downloads of rounds they have merged. A fresh start
-refuses a ``run_dir`` that holds a checkpoint. IDDPG closes no rounds, so it has nothing to
-resume (it starts over, with a warning).
+one flushed row per charge and per rejection; ``rounds.csv`` has a row per closed round (who
+made it, who did not, when each upload arrived, how long the round was open). After each closed
+round the server state is committed atomically to ``<run_dir>/aggregator`` *before* that round's
+download is published (see :mod:`fl_swarm_aggregator.server_checkpoint`), and each upload the
+open round will accept is kept there until its round closes. With ``resume:=true`` a new node
+(after a stop or a ``kill -9``) restores the state, takes the journals' rows after the
+checkpoint (charges and rejections counted since), re-publishes the last download and round
+status (transient local, for robots still waiting), offers the kept uploads again and collects
+the next round: a round is neither lost nor repeated, and robots ignore downloads of rounds they
+have merged. A fresh start refuses a ``run_dir`` that holds a checkpoint. IDDPG closes no
+rounds, so it has nothing to resume (it starts over, with a warning).
 
 Authentication (``swarm_key_file``): downloads and statuses carry the swarm key's HMAC-SHA256
 tag, uploads must carry it (else ``wire_auth_failed``), and the ledger charges the tag's bytes.
@@ -107,12 +108,15 @@ from fl_swarm_aggregator.server_checkpoint import (
     LEDGER_FIELDS,
     REJECTION_FIELDS,
     REJECTIONS_CSV,
+    ROUND_FIELDS,
+    ROUNDS_CSV,
     CheckpointError,
     CsvJournal,
     Restored,
     ServerCheckpointer,
     ServerLedger,
     read_journal,
+    round_row,
 )
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py import topics, transfer, wire
@@ -196,6 +200,9 @@ class AggregatorNode(Node):
         restored, rejection_rows = self._restore_or_refuse(run_dir)
         self.ledger_csv: CsvJournal | None = None
         self.rejections_csv: CsvJournal | None = None
+        self.rounds_csv: CsvJournal | None = None
+        # The collector runs on the monotonic clock; the rounds journal wants wall time.
+        self._monotonic_to_unix = time.time() - time.monotonic()
         if run_dir is not None:
             try:
                 self.ledger_csv = CsvJournal(
@@ -203,6 +210,9 @@ class AggregatorNode(Node):
                 )
                 self.rejections_csv = CsvJournal(
                     run_dir / REJECTIONS_CSV, REJECTION_FIELDS, rejection_rows
+                )
+                self.rounds_csv = CsvJournal(
+                    run_dir / ROUNDS_CSV, ROUND_FIELDS, self._kept_round_rows(run_dir, restored)
                 )
             except OSError as exc:
                 raise AggregatorConfigError(f"parameter 'run_dir': {exc}") from exc
@@ -490,6 +500,7 @@ class AggregatorNode(Node):
         closed = self.strategy.history[closed_before:]
         if closed:
             self._checkpoint()
+            self._append_round_rows(closed)
         for topic, payload, round_number in encoded:
             self._publish_payload(topic, payload, round_number)
         for round_ in closed:
@@ -660,6 +671,25 @@ class AggregatorNode(Node):
     def _on_status(self) -> None:
         self.get_logger().info(self.status_line())
 
+    def _kept_round_rows(self, run_dir: Path, restored: Restored | None) -> list[dict[str, str]]:
+        """Rows of a resumed run's rounds journal for rounds its checkpoint has closed."""
+        if restored is None:
+            return []
+        try:
+            rows = read_journal(run_dir / ROUNDS_CSV, ROUND_FIELDS)
+        except CheckpointError as exc:
+            self.get_logger().warning(f"rounds journal not kept: {exc}")
+            return []
+        return [r for r in rows if r["round"].isdigit() and int(r["round"]) < restored.next_round]
+
+    def _append_round_rows(self, closed: Sequence[Any]) -> None:
+        if self.rounds_csv is None:
+            return
+        try:
+            self.rounds_csv.append(round_row(c, self._monotonic_to_unix) for c in closed)
+        except OSError as exc:
+            self._fail("rounds_csv", f"could not append to {self.rounds_csv.path}: {exc}")
+
     def destroy_node(self) -> None:
         # After Ctrl-C the context is shut down and the node's logger cannot publish to /rosout;
         # a logger outside the node's tree still writes to the console.
@@ -668,7 +698,7 @@ class AggregatorNode(Node):
         else:
             logger = rclpy.logging.get_logger(f"{NODE_NAME}_summary")
         logger.info(f"stopped: {self.status_line()}")
-        for journal in (self.ledger_csv, self.rejections_csv):
+        for journal in (self.ledger_csv, self.rejections_csv, self.rounds_csv):
             if journal is not None:
                 journal.close()
         super().destroy_node()

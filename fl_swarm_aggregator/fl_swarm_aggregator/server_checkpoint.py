@@ -59,7 +59,7 @@ import safetensors.numpy
 
 from fl_swarm_agent.budget import CommLedger, LedgerRow
 from fl_swarm_agent.config import to_dict
-from fl_swarm_aggregator.rounds import Verdict
+from fl_swarm_aggregator.rounds import ClosedRound, Verdict
 from fl_swarm_aggregator.strategies import SEDDPGServer, ServerStrategy, SNDDPGServer
 from fl_swarm_msgs_py.wire import ExperienceUpload, ModelUpload, WireFormatError, decode
 
@@ -230,6 +230,39 @@ REJECTION_FIELDS: Final = (
 )
 """Columns of :data:`REJECTIONS_CSV`; ``seq`` counts every rejection since the run started, and
 ``robot_id`` / ``round`` are -1 when the payload did not say."""
+
+ROUNDS_CSV: Final = "rounds.csv"
+"""Journal of closed rounds in the run directory: who made each round and how long it took."""
+ROUND_FIELDS: Final = (
+    "round",
+    "reason",
+    "contributors",
+    "missing",
+    "opened_unix_s",
+    "closed_unix_s",
+    "open_s",
+    "arrivals_s",
+)
+"""Columns of :data:`ROUNDS_CSV`: robot lists are space-separated ids; ``open_s`` is from the
+first accepted upload to the close; ``arrivals_s`` is ``robot:seconds`` after the first
+accepted upload, space-separated, in arrival order."""
+
+
+def round_row(closed: ClosedRound[Any], to_unix: float) -> dict[str, object]:
+    """The :data:`ROUNDS_CSV` row of ``closed``; ``to_unix`` turns its clock into Unix time."""
+    opened = closed.opened_at if closed.opened_at is not None else closed.closed_at
+    arrivals = sorted(closed.arrived_at.items(), key=lambda item: item[1])
+    return {
+        "round": closed.round,
+        "reason": closed.reason.value,
+        "contributors": " ".join(str(r) for r in closed.contributors),
+        "missing": " ".join(str(r) for r in closed.missing),
+        "opened_unix_s": round(opened + to_unix, 3),
+        "closed_unix_s": round(closed.closed_at + to_unix, 3),
+        "open_s": round(closed.closed_at - opened, 3),
+        "arrivals_s": " ".join(f"{robot}:{at - opened:.3f}" for robot, at in arrivals),
+    }
+
 
 _LEDGER_TEXT_FIELDS: Final = frozenset({"direction", "strategy", "kind", "encoding"})
 

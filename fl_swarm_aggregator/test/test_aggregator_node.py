@@ -341,6 +341,15 @@ def test_restart_with_resume_republishes_and_collects_the_next_round(
     ]
     assert sum(int(r["bytes"]) for r in rows[:5]) == spent
     assert (tmp_path / "aggregator" / "latest.json").read_text().count("round_000002") == 1
+    with open(tmp_path / "rounds.csv", newline="") as stream:
+        rounds = list(csv.DictReader(stream))
+    assert [(r["round"], r["reason"], r["contributors"], r["missing"]) for r in rounds] == [
+        ("1", "quorum", "0 1", ""),
+        ("2", "quorum", "0 1", ""),  # once, though the restart came in the middle of it
+    ]
+    assert [r["arrivals_s"].split()[0].split(":")[0] for r in rounds] == ["0", "0"]
+    assert all(float(r["open_s"]) >= 0 for r in rounds)
+    assert float(rounds[1]["opened_unix_s"]) >= float(rounds[0]["closed_unix_s"]) - 1e-3
 
 
 def test_a_robot_over_its_budget_is_refused_and_charged_nothing_more(robots: Robots) -> None:
