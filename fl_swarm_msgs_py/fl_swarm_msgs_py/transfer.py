@@ -16,13 +16,16 @@ Frames (all little-endian)::
            u32 chunk_size | u32 total_size | u32 payload_crc32 | u32 send_seq
            | u32 frame_crc32 | data
     ack:   b"FLAK" u8 version u8 flags u16 0 | u64 transfer_id | u32 count
-           | u32 highest_seq | u32 frame_crc32 | bitmap (ceil(count / 8) bytes, bit i of byte
-           i // 8 = chunk i held; empty when flags & ACK_COMPLETE)
+           | u32 highest_seq | u32 receiver | u32 frame_crc32 | bitmap (ceil(count / 8) bytes,
+           bit i of byte i // 8 = chunk i held; empty when flags & ACK_COMPLETE)
 
 ``send_seq`` numbers every transmission of a sender (from 1; a retransmission gets a new one);
 ``highest_seq`` is the highest ``send_seq`` of the transfer the receiver has seen (0: none). It
 tells the sender which copy of a retransmitted chunk arrived, so a late first copy cannot make
-the chunks sent after it look lost.
+the chunks sent after it look lost. ``receiver`` is a random number each :class:`Receiver` draws
+when it is made: a receiver that restarted (a ``kill -9``d aggregator) has forgotten the chunks
+its predecessor acknowledged, so a sender that sees a new one starts that transfer over instead
+of reporting it delivered.
 
 ``frame_crc32`` covers the frame with that field zeroed. Every chunk but the last carries
 exactly ``chunk_size`` bytes and ``count == ceil(total_size / chunk_size)``.
@@ -75,7 +78,7 @@ RATE_SAMPLES: Final = 10
 """A chunk is lost once this many chunks sent after it have been acknowledged."""
 
 _CHUNK = struct.Struct("<4sBBHQIIIIIII")
-_ACK = struct.Struct("<4sBBHQIII")
+_ACK = struct.Struct("<4sBBHQIIII")
 _SEQ_AT_CHUNK: Final = _CHUNK.size - 8
 _CRC_AT_CHUNK: Final = _CHUNK.size - 4
 _CRC_AT_ACK: Final = _ACK.size - 4
@@ -110,6 +113,7 @@ class Ack:
     bitmap: bytes
     """Empty when ``complete``."""
     highest_seq: int = 0
+    receiver: int = 0
 
 
 @dataclass(frozen=True)
@@ -193,7 +197,17 @@ def decode_chunk(frame: bytes, max_bytes: int = DEFAULT_MAX_BYTES) -> Chunk:
 def encode_ack(ack: Ack) -> bytes:
     flags = ACK_COMPLETE if ack.complete else 0
     frame = bytearray(
-        _ACK.pack(ACK_MAGIC, VERSION, flags, 0, ack.transfer_id, ack.count, ack.highest_seq, 0)
+        _ACK.pack(
+            ACK_MAGIC,
+            VERSION,
+            flags,
+            0,
+            ack.transfer_id,
+            ack.count,
+            ack.highest_seq,
+            ack.receiver,
+            0,
+        )
     )
     frame += b"" if ack.complete else ack.bitmap
     return _with_crc(frame, _CRC_AT_ACK)
@@ -202,7 +216,7 @@ def encode_ack(ack: Ack) -> bytes:
 def decode_ack(frame: bytes) -> Ack:
     if len(frame) < _ACK.size:
         raise FrameError(f"ack frame of {len(frame)} bytes is shorter than its header")
-    magic, version, flags, _, tid, count, highest, _ = _ACK.unpack_from(frame)
+    magic, version, flags, _, tid, count, highest, receiver, _ = _ACK.unpack_from(frame)
     if magic != ACK_MAGIC:
         raise FrameError(f"ack magic {magic!r}")
     if version != VERSION:
@@ -212,7 +226,7 @@ def decode_ack(frame: bytes) -> Ack:
     complete = bool(flags & ACK_COMPLETE)
     if len(bitmap) != (0 if complete else (count + 7) // 8):
         raise FrameError(f"ack bitmap of {len(bitmap)} bytes for {count} chunks")
-    return Ack(tid, count, complete, bitmap, highest)
+    return Ack(tid, count, complete, bitmap, highest, receiver)
 
 
 def split(payload: bytes, transfer_id: int, chunk_size: int = DEFAULT_CHUNK_BYTES) -> list[bytes]:
@@ -256,6 +270,8 @@ class _Outgoing:
     next_new: int = 0
     sent: int = 0
     max_acked_seq: int = -1
+    receiver: int | None = None
+    """The receiver id of the first ack (module doc)."""
 
     def __post_init__(self) -> None:
         count = len(self.frames)
@@ -316,6 +332,8 @@ class Sender:
         """Losses of chunks sent before this sequence number belong to the last loss event."""
         self.loss_events = 0
         self.timeouts = 0
+        self.receiver_restarts = 0
+        """Transfers started over because their receiver restarted."""
         self.min_rto_s = min_rto_s
         self.max_rto_s = max_rto_s
         self.rto_s = initial_rto_s
@@ -369,6 +387,10 @@ class Sender:
         transfer = self._transfers.get(ack.transfer_id)
         if transfer is None or ack.count != len(transfer.frames):
             return  # another sender's transfer, or one that already ended
+        if transfer.receiver is None:
+            transfer.receiver = ack.receiver
+        elif ack.receiver != transfer.receiver:
+            self._start_over(transfer, ack.receiver)
         count = len(transfer.frames)
         bits = (1 << count) - 1 if ack.complete else int.from_bytes(ack.bitmap, "little")
         new = bits & ~transfer.acked
@@ -426,6 +448,16 @@ class Sender:
                 transfer.next_new += 1
                 budget -= 1
         return frames
+
+    def _start_over(self, transfer: _Outgoing, receiver: int) -> None:
+        """The receiver restarted and lost what it held: every chunk sent so far is due again."""
+        self.receiver_restarts += 1
+        transfer.receiver = receiver
+        transfer.acked = 0
+        transfer.acked_count = 0
+        transfer.max_acked_seq = -1
+        transfer.outstanding.clear()
+        transfer.lost = set(range(transfer.next_new))
 
     def _retransmit_oldest_if_timed_out(self, now: float) -> list[bytes]:
         oldest: tuple[float, _Outgoing, int] | None = None
@@ -550,6 +582,7 @@ class Receiver:
         max_transfers: int = 64,
         remember_s: float = 60.0,
         on_payload: Callable[[int, bytes], None] | None = None,
+        receiver_id: int | None = None,
     ) -> None:
         """
         Args:
@@ -561,6 +594,7 @@ class Receiver:
             remember_s: how long a finished transfer is re-acknowledged as complete (never
                 delivered twice).
             on_payload: called with (transfer_id, payload) for each intact payload, once.
+            receiver_id: this receiver's id in its acks (default: 32 random bits).
         """
         self.max_bytes = max_bytes
         self.idle_timeout_s = idle_timeout_s
@@ -569,6 +603,10 @@ class Receiver:
         self.max_transfers = max_transfers
         self.remember_s = remember_s
         self.on_payload = on_payload
+        self.receiver_id = (
+            receiver_id if receiver_id is not None else random.SystemRandom().getrandbits(32)
+        )
+        """Sent in every ack, so senders notice a restarted receiver (module doc)."""
         self._partial: dict[int, _Incoming] = {}
         self._done: dict[int, tuple[int, float]] = {}
         """transfer id -> (count, finished at), to answer late chunks with a complete ack."""
@@ -600,7 +638,7 @@ class Receiver:
         tid = chunk.transfer_id
         if tid in self._done:
             count, _ = self._done[tid]
-            complete = Ack(tid, count, True, b"", chunk.send_seq)
+            complete = Ack(tid, count, True, b"", chunk.send_seq, self.receiver_id)
             return [encode_ack(complete)] if count == chunk.count else []
         state = self._partial.get(tid)
         if state is None:
@@ -646,7 +684,8 @@ class Receiver:
     def _ack(self, tid: int, state: _Incoming, now: float) -> bytes:
         state.unacked = 0
         state.last_ack = now
-        return encode_ack(Ack(tid, state.count, False, state.bitmap(), state.highest_seq))
+        bitmap = state.bitmap()
+        return encode_ack(Ack(tid, state.count, False, bitmap, state.highest_seq, self.receiver_id))
 
     def _complete(self, tid: int, state: _Incoming, now: float) -> list[bytes]:
         del self._partial[tid]
@@ -658,7 +697,7 @@ class Receiver:
         self._completed.append((tid, payload))
         if self.on_payload is not None:
             self.on_payload(tid, payload)
-        return [encode_ack(Ack(tid, state.count, True, b"", state.highest_seq))]
+        return [encode_ack(Ack(tid, state.count, True, b"", state.highest_seq, self.receiver_id))]
 
     def _expire(self, tid: int) -> None:
         state = self._partial.pop(tid)

@@ -413,3 +413,41 @@ def test_the_window_shrinks_to_a_slow_link_instead_of_flooding_its_queue() -> No
     late = windows[len(windows) // 2 :]
     assert max(late) < 0.5 * sender.window
     assert sender.loss_events > 0
+
+
+def test_a_restarted_receiver_gets_the_whole_payload_again_not_a_false_delivery() -> None:
+    # Prepare: the first receiver acks part of the transfer, then is killed and replaced.
+    sender = Sender(rng=random.Random(15))
+    first, second = Receiver(receiver_id=1), Receiver(receiver_id=2)
+    payload = _payloads(1, 40_000, 15)[0]
+    tid = sender.start(payload, 0.0, deadline_s=30)
+    for frame in sender.poll(0.0):
+        for ack in first.on_chunk(frame, 0.01):
+            sender.on_ack(ack, 0.02)
+    for ack in first.poll(0.1):
+        sender.on_ack(ack, 0.11)
+    held_by_first = len(first._partial[tid].chunks)
+
+    # Execute: from now on only the second receiver answers.
+    link = LossyLink(rate_bps=1e6, delay_s=0.01, loss=0.0, seed=15)
+    now, results = 0.2, []
+    while not results and now < 30:
+        for event in link.due(now):
+            if event.to_receiver:
+                for ack in second.on_chunk(event.frame, now):
+                    link.send(ack, now, to_receiver=False)
+            else:
+                sender.on_ack(event.frame, now)
+        for ack in second.poll(now):
+            link.send(ack, now, to_receiver=False)
+        for frame in sender.poll(now):
+            link.send(frame, now, to_receiver=True)
+        results = sender.pop_results()
+        now += 0.005
+
+    # Assert: delivered means the second receiver holds all of it.
+    assert held_by_first > 0
+    (result,) = results
+    assert result.outcome is Outcome.DELIVERED
+    assert second.pop_completed() == [(tid, payload)]
+    assert sender.receiver_restarts == 1
