@@ -20,8 +20,8 @@ DDS: Final = "dds"
 CHUNKED: Final = "chunked"
 TRANSPORTS: Final = (DDS, CHUNKED)
 DEFAULT_TRANSFER_DEADLINE_S: Final = 60.0
-"""Room for a 2.2 MB float32 model on a ~1 Mbit/s link (18 s of air time without loss); an
-int8 model crossed 1 Mbit/s with 5 % loss in 8.9 s at p95 (tests/test_lossy_link.py)."""
+"""Room for a 2.2 MB float32 model on a ~1 Mbit/s link: with 5 % loss it crossed in 25 s at p95
+(``benchmarks/bench_links.py``), an int8 model in 6.4 s."""
 
 
 def transport_parameter_problem(transport: str, transfer_deadline_s: float) -> str | None:

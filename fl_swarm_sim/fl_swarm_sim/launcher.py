@@ -30,7 +30,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -40,7 +40,7 @@ import yaml
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, from_dict, to_dict
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_msgs_py.isolation import isolate_ros_environment
-from fl_swarm_msgs_py.transport import DDS, TRANSPORTS
+from fl_swarm_msgs_py.transport import DDS, TRANSPORTS, transport_parameter_problem
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.reports import episodes_done, write_report
@@ -171,6 +171,11 @@ class Progress:
             print("\r" + line, end="", file=self.stream, flush=True)
         else:
             print(line, file=self.stream, flush=True)
+
+    def note(self, text: str) -> None:
+        """A line of its own (an event), without breaking the bar."""
+        print(("\n" if self.tty else "") + f"fl-swarm: {text}", file=self.stream, flush=True)
+        self._last_print = -math.inf
 
     def close(self) -> None:
         if self.tty:
@@ -311,6 +316,60 @@ def learning_overrides(config: AgentConfig) -> list[str]:
     ]
 
 
+def graph_specs(
+    run: RunConfig,
+    *,
+    resume: bool,
+    step_timeout_s: float,
+    federated_params: Mapping[str, Any],
+) -> list[ProcessSpec]:
+    """The swarm's processes (sim node, aggregator, one agent per robot) as ``ros2 run`` would
+    start them; aggregator and agents carry the command that resumes them after a crash."""
+    from fl_swarm_msgs_py.topics import robot_namespace
+
+    learning, logs = run.learning, run.run_dir / "logs"
+    overrides = learning_overrides(learning)
+    threads = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    sim_params = {**dataclasses.asdict(run.sim), "step_timeout_s": step_timeout_s}
+    specs = [
+        ProcessSpec(
+            "sim_node",
+            node_argv("fl_swarm_sim", "sim_node", None, sim_params),
+            logs / "sim_node.log",
+            threads,
+        )
+    ]
+    nodes: list[tuple[str, str, str | None, dict[str, Any]]] = [
+        (
+            "aggregator_node",
+            "fl_swarm_aggregator",
+            None,
+            {"overrides": overrides, "run_dir": str(run.run_dir / "aggregator")},
+        )
+    ]
+    for robot in range(learning.training.num_robots):
+        params = {
+            "robot_id": robot,
+            "overrides": overrides,
+            "run_dir": str(run.run_dir),
+            "use_sim_time": True,
+        }
+        nodes.append((f"agent_node_{robot}", "fl_swarm_agent", robot_namespace(robot), params))
+    for name, package, namespace, params in nodes:
+        executable = name if namespace is None else "agent_node"
+        full = {**params, **federated_params}
+        specs.append(
+            ProcessSpec(
+                name,
+                node_argv(package, executable, namespace, {**full, "resume": resume}),
+                logs / f"{name}.log",
+                threads,
+                restart_argv=node_argv(package, executable, namespace, {**full, "resume": True}),
+            )
+        )
+    return specs
+
+
 def train_graph(
     run: RunConfig,
     *,
@@ -319,23 +378,34 @@ def train_graph(
     domain_id: int | None = None,
     swarm_key_file: str = "",
     transport: str = DDS,
+    transfer_deadline_s: float | None = None,
+    restarts: int = 0,
+    place: Callable[[ProcessSpec], ProcessSpec] | None = None,
 ) -> dict[str, Any]:
     """Start the swarm as separate processes, follow it until every robot is done.
 
     The children run on a freshly claimed ROS domain, or on ``domain_id`` when one is given
     (to watch the run from another terminal); discovery stays on localhost either way.
     ``swarm_key_file`` and ``transport`` go to the aggregator and every agent (their
-    parameters of the same names).
+    parameters of the same names). An aggregator or agent that dies is started again with
+    ``resume:=true``, up to ``restarts`` times in all (0: a death stops the run); the sim node
+    is never restarted (its episodes cannot resume). ``place`` may rewrite each child's spec
+    (``argv`` and ``restart_argv``) before it starts, e.g. to run it in another network
+    namespace (``tests/netns.py``).
     """
     if transport not in TRANSPORTS:
         raise LaunchError(f"--transport must be one of {TRANSPORTS}, got {transport!r}")
     federated_params: dict[str, Any] = {"transport": transport}
+    if transfer_deadline_s is not None:
+        problem = transport_parameter_problem(transport, transfer_deadline_s)
+        if problem is not None:
+            raise LaunchError(f"--transfer-deadline: {problem}")
+        federated_params["transfer_deadline_s"] = transfer_deadline_s
     # An empty string cannot be written as "-p name:=" on a command line: pass it only if set.
     if swarm_key_file:
         _swarm_key(swarm_key_file)  # refuse a bad key here, not in N child processes
         federated_params["swarm_key_file"] = str(Path(swarm_key_file).resolve())
     from fl_swarm_msgs_py.isolation import DomainClaim, localhost_ros_environment
-    from fl_swarm_msgs_py.topics import robot_namespace
 
     claim: DomainClaim | None = None
     if domain_id is None:
@@ -343,10 +413,8 @@ def train_graph(
         domain_id = claim.domain_id
     else:
         os.environ.update(localhost_ros_environment(domain_id))
-    learning, sim = run.learning, run.sim
+    learning = run.learning
     logs = run.run_dir / "logs"
-    overrides = learning_overrides(learning)
-    threads = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     total = learning.training.episodes * learning.training.num_robots
     print(
         f"fl-swarm: graph run on ROS_DOMAIN_ID={domain_id} (localhost only), logs in {logs}",
@@ -354,58 +422,19 @@ def train_graph(
     )
     progress = Progress(total)
     started = time.monotonic()
-    sim_params = {**dataclasses.asdict(sim), "step_timeout_s": step_timeout_s}
+    specs = graph_specs(
+        run, resume=resume, step_timeout_s=step_timeout_s, federated_params=federated_params
+    )
     try:
-        with Supervisor() as supervisor:
-            supervisor.start(
-                ProcessSpec(
-                    "sim_node",
-                    node_argv("fl_swarm_sim", "sim_node", None, sim_params),
-                    logs / "sim_node.log",
-                    threads,
-                )
-            )
-            supervisor.start(
-                ProcessSpec(
-                    "aggregator_node",
-                    node_argv(
-                        "fl_swarm_aggregator",
-                        "aggregator_node",
-                        None,
-                        {
-                            "overrides": overrides,
-                            "run_dir": str(run.run_dir / "aggregator"),
-                            "resume": resume,
-                            **federated_params,
-                        },
-                    ),
-                    logs / "aggregator_node.log",
-                    threads,
-                )
-            )
-            for robot in range(learning.training.num_robots):
-                supervisor.start(
-                    ProcessSpec(
-                        f"agent_node_{robot}",
-                        node_argv(
-                            "fl_swarm_agent",
-                            "agent_node",
-                            robot_namespace(robot),
-                            {
-                                "robot_id": robot,
-                                "overrides": overrides,
-                                "run_dir": str(run.run_dir),
-                                "resume": resume,
-                                "use_sim_time": True,
-                                **federated_params,
-                            },
-                        ),
-                        logs / f"agent_node_{robot}.log",
-                        threads,
-                    )
-                )
+        restarted: list[tuple[str, int]] = []
+        with Supervisor(max_restarts=restarts) as supervisor:
+            for spec in specs:
+                supervisor.start(place(spec) if place is not None else spec)
             while True:
                 supervisor.check()
+                for name, code in supervisor.restarts[len(restarted) :]:
+                    progress.note(f"{name} exited with code {code}: restarted with resume:=true")
+                restarted = list(supervisor.restarts)
                 counts = episodes_done(run.run_dir)
                 done = sum(min(c, learning.training.episodes) for c in counts.values())
                 progress.update(done, *_live_from_disk(run))
@@ -430,7 +459,9 @@ def train_graph(
             claim.release()
     progress.update(total, *_live_from_disk(run), force=True)
     progress.close()
-    return finish_run(run, time.monotonic() - started, "graph", transport=transport)
+    return finish_run(
+        run, time.monotonic() - started, "graph", transport=transport, restarts=restarted
+    )
 
 
 def _live_from_disk(run: RunConfig) -> tuple[float, float, float]:
@@ -547,6 +578,22 @@ def build_parser() -> argparse.ArgumentParser:
         "(acknowledged chunks, for slow or lossy radio links)",
     )
     train.add_argument(
+        "--transfer-deadline",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --transport chunked: seconds an upload or download may take before its "
+        "sender reports it failed (default: the nodes' transfer_deadline_s, 60)",
+    )
+    train.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="restart a crashed aggregator or agent with resume:=true, up to N times in all "
+        "(default 0: a crash stops the run)",
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -574,6 +621,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "--resume continues a graph run from its nodes' checkpoints; an in-process "
                     "run cannot be resumed yet"
                 )
+            if args.restarts < 0:
+                raise LaunchError(f"--restarts must be >= 0, got {args.restarts}")
+            if args.in_process and args.restarts:
+                raise LaunchError(
+                    "--restarts restarts crashed node processes; an in-process run has none"
+                )
             if args.in_process and args.transport != DDS:
                 raise LaunchError(
                     f"--transport {args.transport} chooses how the graph's nodes carry federated "
@@ -599,6 +652,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     domain_id=args.domain_id,
                     swarm_key_file=args.swarm_key,
                     transport=args.transport,
+                    transfer_deadline_s=args.transfer_deadline,
+                    restarts=args.restarts,
                 )
             )
             _print_summary(run.run_dir, summary)

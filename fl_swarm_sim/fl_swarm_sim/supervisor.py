@@ -38,6 +38,9 @@ class ProcessSpec:
     argv: Sequence[str]
     log_path: Path
     env: Mapping[str, str] = field(default_factory=dict)
+    restart_argv: Sequence[str] | None = None
+    """What to run instead if the child dies (e.g. the node with ``resume:=true``); None: a
+    death is a failure."""
 
 
 @dataclass
@@ -60,17 +63,25 @@ class ChildFailedError(RuntimeError):
 class Supervisor:
     """Owns a set of child processes; use as a context manager so they always get stopped."""
 
-    def __init__(self, *, stop_timeout_s: float = 5.0) -> None:
+    def __init__(self, *, stop_timeout_s: float = 5.0, max_restarts: int = 0) -> None:
+        """``max_restarts``: how many times in all children with a ``restart_argv`` may be
+        restarted after dying (0: never; a death is a failure)."""
         self._children: dict[str, _Child] = {}
         self._stop_timeout_s = stop_timeout_s
+        self.max_restarts = max_restarts
+        self.restarts: list[tuple[str, int]] = []
+        """(name, exit code) of every restart so far."""
 
     def start(self, spec: ProcessSpec) -> subprocess.Popen[bytes]:
         if spec.name in self._children:
             raise ValueError(f"a child named {spec.name!r} is already running")
+        return self._spawn(spec, spec.argv)
+
+    def _spawn(self, spec: ProcessSpec, argv: Sequence[str]) -> subprocess.Popen[bytes]:
         spec.log_path.parent.mkdir(parents=True, exist_ok=True)
         log_file = open(spec.log_path, "ab")  # noqa: SIM115 - closed in stop_all()
         process = subprocess.Popen(
-            list(spec.argv),
+            list(argv),
             stdin=subprocess.DEVNULL,
             stdout=log_file,
             stderr=subprocess.STDOUT,
@@ -97,11 +108,23 @@ class Supervisor:
         }
 
     def check(self, allowed_to_exit: Sequence[str] = ()) -> None:
-        """Raise ``ChildFailedError`` for the first child that exited and was not allowed to."""
+        """Restart a dead child that may be restarted; raise ``ChildFailedError`` for the first
+        other child that exited and was not allowed to."""
         for name, code in self.exited().items():
-            if name not in allowed_to_exit:
-                child = self._children[name]
-                raise ChildFailedError(name, code, child.spec.log_path)
+            if name in allowed_to_exit:
+                continue
+            child = self._children[name]
+            if child.spec.restart_argv is not None and len(self.restarts) < self.max_restarts:
+                child.log_file.write(
+                    f"\n[supervisor] {name} exited with code {code}; restarting it: "
+                    f"{' '.join(child.spec.restart_argv)}\n".encode()
+                )
+                child.log_file.close()
+                self.restarts.append((name, code))
+                del self._children[name]
+                self._spawn(child.spec, child.spec.restart_argv)
+                continue
+            raise ChildFailedError(name, code, child.spec.log_path)
 
     def wait(self, name: str, timeout_s: float | None = None) -> int:
         return self._children[name].process.wait(timeout_s)

@@ -96,3 +96,29 @@ def test_duplicate_names_are_refused(tmp_path):
         supervisor.start(ProcessSpec("a", SLEEPER, tmp_path / "a.log"))
         with pytest.raises(ValueError, match="already running"):
             supervisor.start(ProcessSpec("a", SLEEPER, tmp_path / "a2.log"))
+
+
+def test_a_killed_child_with_a_restart_command_is_restarted_within_the_limit(tmp_path):
+    # Prepare: the restart command says so in the child's log.
+    resumed = [sys.executable, "-c", "import time; print('resumed', flush=True); time.sleep(600)"]
+    log = tmp_path / "agent.log"
+    with Supervisor(stop_timeout_s=0.5, max_restarts=1) as supervisor:
+        supervisor.start(ProcessSpec("agent", SLEEPER, log, restart_argv=resumed))
+        wait_for(lambda: log.read_text().startswith("up"))
+
+        # Execute: kill -9 twice; only one restart is allowed.
+        os.kill(supervisor.pid("agent"), signal.SIGKILL)
+        supervisor.wait("agent", timeout_s=10)
+        supervisor.check()
+        wait_for(lambda: "resumed" in log.read_text())
+        restarted_pid = supervisor.pid("agent")
+        os.kill(restarted_pid, signal.SIGKILL)
+        supervisor.wait("agent", timeout_s=10)
+        with pytest.raises(ChildFailedError) as failure:
+            supervisor.check()
+
+    # Assert
+    assert supervisor.restarts == [("agent", -signal.SIGKILL)]
+    assert failure.value.returncode == -signal.SIGKILL
+    text = log.read_text()
+    assert text.index("up") < text.index("restarting it") < text.index("resumed")
