@@ -341,6 +341,10 @@ def save_controller(controller: RobotController, directory: Path) -> Path:
         "robot_id": controller.robot_id,
         "episodes_done": controller.episodes_done,
         "sync_timeouts": controller.sync_timeouts,
+        # What the swarm announced: a resumed robot behind the swarm must not wait for the
+        # download of a round it heard closed without it (its latched status may be newer).
+        "closed_round": controller._closed_round,
+        "closed_without_me": controller._closed_without_me,
         "strategy": {
             "name": strategy.name,
             "budget_exhausted": strategy.budget_exhausted,
@@ -372,6 +376,8 @@ def load_controller(controller: RobotController, directory: Path) -> None:
     controller.agent.load(str(directory))
     controller.episodes_done = int(state["episodes_done"])
     controller.sync_timeouts = int(state["sync_timeouts"])
+    controller._closed_round = int(state.get("closed_round", 0))  # absent before it was saved
+    controller._closed_without_me = bool(state.get("closed_without_me", False))
     strategy.budget_exhausted = bool(saved["budget_exhausted"])
     strategy.last_sent_round = int(saved["last_sent_round"])
     strategy.last_applied_round = int(saved["last_applied_round"])

@@ -5,6 +5,9 @@
 - ``episodes.csv`` and ``communication.csv`` (:mod:`fl_swarm_agent.run_log`), flushed per row;
 - ``checkpoints/robot_<i>_ep<E>_step<S>/`` (:func:`fl_swarm_agent.robot.save_controller`) and
   ``checkpoints/latest`` naming the newest one;
+- after a resume, ``episodes.lost.csv`` and ``communication.lost.csv``: the rows logged after
+  the checkpoint it resumed from (the episodes and transfers the restart lost and redoes), so
+  the two logs above hold each episode and transfer once, in the order of the resumed run;
 - ``tensorboard/``: event files with ``charts/episodic_return``, ``charts/episode_steps``,
   ``losses/critic``, ``losses/actor``, ``comm/bytes_sent``, ``comm/bytes_received``.
 """
@@ -22,14 +25,29 @@ from fl_swarm_agent.run_log import (
     EPISODES_CSV,
     CsvLog,
     EpisodeRecord,
+    RecordT,
     TransferRecord,
+    read_records,
 )
 
 LATEST = "latest"
+LOST_SUFFIX = ".lost.csv"
+"""``episodes.csv`` → ``episodes.lost.csv``: rows a resume moved out of a log."""
 
 
 def robot_dir(run_dir: Path, robot_id: int) -> Path:
     return run_dir / f"robot_{robot_id}"
+
+
+def latest_checkpoint(run_dir: Path, robot_id: int) -> Path | None:
+    """The checkpoint ``checkpoints/latest`` names, if it is there (readable while the robot's
+    process writes: the pointer is replaced atomically after its checkpoint is complete)."""
+    checkpoints = robot_dir(run_dir, robot_id) / "checkpoints"
+    pointer = checkpoints / LATEST
+    if not pointer.is_file():
+        return None
+    path = checkpoints / pointer.read_text().strip()
+    return path if path.is_dir() else None
 
 
 class RobotRunFiles:
@@ -85,19 +103,42 @@ class RobotRunFiles:
         return path
 
     def latest_checkpoint(self) -> Path | None:
-        pointer = self.checkpoints / LATEST
-        if not pointer.is_file():
-            return None
-        path = self.checkpoints / pointer.read_text().strip()
-        return path if path.is_dir() else None
+        return latest_checkpoint(self.directory.parent, self.robot_id)
 
     def load_controller(self, controller: RobotController, path: Path) -> None:
+        """Resume ``controller`` from the checkpoint ``path`` and cut the logs back to it.
+
+        The rows logged after the checkpoint (episodes and transfers a ``kill -9`` lost, which
+        the robot plays again) move to ``*.lost.csv``, and so does nothing of a row the kill
+        tore (it would swallow the next row written).
+        """
         load_controller(controller, path)
-        # What the checkpoint's ledger holds was logged before the restart.
+        # What the checkpoint's ledger holds was logged before the restart, row for row.
         self._ledger_rows_logged = len(controller.ledger.rows())
+        self._episodes = _cut_back(self._episodes, EpisodeRecord, controller.episodes_done)
+        self._transfers = _cut_back(self._transfers, TransferRecord, self._ledger_rows_logged)
 
     def close(self) -> None:
         self._episodes.close()
         self._transfers.close()
         if self._writer is not None:
             self._writer.close()
+
+
+def _cut_back(log: CsvLog[RecordT], record_type: type[RecordT], keep: int) -> CsvLog[RecordT]:
+    """Keep the first ``keep`` whole records of ``log``'s file, move the others to the
+    ``*.lost.csv`` beside it, drop a torn row; returns the log reopened for appending."""
+    path = log.path
+    log.close()
+    records = list(read_records(path, record_type))
+    if records[keep:]:
+        with CsvLog(path.with_name(path.stem + LOST_SUFFIX), record_type) as lost:
+            for record in records[keep:]:
+                lost.write(record)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.unlink(missing_ok=True)
+    with CsvLog(temporary, record_type) as kept:
+        for record in records[:keep]:
+            kept.write(record)
+    os.replace(temporary, path)
+    return CsvLog(path, record_type)

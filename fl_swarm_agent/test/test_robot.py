@@ -168,6 +168,29 @@ def test_a_saved_controller_resumes_with_identical_decisions(tmp_path):
         assert np.array_equal(value, resumed.agent.get_weights()[name])
 
 
+def test_a_resumed_controller_remembers_the_rounds_closed_without_it(tmp_path):
+    from fl_swarm_agent.robot import load_controller, save_controller
+
+    # Prepare: a slow robot hears rounds 1 and 2 close without it during its first episode, so
+    # its round-1 upload is over at once; it is saved between episodes.
+    robot, _ = controller("federated.strategy=flddpg")
+    for round_ in (1, 2):
+        status = RoundStatus(round=round_, state="aggregated", expected=(0, 1), received=(1,))
+        robot.on_download(status)
+    drive(robot, [(0.0, 0.0, 0.0)] * 21)
+    assert robot.phase is Phase.AWAITING_RESET and robot.strategy.last_sent_round == 1
+    save_controller(robot, tmp_path / "ckpt")
+    resumed, _ = controller("federated.strategy=flddpg")
+    load_controller(resumed, tmp_path / "ckpt")
+    # Execute: both play their next episode and upload to round 2, closed already.
+    for each in (robot, resumed):
+        assert each.on_observation(OPEN_SPACE, GEOMETRY, (0, 0, 0), (2, 0), 5.0).reset_requested
+        drive(each, [(0.0, 0.0, 0.0)] * 21, t0=5.1)
+    # Assert: neither waits for a download that will not come.
+    assert resumed.strategy.last_sent_round == robot.strategy.last_sent_round == 2
+    assert resumed.phase is robot.phase is Phase.AWAITING_RESET
+
+
 def test_a_round_announced_closed_without_this_robot_is_not_waited_for():
     robot, _ = controller("federated.strategy=flddpg")
     robot.on_download(RoundStatus(round=1, state="aggregated", expected=(0, 1), received=(1,)))
