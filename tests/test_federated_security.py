@@ -8,6 +8,7 @@ topic. Every wait is on a condition.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -23,7 +24,6 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_agent.agent_node import AgentNode
-from fl_swarm_agent.budget import model_tensors
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_aggregator.aggregator_node import AggregatorNode
 from fl_swarm_msgs_py import topics, wire
@@ -31,15 +31,12 @@ from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from hostile import FEDERATED_TOPICS, global_model, hostile_payloads, resolve, upload
+
 pytestmark = pytest.mark.ros
 
-FEDERATED_TOPICS = (
-    topics.MODEL_UPLOAD,
-    topics.EXPERIENCE_UPLOAD,
-    topics.GLOBAL_MODEL,
-    topics.EXPERIENCE_DOWNLOAD,
-    topics.ROUND_STATUS,
-)
 LEARNING = [
     "network.hidden_sizes=[16,16]",
     "ddpg.batch_size=8",
@@ -161,23 +158,6 @@ def swarm(rclpy_context: Any, make_node: Any) -> Iterator[Callable[..., Swarm]]:
         harness.close()
 
 
-def upload(config: AgentConfig, robot_id: int, round_: int, fill: float) -> wire.ModelUpload:
-    tensors = {n: np.full(a.shape, fill, np.float32) for n, a in model_tensors(config).items()}
-    return wire.ModelUpload(
-        robot_id=robot_id,
-        round=round_,
-        strategy="flddpg",
-        tensors=tensors,
-        num_samples=5,
-        metrics={"reward": 0.0},
-    )
-
-
-def global_model(config: AgentConfig, round_: int, fill: float) -> wire.GlobalModel:
-    tensors = {n: np.full(a.shape, fill, np.float32) for n, a in model_tensors(config).items()}
-    return wire.GlobalModel(round=round_, strategy="flddpg", tensors=tensors, contributors=(0, 1))
-
-
 # ---------------------------------------------------------------------------------------------
 
 
@@ -265,85 +245,6 @@ def test_without_the_swarm_key_nothing_gets_into_agent_or_aggregator(swarm, tmp_
 # ---------------------------------------------------------------------------------------------
 
 
-def hostile_payloads(
-    config: AgentConfig,
-    real: dict[str, list[bytes]],
-    rng: np.random.Generator,
-    current_round: Callable[[], int],
-) -> list[tuple[str, str, bytes | Callable[[], bytes]]]:
-    """(topic, what, payload or payload maker) of every kind of bad message, on every topic."""
-    old_upload = next(p for p in real[topics.MODEL_UPLOAD] if wire.peek_header(p).round == 1)
-    old_model = next(p for p in real[topics.GLOBAL_MODEL] if wire.peek_header(p).round == 1)
-    old_status = real[topics.ROUND_STATUS][0]
-    shapes = {n: (a.shape[0] + 1, *a.shape[1:]) for n, a in model_tensors(config).items()}
-    wrong_shape = {n: np.zeros(s, np.float32) for n, s in shapes.items()}
-    stranger = wire.encode(upload(config, 99, 1, 0.1))
-    experience = {
-        "obs": np.zeros((4, 26), np.float32),
-        "action": np.zeros((4, 2), np.float32),
-        "reward": np.zeros(4, np.float32),
-        "next_obs": np.zeros((4, 26), np.float32),
-        "done": np.zeros(4, bool),
-    }
-
-    def wrong_shaped_upload() -> bytes:
-        # Robot 1 (known, silent) for the round being collected: only its shapes are wrong.
-        message = wire.ModelUpload(
-            robot_id=1,
-            round=current_round(),
-            strategy="flddpg",
-            tensors=wrong_shape,
-            num_samples=5,
-            metrics={},
-        )
-        return wire.encode(message)
-
-    out: list[tuple[str, str, bytes | Callable[[], bytes]]] = []
-    for topic in FEDERATED_TOPICS:
-        valid_here = {
-            topics.MODEL_UPLOAD: old_upload,
-            topics.EXPERIENCE_UPLOAD: wire.encode(
-                wire.ExperienceUpload(robot_id=0, round=1, tensors=experience)
-            ),
-            topics.GLOBAL_MODEL: old_model,
-            topics.EXPERIENCE_DOWNLOAD: wire.encode(
-                wire.ExperienceDownload(round=1, tensors=experience)
-            ),
-            topics.ROUND_STATUS: old_status,
-        }[topic]
-        out += [
-            (topic, "random", rng.bytes(int(rng.integers(1, 3000)))),
-            (topic, "random_magic", wire.MAGIC + rng.bytes(int(rng.integers(1, 3000)))),
-            (topic, "truncated", valid_here[: int(rng.integers(1, len(valid_here)))]),
-            (topic, "wrong_kind", old_status if topic != topics.ROUND_STATUS else old_model),
-        ]
-        if topic == topics.MODEL_UPLOAD:
-            out += [
-                (topic, "replayed_round", old_upload),
-                (topic, "unknown_robot", stranger),
-                (topic, "wrong_shapes", wrong_shaped_upload),
-            ]
-        elif topic == topics.GLOBAL_MODEL:
-            out += [
-                (topic, "replayed_round", old_model),
-                (topic, "future_round", wire.encode(global_model(config, 10**6, 0.1))),
-                (
-                    topic,
-                    "wrong_shapes",
-                    wire.encode(
-                        wire.GlobalModel(
-                            round=2, strategy="flddpg", tensors=wrong_shape, contributors=(0,)
-                        )
-                    ),
-                ),
-            ]
-        elif topic == topics.ROUND_STATUS:
-            out.append((topic, "replayed_round", old_status))
-        else:
-            out.append((topic, "valid_but_unused", valid_here))
-    return out
-
-
 def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
     # Prepare: robot 0 and a silent robot 1, rounds closing 0.5 s after robot 0's upload (so
     # robot 1 is a known robot the intruder can impersonate); record a real round off the wire.
@@ -366,11 +267,20 @@ def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
         ),
         "round 1 merged and recorded",
     )
+    genuine = {
+        topics.MODEL_UPLOAD: next(
+            p for p in harness.wire[topics.MODEL_UPLOAD] if wire.peek_header(p).round == 1
+        ),
+        topics.GLOBAL_MODEL: next(
+            p for p in harness.wire[topics.GLOBAL_MODEL] if wire.peek_header(p).round == 1
+        ),
+        topics.ROUND_STATUS: harness.wire[topics.ROUND_STATUS][0],
+    }
     catalogue = hostile_payloads(
         config,
-        harness.wire,
         np.random.default_rng(7),
         lambda: aggregator.strategy.collector.current_round,
+        genuine,
     )
     steps_before, round_before = agent.controller.agent.steps, harness.applied_round
     # Execute: 200 bad messages/s for 4 s, cycling over every kind and topic, while it trains.
@@ -380,7 +290,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
     while (elapsed := time.monotonic() - started) < duration:
         while sum(sent.values()) < elapsed * rate:
             topic, what, payload = catalogue[sum(sent.values()) % len(catalogue)]
-            harness.send(topic, payload() if callable(payload) else payload)
+            harness.send(topic, resolve(payload))
             sent[f"{topic} {what}"] += 1
         harness.feed()
         harness.executor.spin_once(timeout_sec=0.002)

@@ -1,0 +1,89 @@
+"""Small graph runs for end-to-end tests: configurations, checkpoints, the nodes' commands.
+
+:func:`graph_specs` gives the launcher's own process specs, so a test can start the swarm
+under its own :class:`~fl_swarm_sim.supervisor.Supervisor` and kill single nodes, which the
+supervisor then restarts as the launcher's does (``resume:=true``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
+from fl_swarm_agent.run_artifacts import latest_checkpoint
+from fl_swarm_msgs_py.transport import DDS
+from fl_swarm_sim import launcher
+from fl_swarm_sim.supervisor import ProcessSpec
+
+TINY = [
+    "network.hidden_sizes=[32,32]",
+    "ddpg.batch_size=16",
+    "ddpg.learning_starts=16",
+    "federated.budget_bytes=0",
+    "federated.sync_period=1",
+    "federated.round_timeout_s=20.0",
+]
+"""test_graph.py's learning configuration: tiny networks, a round after every episode."""
+
+
+def run_config(
+    tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str
+) -> launcher.RunConfig:
+    """A prepared run directory ``tmp_path/name`` for a seed-7 run of ``TINY`` + ``extra``."""
+    argv = ["train", "--robots", str(robots), "--episodes", str(episodes), "--steps", str(steps)]
+    argv += ["--seed", "7", "--runs-dir", str(tmp_path), "--name", name]
+    argv += [item for override in (*TINY, *extra) for item in ("--set", override)]
+    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
+    launcher.prepare_run_dir(run, resume=False)
+    return run
+
+
+def final_weights(run_dir: Path, config: AgentConfig, robot: int) -> dict[str, np.ndarray]:
+    """Actor and critic of ``robot``'s latest checkpoint."""
+    checkpoint = latest_checkpoint(run_dir, robot)
+    assert checkpoint is not None, f"robot {robot} left no checkpoint"
+    agent = DDPGAgent(config, robot_id=robot)
+    agent.load(str(checkpoint), restore_global_rng=False)
+    return dict(agent.get_weights())
+
+
+def latest_episodes_done(run_dir: Path, robot: int) -> int:
+    """``episodes_done`` of ``robot``'s latest checkpoint (0 without one)."""
+    latest = latest_checkpoint(run_dir, robot)
+    if latest is None:
+        return 0
+    return int(json.loads((latest / CONTROLLER_STATE_FILE).read_text())["episodes_done"])
+
+
+def training_over(run: launcher.RunConfig) -> bool:
+    """Every robot has written its final checkpoint (the launcher then stops the nodes)."""
+    episodes = run.learning.training.episodes
+    robots = range(run.learning.training.num_robots)
+    return all(latest_episodes_done(run.run_dir, robot) >= episodes for robot in robots)
+
+
+def graph_specs(run: launcher.RunConfig, **agent_params: Any) -> list[ProcessSpec]:
+    """The launcher's specs of the run's processes (``launcher.graph_specs``, over DDS, sim
+    step timeout 0.5 s), with ``agent_params`` added to each agent's command and its restart
+    command (``resume:=true``)."""
+    specs = launcher.graph_specs(
+        run, resume=False, step_timeout_s=0.5, federated_params={"transport": DDS}
+    )
+    extra = [item for k, v in agent_params.items() for item in ("-p", f"{k}:={v}")]
+    return [
+        dataclasses.replace(
+            spec,
+            argv=[*spec.argv, *extra],
+            restart_argv=None if spec.restart_argv is None else [*spec.restart_argv, *extra],
+        )
+        if spec.name.startswith("agent_node_")
+        else spec
+        for spec in specs
+    ]
