@@ -112,10 +112,12 @@ def shape_loss(namespace: str, dev: str, loss_percent: int) -> None:
     exec_ns = ["ip", "netns", "exec", namespace]
     _run([*exec_ns, "nft", "delete", "table", "netdev", _loss_table(dev)], check=False)
     if loss_percent:
+        # numgen's values are 0-99: "< 100" is refused, so a dead link drops unconditionally.
+        match = "" if loss_percent == 100 else f"numgen random mod 100 < {loss_percent} "
         rules = (
             f"table netdev {_loss_table(dev)} {{\n"
             f'  chain loss {{ type filter hook ingress device "{dev}" priority 0;\n'
-            f"    numgen random mod 100 < {loss_percent} counter drop\n"
+            f"    {match}counter drop\n"
             "  }\n}\n"
         )
         _run([*exec_ns, "nft", "-f", "-"], input_text=rules)
@@ -325,9 +327,10 @@ class SwarmNet:
 
     Robot ``i`` reaches the hub over ``radios[i]`` (shaped: the link the issue is about) and the
     world over ``buses[i]`` (not shaped: on a real robot the lidar and the base are on board,
-    so sensor traffic never crosses the radio). The hub and the world share no link. Each /24
-    exists only on its one veth, so a process reaches exactly the peers it has a link to, and
-    ``ROS_STATIC_PEERS`` (:meth:`ros_env`) names exactly those.
+    so sensor traffic never crosses the radio). The hub's ends of the radios are ports of one
+    bridge holding the hub's one address, likewise the world's ends of the buses; the hub and
+    the world share no link. The two private /24s exist only inside these namespaces, and
+    ``ROS_STATIC_PEERS`` (:meth:`ros_env`) names exactly the peers a process has a link to.
     """
 
     hub: str
@@ -343,27 +346,41 @@ class SwarmNet:
 
     def peers(self, namespace: str) -> list[str]:
         """The addresses ``namespace`` has a link to."""
-        out = []
+        out: list[str] = []
         for veth in (*self.radios, *self.buses):
             if veth.near.namespace == namespace:
                 out.append(veth.far.address)
             elif veth.far.namespace == namespace:
                 out.append(veth.near.address)
-        return out
+        return list(dict.fromkeys(out))
+
+    def ros_vars(self, namespace: str) -> dict[str, str]:
+        """What a ROS process in ``namespace`` needs: UDP only, unicast discovery of its peers."""
+        return {
+            "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "ROS_STATIC_PEERS": ";".join(self.peers(namespace)),
+        }
 
     def ros_env(self, namespace: str, base: Mapping[str, str] | None = None) -> dict[str, str]:
-        """``base`` (default os.environ) plus UDP-only, unicast discovery of its peers."""
-        env = dict(os.environ if base is None else base)
-        env.update(
-            FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
-            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-            ROS_STATIC_PEERS=";".join(self.peers(namespace)),
-        )
-        return env
+        """``base`` (default os.environ) plus :meth:`ros_vars`."""
+        return {**(os.environ if base is None else base), **self.ros_vars(namespace)}
 
     def wrap(self, namespace: str, argv: Sequence[str]) -> list[str]:
         """``argv`` run inside ``namespace``."""
         return ["ip", "netns", "exec", namespace, *argv]
+
+    def namespace_of(self, node_name: str) -> str:
+        """Where a swarm node of ``fl_swarm_sim.launcher.graph_specs`` runs: the sim node in the
+        world, the aggregator in the hub, ``agent_node_<i>`` in robot ``i``'s namespace."""
+        if node_name == "sim_node":
+            return self.world
+        if node_name == "aggregator_node":
+            return self.hub
+        prefix = "agent_node_"
+        if node_name.startswith(prefix) and node_name[len(prefix) :].isdigit():
+            return self.robots[int(node_name[len(prefix) :])]
+        raise ValueError(f"no namespace for a node named {node_name!r}")
 
     def shape_radio(self, robot: int, *, rate_mbit: float | None, loss_percent: int) -> None:
         """Rate and random loss of robot ``robot``'s radio, both directions."""
@@ -403,7 +420,7 @@ def swarm_star(num_robots: int, *, mtu: int = 1500) -> Iterator[SwarmNet]:
     stem = f"{PREFIX}{os.getpid()}_{token}"
     hub, world = f"{stem}_hub", f"{stem}_world"
     robots = [f"{stem}_r{i}" for i in range(num_robots)]
-    octets = random.sample(range(1, 255), 2 * num_robots)
+    radio_net, bus_net = (f"{SUBNET_FIRST_OCTETS}.{o}" for o in random.sample(range(1, 255), 2))
     created: list[str] = []
     radios: list[Veth] = []
     buses: list[Veth] = []
@@ -413,20 +430,32 @@ def swarm_star(num_robots: int, *, mtu: int = 1500) -> Iterator[SwarmNet]:
             _run(["ip", "netns", "add", ns])
             created.append(ns)
             _run(["ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up"])
+        # One bridge, with the namespace's one address, in the hub and in the world: a peer
+        # with several addresses on several subnets is reached only some of the time by Fast
+        # DDS (measured here: a robot whose subnet was not the world's first address got no
+        # data in 2 of 6 tries), so the servers of the star each have exactly one.
+        bridges = {hub: (f"fl{token}ab", f"{radio_net}.1"), world: (f"fl{token}wb", f"{bus_net}.1")}
+        for ns, (bridge, address) in bridges.items():
+            exec_ns = ["ip", "netns", "exec", ns]
+            _run([*exec_ns, "ip", "link", "add", bridge, "type", "bridge"])
+            _run([*exec_ns, "ip", "addr", "add", f"{address}/24", "dev", bridge])
+            _run([*exec_ns, "ip", "link", "set", bridge, "up"])
         for i, robot in enumerate(robots):
-            for kind, far_ns, octet, out in (
-                ("a", hub, octets[2 * i], radios),
-                ("w", world, octets[2 * i + 1], buses),
+            for kind, far_ns, subnet, out in (
+                ("a", hub, radio_net, radios),
+                ("w", world, bus_net, buses),
             ):
-                subnet = f"{SUBNET_FIRST_OCTETS}.{octet}"
-                near = VethEnd(robot, f"fl{token}{i}{kind}r", f"{subnet}.2")
-                far = VethEnd(far_ns, f"fl{token}{i}{kind}f", f"{subnet}.1")
+                bridge, bridge_address = bridges[far_ns]
+                near = VethEnd(robot, f"fl{token}{i}{kind}r", f"{subnet}.{10 + i}")
+                far = VethEnd(far_ns, f"fl{token}{i}{kind}f", bridge_address)
                 veth = ["type", "veth", "peer", "name", far.dev, "netns", far_ns, "mtu", str(mtu)]
                 _run(["ip", "link", "add", near.dev, "netns", robot, "mtu", str(mtu), *veth])
-                for end in (near, far):
-                    exec_ns = ["ip", "netns", "exec", end.namespace]
-                    _run([*exec_ns, "ip", "addr", "add", f"{end.address}/24", "dev", end.dev])
-                    _run([*exec_ns, "ip", "link", "set", end.dev, "up"])
+                robot_ns = ["ip", "netns", "exec", robot]
+                _run([*robot_ns, "ip", "addr", "add", f"{near.address}/24", "dev", near.dev])
+                _run([*robot_ns, "ip", "link", "set", near.dev, "up"])
+                far_exec = ["ip", "netns", "exec", far_ns]
+                _run([*far_exec, "ip", "link", "set", far.dev, "master", bridge])
+                _run([*far_exec, "ip", "link", "set", far.dev, "up"])
                 out.append(Veth(near, far))
         yield net
     finally:

@@ -322,6 +322,7 @@ def graph_specs(
     resume: bool,
     step_timeout_s: float,
     federated_params: Mapping[str, Any],
+    agent_params: Mapping[str, Any] | None = None,
 ) -> list[ProcessSpec]:
     """The swarm's processes (sim node, aggregator, one agent per robot) as ``ros2 run`` would
     start them; aggregator and agents carry the command that resumes them after a crash."""
@@ -353,6 +354,7 @@ def graph_specs(
             "overrides": overrides,
             "run_dir": str(run.run_dir),
             "use_sim_time": True,
+            **(agent_params or {}),
         }
         nodes.append((f"agent_node_{robot}", "fl_swarm_agent", robot_namespace(robot), params))
     for name, package, namespace, params in nodes:
@@ -380,6 +382,7 @@ def train_graph(
     transport: str = DDS,
     transfer_deadline_s: float | None = None,
     restarts: int = 0,
+    checkpoint_every: int | None = None,
     place: Callable[[ProcessSpec], ProcessSpec] | None = None,
 ) -> dict[str, Any]:
     """Start the swarm as separate processes, follow it until every robot is done.
@@ -391,8 +394,11 @@ def train_graph(
     ``resume:=true``, up to ``restarts`` times in all (0: a death stops the run); the sim node
     is never restarted (its episodes cannot resume). ``place`` may rewrite each child's spec
     (``argv`` and ``restart_argv``) before it starts, e.g. to run it in another network
-    namespace (``tests/netns.py``).
+    namespace (``tests/netns.py``). ``checkpoint_every`` is the agents' parameter (episodes
+    between checkpoints; None: the node's default): a restarted agent resumes from its last.
     """
+    if checkpoint_every is not None and checkpoint_every < 0:
+        raise LaunchError(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     if transport not in TRANSPORTS:
         raise LaunchError(f"--transport must be one of {TRANSPORTS}, got {transport!r}")
     federated_params: dict[str, Any] = {"transport": transport}
@@ -422,8 +428,13 @@ def train_graph(
     )
     progress = Progress(total)
     started = time.monotonic()
+    agent_params = {} if checkpoint_every is None else {"checkpoint_every": checkpoint_every}
     specs = graph_specs(
-        run, resume=resume, step_timeout_s=step_timeout_s, federated_params=federated_params
+        run,
+        resume=resume,
+        step_timeout_s=step_timeout_s,
+        federated_params=federated_params,
+        agent_params=agent_params,
     )
     try:
         restarted: list[tuple[str, int]] = []
@@ -594,6 +605,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(default 0: a crash stops the run)",
     )
     train.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="EPISODES",
+        help="agents checkpoint every this many episodes (default 10; 0: only at the end); a "
+        "restarted agent resumes from its last checkpoint",
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -654,6 +673,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     transport=args.transport,
                     transfer_deadline_s=args.transfer_deadline,
                     restarts=args.restarts,
+                    checkpoint_every=args.checkpoint_every,
                 )
             )
             _print_summary(run.run_dir, summary)
