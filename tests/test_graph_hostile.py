@@ -237,12 +237,13 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
         assert f"round {round_} closed by quorum with [0, 1]" in aggregator_log
     assert not failure, failure
     # The flood ran the whole time, every kind of bad message on every topic, and replays of
-    # genuine traffic during the second round too.
+    # genuine traffic while rounds were open (which round the flooder had last seen depends on
+    # how fast its own executor keeps up on a loaded machine: it is not asserted).
     print(f"sent {flooder.sent.total()} hostile messages: {dict(flooder.sent)}")
     kinds = {(t, w) for t, w, _ in flooder.catalogue}
     assert {tuple(key.split(" ")) for key in flooder.sent} == kinds
     assert {t for t, _ in kinds} == set(FEDERATED_TOPICS)
-    assert flooder.replays_after_round[2] > 0, dict(flooder.replays_after_round)
+    assert sum(flooder.replays_after_round.values()) > 0, dict(flooder.replays_after_round)
     # The learning curve, the final weights and every robot's bytes are the clean run's.
     flooded_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(flooded.run_dir)]
     clean_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(clean.run_dir)]

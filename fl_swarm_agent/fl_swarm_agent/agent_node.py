@@ -171,6 +171,9 @@ class AgentNode(Node):
         )
         self._reset_client = self.create_client(Trigger, topics.RESET_EPISODE)
         self._upload_pubs: dict[str, Any] = {}
+        self._held_uploads: list[tuple[str, bytes]] = []
+        """dds uploads waiting for the aggregator's subscription (``_flush_held_uploads``)."""
+        self._held_uploads_warned = False
         self._upload_senders: dict[str, ReliableSender] = {}
         self._download_receivers: list[ReliableReceiver] = []
         dds_downloads: tuple[str, ...] = (*_DOWNLOAD_TOPICS, topics.ROUND_STATUS)
@@ -331,11 +334,13 @@ class AgentNode(Node):
             quaternion_to_yaw(q.x, q.y, q.z, q.w),
         )
         robot_goal = (goal.pose.position.x, goal.pose.position.y)
+        phase_before = self.controller.phase
         decision = self.controller.on_observation(
             ranges, geometry, robot_pose, robot_goal, scan_ns * 1e-9
         )
         self._publish_outgoing(decision)
         self._record(decision)
+        self._checkpoint_if_sync_ended(phase_before)
         if decision.reset_requested:
             self._request_reset(scan)
             return
@@ -393,6 +398,8 @@ class AgentNode(Node):
             self.get_logger().error(f"reset_episode failed: {getattr(response, 'message', '')}")
 
     def _watchdog(self) -> None:
+        if self._held_uploads:
+            self._flush_held_uploads()
         if self.params.lockstep:
             return  # the sim waits for every answer and zero-commands a silent robot itself
         now = time.monotonic()
@@ -421,9 +428,29 @@ class AgentNode(Node):
                     on_result=partial(self._on_upload_result, topic, message.round),
                 )
             else:
-                self._upload_pubs[topic].publish(to_ros(payload))
+                self._held_uploads.append((topic, payload))
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
+        self._flush_held_uploads()
+
+    def _flush_held_uploads(self) -> None:
+        """Publish held uploads whose topic has a subscriber: the upload topics keep no history,
+        so one published before the aggregator matched (a node just restarted, a slow
+        discovery) would be lost while the robot waits for its round."""
+        still_held = []
+        for topic, payload in self._held_uploads:
+            publisher = self._upload_pubs[topic]
+            if publisher.get_subscription_count() > 0:
+                publisher.publish(to_ros(payload))
+            else:
+                still_held.append((topic, payload))
+        if still_held and not self._held_uploads_warned:
+            self.get_logger().warning(
+                f"holding {len(still_held)} upload(s): no aggregator subscribed to "
+                f"{sorted({t for t, _ in still_held})} yet"
+            )
+        self._held_uploads_warned = bool(still_held)
+        self._held_uploads = still_held
 
     def _on_upload_result(self, topic: str, round_: int, outcome: transfer.Outcome) -> None:
         self.transfers[outcome.value] += 1
@@ -450,6 +477,7 @@ class AgentNode(Node):
             self._reject(topic, error.reason.value, str(error))
             return
         strategy_rejected = dict(self.controller.strategy.rejected)
+        phase_before = self.controller.phase
         applied = self.controller.on_download(message)
         for reason, count in self.controller.strategy.rejected.items():
             if count > strategy_rejected.get(reason, 0):
@@ -459,8 +487,7 @@ class AgentNode(Node):
             self.get_logger().info(f"merged {type(message).__name__} of round {message.round}")
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
-        if applied and self.controller.phase in (Phase.AWAITING_RESET, Phase.FINISHED):
-            self._checkpoint_if_due()
+        self._checkpoint_if_sync_ended(phase_before)
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
@@ -478,6 +505,13 @@ class AgentNode(Node):
         self.files.log_episode(decision.episode, decision.losses)
         self.files.log_transfers(self.controller, self._elapsed())
         if self.controller.phase in (Phase.AWAITING_RESET, Phase.FINISHED):
+            self._checkpoint_if_due()
+
+    def _checkpoint_if_sync_ended(self, phase_before: Phase) -> None:
+        """A wait for a round ended (merged, closed without this robot, or given up): the
+        episode's state is complete now, so it may be checkpointed (the last one must be)."""
+        after = self.controller.phase
+        if phase_before is Phase.AWAITING_SYNC and after in (Phase.AWAITING_RESET, Phase.FINISHED):
             self._checkpoint_if_due()
 
     def _checkpoint_if_due(self) -> None:

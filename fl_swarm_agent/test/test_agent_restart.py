@@ -110,17 +110,6 @@ def robot(rclpy_context, make_node, tmp_path, request):
     harness.close()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=(
-        "agent_node writes checkpoints only after an episode record (_record) or a merged "
-        "download (_on_download: 'if applied and ...'); a sync that ends without a merge (given "
-        "up after 2 x round_timeout_s, or a round announced closed without the robot) changes "
-        "the phase inside RobotController and no checkpoint follows, so a last round without "
-        "a merge leaves no final checkpoint and the launcher waits 60 s and fails"
-    ),
-)
 @pytest.mark.parametrize("ending", ["given_up", "closed_without_it"])
 def test_the_last_episode_is_checkpointed_when_its_round_ends_without_a_download(robot, ending):
     # Prepare: the robot's only episode ends and its upload goes out; no aggregator answers.
@@ -137,18 +126,6 @@ def test_the_last_episode_is_checkpointed_when_its_round_ends_without_a_download
     assert robot.checkpointed_episodes() == 1, "no final checkpoint"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=(
-        "agent_node publishes an upload as soon as the episode ends (_publish_outgoing) on a "
-        "volatile topic, matched or not: one published before the aggregator's subscription "
-        "has matched the robot's publisher is lost, and the robot waits 2 x round_timeout_s "
-        "for a download that cannot come (a restarted agent with short episodes lost its "
-        "first upload so in test_graph_resume, and with a quorum of all robots the aggregator "
-        "then never left that round)"
-    ),
-)
 @pytest.mark.parametrize("robot", [["federated.round_timeout_s=2.0"]], indirect=True)
 def test_an_upload_published_before_the_aggregator_matched_still_reaches_it(robot, make_node):
     # Prepare: the robot's only episode ends and its upload goes out while nobody listens.
