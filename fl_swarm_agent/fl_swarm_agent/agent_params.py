@@ -66,9 +66,14 @@ class AgentNodeConfig:
         if self.mode not in MODES:
             raise ParameterError(f"parameter 'mode' must be one of {MODES}, got {self.mode!r}")
         if self.mode == "eval" and not self.policy:
-            raise ParameterError("parameter 'policy' (a checkpoint file) is required in eval mode")
-        if self.policy and not Path(self.policy).is_file():
-            raise ParameterError(f"parameter 'policy': no such file {self.policy!r}")
+            raise ParameterError(
+                "parameter 'policy' (a checkpoint directory) is required in eval mode"
+            )
+        if self.policy and not Path(self.policy).is_dir():
+            # A checkpoint is a directory (fl_swarm_agent.checkpoint); loading checks the rest.
+            raise ParameterError(
+                f"parameter 'policy': no such checkpoint directory {self.policy!r}"
+            )
         if self.config_file and not Path(self.config_file).is_file():
             raise ParameterError(f"parameter 'config_file': no such file {self.config_file!r}")
         if self.checkpoint_every < 0:
@@ -115,7 +120,8 @@ PARAMETER_DESCRIPTIONS: dict[str, str] = {
     "overrides": "Dotted overrides of the learning configuration, e.g. ['ddpg.batch_size=256'].",
     "run_dir": "Directory for this robot's episode and communication CSVs, checkpoints, "
     "TensorBoard events; '' = write nothing.",
-    "policy": "Checkpoint to load: the policy in eval mode, a warm start in train mode.",
+    "policy": "Checkpoint directory to load (e.g. <run>/robot_<i>/checkpoints/robot_<i>_ep..."
+    "/): the policy in eval mode, a warm start in train mode.",
     "resume": "Continue from this robot's latest checkpoint in run_dir.",
     "lockstep": "Answer every scan on cmd_vel_stamped with its stamp (the sim's lockstep); "
     "false on hardware.",

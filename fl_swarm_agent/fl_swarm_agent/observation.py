@@ -16,6 +16,13 @@ Laser sectors, for any beam count (360 in sim, 720 on an RPLidar A2) and any ang
   A sector without any valid beam reads far.
 - Ranges are clipped at ``clip_range`` (0.8 m), normalised to [0, 1] and inverted:
   ``s = 1 - min(r, clip) / clip``, so an obstacle at 0 m reads 1 and anything beyond 0.8 m reads 0.
+
+A policy trained on the simulator's LDS-01 (360 beams, 0.12–3.5 m) therefore sees the same
+observation from an RPLidar A2 (720 beams, 0.2–10 m) without any rescaling: normalisation is by
+``clip_range``, never by ``range_max``, so a 5 m return and a 3.5 m LDS "no return" both read 0;
+the beam count only changes how many beams each sector's minimum is taken over. What differs is
+``range_min``: the A2 is blind below ~0.2 m (its driver reports "no return" as +inf), so keep
+the collision distance and the safety stop above it (``fl_swarm_agent/config/turtlebot2.yaml``).
 """
 
 from __future__ import annotations
