@@ -534,10 +534,11 @@ def evaluate_run(
 ) -> dict[str, Any]:
     """Evaluation episodes of every robot's final policy; success rate and completion time."""
     from fl_swarm_sim.evaluation import evaluate_policies
+    from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     train_layout = sim_values.get("layout", SimNodeConfig().layout)
-    layouts = list(layouts or [train_layout, "eval_real_4x3"])
+    layouts = list(layouts or [train_layout, UNSEEN_LAYOUT])
     results = evaluate_policies(run_dir, learning, sim_values, layouts=layouts, episodes=episodes)
     (run_dir / "evaluation.json").write_text(json.dumps(results, indent=2))
     return results
@@ -628,6 +629,22 @@ def build_parser() -> argparse.ArgumentParser:
     compare = commands.add_parser("compare", help="put runs side by side")
     compare.add_argument("runs", type=Path, nargs="+")
     compare.add_argument("--out", type=Path, default=Path("runs/comparison"))
+
+    experiment = commands.add_parser(
+        "experiment", help="the paper's experiment: every strategy × seeds, then a report"
+    )
+    experiment.add_argument("experiment", choices=["paper"])
+    experiment.add_argument("--out", type=Path, help="results folder (runs/experiment-paper)")
+    experiment.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
+    experiment.add_argument("--graph", action="store_true", help="train through the ROS graph")
+    experiment.add_argument("--scale", default="paper", help="paper (default), make_run, smoke")
+    experiment.add_argument("--episodes", type=int, help="override the scale's episodes")
+    experiment.add_argument("--steps", type=int, help="override the scale's steps per episode")
+    experiment.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (paper: 3)")
+    experiment.add_argument("--only", nargs="+", metavar="CONFIG", help="e.g. iddpg flddpg_hard")
+    experiment.add_argument(
+        "--report-only", action="store_true", help="rebuild the report from the finished runs"
+    )
     return parser
 
 
@@ -683,6 +700,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             _print_evaluation(
                 args.run, evaluate_run(args.run, episodes=args.episodes, layouts=args.layouts)
             )
+        elif args.command == "experiment":
+            from fl_swarm_sim.experiment import ExperimentError, experiment_main
+
+            try:
+                return experiment_main(args, sys.argv if argv is None else ["fl-swarm", *argv])
+            except ExperimentError as error:
+                raise LaunchError(str(error)) from error
         elif args.command == "compare":
             out = compare_runs(args.runs, args.out)
             print(f"fl-swarm: comparison in {out}", file=sys.stderr)

@@ -37,6 +37,8 @@ import yaml
 
 LAYOUT_DIR = "layouts"
 """Directory of the YAML layouts inside the ``fl_swarm_sim`` package (package data)."""
+UNSEEN_LAYOUT = "eval_real_4x3"
+"""The evaluation arena no robot trains in (the paper's 4 × 3 m real-robot arena)."""
 DEFAULT_WALL_THICKNESS = 0.05
 DEFAULT_OBSTACLE_HEIGHT = 0.3
 _ARENA_KEYS = {"name", "size", "obstacles"}

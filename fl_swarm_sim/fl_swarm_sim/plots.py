@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -128,6 +129,71 @@ def plot_outcomes(records: Sequence[EpisodeRecord], path: Path, window: int = 10
     axes.set(xlabel="episode", ylabel="share", ylim=(0, 1), title="Episode outcomes (rolling)")
     axes.grid(alpha=0.3)
     axes.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def plot_reward_bands(
+    curves: Mapping[str, Sequence[npt.NDArray[np.float64]]], path: Path, title: str = ""
+) -> Path:
+    """Per label, the rolling mean of several seeds' reward curves: their mean as a line and
+    their min–max as a band (curves cut to the shortest; a label without curves is skipped)."""
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    for label, seeds in curves.items():
+        seeds = [c for c in seeds if len(c)]
+        if not seeds:
+            continue
+        common = min(len(c) for c in seeds)
+        window = max(3, common // 10)
+        smooth = np.stack([rolling_mean(c[:common], window) for c in seeds])
+        (line,) = axes.plot(smooth.mean(axis=0), lw=2, label=f"{label} ({len(seeds)} seeds)")
+        if len(seeds) > 1:
+            episodes = np.arange(common)
+            low, high = smooth.min(axis=0), smooth.max(axis=0)
+            axes.fill_between(episodes, low, high, color=line.get_color(), alpha=0.2)
+    axes.set(xlabel="episode", ylabel="average reward over agents (rolling)", title=title)
+    axes.title.set_fontsize("medium")
+    axes.grid(alpha=0.3)
+    if axes.get_legend_handles_labels()[1]:
+        axes.legend(fontsize="small")
+    return _save(figure, path)
+
+
+@dataclass(frozen=True)
+class BarSeries:
+    """One bar per group (NaN: no bar), with optional error bars (NaN: none)."""
+
+    values: Sequence[float]
+    errors: Sequence[float] = field(default_factory=list)
+
+
+def plot_bar_panels(
+    groups: Sequence[str],
+    panels: Sequence[tuple[str, str, Mapping[str, BarSeries]]],
+    path: Path,
+    title: str = "",
+) -> Path:
+    """Side-by-side panels of grouped bars; each panel is (title, y label, {series: bars})."""
+    figure, axes_row = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+    positions = np.arange(len(groups))
+    for axes, (panel_title, ylabel, series) in zip(axes_row[0], panels, strict=True):
+        width = 0.8 / max(1, len(series))
+        for index, (label, bars) in enumerate(series.items()):
+            values = np.asarray(bars.values, dtype=np.float64)
+            errors = np.asarray(bars.errors or [np.nan] * len(values), dtype=np.float64)
+            offset = positions - 0.4 + width * (index + 0.5)
+            drawn = np.isfinite(values)
+            axes.bar(offset[drawn], values[drawn], width, label=label, color=f"C{index}")
+            shown = drawn & np.isfinite(errors)
+            if shown.any():
+                axes.errorbar(
+                    offset[shown], values[shown], yerr=errors[shown], fmt="none", ecolor="black"
+                )
+        axes.set_xticks(positions, groups, rotation=20, ha="right", fontsize="small")
+        axes.set(title=panel_title, ylabel=ylabel)
+        axes.grid(alpha=0.3, axis="y")
+        axes.legend(fontsize="x-small")
+    if title:
+        figure.suptitle(title, fontsize="medium")
     return _save(figure, path)
 
 

@@ -1,0 +1,246 @@
+"""``fl-swarm experiment paper``: the plan, resuming, progress lines, the report of real runs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from fl_swarm_agent.config import AgentConfig, FederatedConfig, apply_overrides
+from fl_swarm_sim import experiment
+from fl_swarm_sim.experiment import (
+    CONFIGURATIONS,
+    FIGURES,
+    PAPER_RESULTS,
+    ExperimentError,
+    RunStatus,
+    check_plan,
+    plan_experiment,
+    run_state,
+    status_lines,
+)
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG_DIR = REPO / "fl_swarm_sim" / "config"
+
+
+def test_paper_plan_is_five_configurations_times_three_seeds_at_the_papers_scale():
+    # Execute
+    plan = plan_experiment("paper")
+
+    # Assert
+    defaults = AgentConfig()
+    assert (plan.robots, plan.episodes, plan.steps) == (4, 120, 1024)
+    assert plan.is_paper_scale and plan.overrides == () and plan.config_file is None
+    assert defaults.federated.sync_period == 0  # T_wa derived from the budget ...
+    assert defaults.federated.budget_bytes == 132_000_000  # ... of 132 MB
+    assert plan.evaluation_episodes == 20
+    assert len(plan.runs) == 15 and len({r.name for r in plan.runs}) == 15
+    by_configuration = {
+        c.key: sorted(r.seed for r in plan.runs if r.configuration == c.key) for c in CONFIGURATIONS
+    }
+    assert by_configuration == {k: [0, 1, 2] for k in by_configuration}
+    strategies = {(r.strategy, r.tau) for r in plan.runs}
+    assert strategies == {
+        ("iddpg", None),
+        ("snddpg", None),
+        ("seddpg", None),
+        ("flddpg", FederatedConfig().soft_update_tau),
+        ("flddpg", 0.0),
+    }
+
+
+def test_shorter_plans_say_they_are_not_the_papers_scale():
+    # Execute
+    shorter = plan_experiment("paper", episodes=10, steps=64, seeds=1)
+    make_run = plan_experiment("make_run", seeds=1, config_dir=CONFIG_DIR)
+    smoke = plan_experiment("smoke", only=["flddpg_hard"])
+
+    # Assert
+    assert (shorter.episodes, shorter.steps, len(shorter.runs)) == (10, 64, 5)
+    assert not shorter.is_paper_scale
+    make_run_yaml = experiment._load_learning(CONFIG_DIR / "make_run.yaml").training
+    assert (make_run.episodes, make_run.steps) == (
+        make_run_yaml.episodes,
+        make_run_yaml.steps_per_episode,
+    )
+    assert not make_run.is_paper_scale
+    assert [r.name for r in smoke.runs] == ["flddpg-hard-s0", "flddpg-hard-s1", "flddpg-hard-s2"]
+
+
+def test_train_arguments_resolve_to_the_planned_configuration():
+    # Prepare
+    from fl_swarm_sim import launcher
+
+    plan = plan_experiment("smoke", seeds=2, only=["flddpg_hard"])
+    run = plan.runs[1]
+
+    # Execute
+    argv = experiment.train_argv(plan, run, Path("/tmp/x"), graph=False)
+    resolved = launcher.resolve_config(launcher.build_parser().parse_args(argv))
+
+    # Assert
+    expected = apply_overrides(AgentConfig(), list(plan.overrides))
+    assert resolved.learning.federated.strategy == "flddpg"
+    assert resolved.learning.federated.soft_update_tau == 0.0
+    assert resolved.learning.seed == 1
+    assert resolved.learning.network == expected.network
+    assert resolved.learning.training.episodes == plan.episodes
+    assert resolved.run_dir == Path("/tmp/x/flddpg-hard-s1")
+    assert "--in-process" in argv
+    assert "--in-process" not in experiment.train_argv(plan, run, Path("/tmp/x"), graph=True)
+
+
+def test_unknown_scale_and_configuration_are_refused():
+    with pytest.raises(ExperimentError, match="scale"):
+        plan_experiment("huge")
+    with pytest.raises(ExperimentError, match="configuration"):
+        plan_experiment("smoke", only=["fedprox"])
+
+
+def test_run_state_follows_the_files_a_run_leaves(tmp_path):
+    # Prepare
+    run_dir = tmp_path / "run"
+    states = [run_state(run_dir)]
+
+    # Execute
+    run_dir.mkdir()
+    states.append(run_state(run_dir))
+    (run_dir / "summary.json").write_text("{}")
+    states.append(run_state(run_dir))
+    (run_dir / "evaluation.json").write_text("{}")
+    states.append(run_state(run_dir))
+
+    # Assert
+    assert states == ["pending", "unfinished", "trained", "done"]
+
+
+def test_a_folder_of_another_scale_is_refused(tmp_path):
+    # Prepare
+    check_plan(tmp_path, plan_experiment("smoke", seeds=1))
+
+    # Execute / Assert
+    with pytest.raises(ExperimentError, match="another scale"):
+        check_plan(tmp_path, plan_experiment("smoke", seeds=1, episodes=3))
+
+
+def test_status_lines_show_every_run_with_episodes_and_elapsed_time():
+    # Prepare
+    statuses = [
+        RunStatus("iddpg-s0", "done", 8, 8, started=0.0, finished=65.0),
+        RunStatus("flddpg-s0", "running", 3, 8, started=60.0),
+        RunStatus("seddpg-s0", "pending", 0, 8),
+    ]
+
+    # Execute
+    lines = status_lines(statuses, now=100.0, started=0.0)
+
+    # Assert
+    assert lines[0].startswith("experiment: 1/3 done, 1 running, 0 failed, 01:40 elapsed")
+    assert "iddpg-s0" in lines[1] and "8/8" in lines[1] and "01:05" in lines[1]
+    assert "running" in lines[2] and "3/8" in lines[2] and "00:40" in lines[2]
+    assert "pending" in lines[3] and "--:--" in lines[3]
+
+
+def fl_swarm(*args: str) -> subprocess.CompletedProcess[str]:
+    """The installed ``fl-swarm``, as a user runs it."""
+    return subprocess.run(
+        [str(experiment.fl_swarm_executable()), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_experiment(tmp_path_factory):
+    """Two tiny real runs (IDDPG and FLDDPG, 1 seed) trained, evaluated and reported."""
+    out = tmp_path_factory.mktemp("experiment")
+    result = fl_swarm(
+        "experiment", "paper", "--scale", "smoke", "--seeds", "1", "--only", "iddpg", "flddpg",
+        "--jobs", "2", "--out", str(out),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    return out, result
+
+
+@pytest.mark.slow
+def test_report_of_two_real_runs_states_the_scale_and_the_papers_numbers(smoke_experiment):
+    # Prepare
+    out, result = smoke_experiment
+
+    # Execute
+    results = json.loads((out / "results.json").read_text())
+    markdown = (out / "results.md").read_text()
+
+    # Assert
+    assert "Not the paper's scale" in markdown
+    assert "Runs finished: 2 of 2." in markdown
+    assert set(results["configurations"]) == {"iddpg", "flddpg"}
+    for key in ("iddpg", "flddpg"):
+        (run,) = results["configurations"][key]["runs"]
+        summary = json.loads((out / "runs" / f"{run['run']}" / "summary.json").read_text())
+        assert run["final_average_reward"] == pytest.approx(summary["final_average_reward"])
+        assert results["configurations"][key]["paper"]["success_rate"] == (
+            PAPER_RESULTS[key].success_rate
+        )
+        assert f"(paper {100 * PAPER_RESULTS[key].success_rate:.0f} %)" in markdown
+    assert results["configurations"]["iddpg"]["stats"]["megabytes_per_robot"]["mean"] == 0
+    assert results["configurations"]["flddpg"]["stats"]["megabytes_per_robot"]["mean"] > 0
+    assert "iddpg-s0" in result.stderr and "flddpg-s0" in result.stderr
+    for name in FIGURES.values():
+        with Image.open(out / name) as image:
+            assert image.size[0] > 100 and image.getextrema() != ((255, 255),) * 4
+
+
+@pytest.mark.slow
+def test_a_rerun_skips_finished_runs_and_restarts_unfinished_ones(smoke_experiment, tmp_path):
+    # Prepare: a copy of the finished experiment whose FLDDPG run lost its summary mid-way.
+    out = tmp_path / "experiment"
+    shutil.copytree(smoke_experiment[0], out)
+    finished = out / "runs" / "iddpg-s0" / "summary.json"
+    before = finished.stat().st_mtime_ns
+    half = out / "runs" / "flddpg-s0"
+    (half / "summary.json").unlink()
+    (half / "left_over").write_text("from the interrupted run")
+
+    # Execute
+    result = fl_swarm("experiment", "paper", "--scale", "smoke", "--seeds", "1", "--out", str(out),
+                      "--only", "iddpg", "flddpg")  # fmt: skip
+
+    # Assert
+    assert result.returncode == 0, result.stderr
+    assert "skipping iddpg-s0" in result.stderr
+    assert "flddpg-s0: unfinished run found; restarting it from scratch" in result.stderr
+    assert finished.stat().st_mtime_ns == before
+    assert run_state(half) == "done" and not (half / "left_over").exists()
+
+
+@pytest.mark.slow
+def test_report_only_lists_the_runs_that_did_not_finish(smoke_experiment, tmp_path):
+    # Prepare: the plan grows by a configuration that never ran.
+    out = tmp_path / "experiment"
+    shutil.copytree(smoke_experiment[0], out)
+    plan = json.loads((out / "plan.json").read_text())
+    plan["runs"].append(
+        {"name": "seddpg-s0", "configuration": "seddpg", "strategy": "seddpg", "seed": 0,
+         "tau": None}
+    )  # fmt: skip
+    (out / "plan.json").write_text(json.dumps(plan))
+
+    # Execute
+    from fl_swarm_sim import launcher
+
+    code = launcher.main(["experiment", "paper", "--report-only", "--out", str(out)])
+
+    # Assert
+    assert code == 0
+    markdown = (out / "results.md").read_text()
+    assert "Runs finished: 2 of 3." in markdown
+    assert "Not finished (not in any number below): seddpg-s0." in markdown
+    assert "## SEDDPG\n\nNo finished run." in markdown
