@@ -151,7 +151,12 @@ class Flooder:
                 next_poll = now + 0.1
             while self.sent.total() < (now - started) * rate_hz:
                 self._send_next()
-            self.executor.spin_once(timeout_sec=0.002)
+            # Read for a while, not one callback: the flood echoes back to this reader at the
+            # flood's rate, and one callback per loop let the echoes queue up on a loaded
+            # machine until genuine traffic (to replay) was never read.
+            reading_until = time.monotonic() + 0.02
+            while time.monotonic() < reading_until:
+                self.executor.spin_once(timeout_sec=0.002)
 
     def sent_on(self, topic: str) -> int:
         return sum(n for key, n in self.sent.items() if key.startswith(f"{topic} "))
