@@ -19,6 +19,7 @@
   <exec_depend>fl_swarm_msgs_py</exec_depend>
   <exec_depend>fl_swarm_agent</exec_depend>
   <exec_depend>fl_swarm_aggregator</exec_depend>
+  <exec_depend>whycode_localiser</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pybullet</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -21,6 +21,9 @@ CMD_VEL_STAMPED = "cmd_vel_stamped"
 observation whose ``scan`` stamp equals ``header.stamp`` (see ``fl_swarm_sim.sim_node``)."""
 RESET_EPISODE = "reset_episode"
 """std_srvs/Trigger: end this robot's episode and start a new one (new start and goal)."""
+GROUND_TRUTH_POSE = "ground_truth_pose"
+"""geometry_msgs/PoseStamped of the robot's true pose, published by the sim node with its camera
+(a debug topic: nothing drives on it; the localiser's ``pose`` is compared against it)."""
 
 # Swarm-wide federated traffic (std_msgs/UInt8MultiArray carrying fl_swarm_msgs_py payloads).
 MODEL_UPLOAD = "/fl_swarm/model_upload"
@@ -33,7 +36,9 @@ ROUND_STATUS = "/fl_swarm/round_status"
 CLOCK = "/clock"
 """rosgraph_msgs/Clock published by the sim node so every node can run on ``use_sim_time``."""
 CAMERA_IMAGE = "/overhead_camera/image_raw"
+"""sensor_msgs/Image of the overhead camera (the sim node's, with ``camera:=true``, or a driver)."""
 CAMERA_INFO = "/overhead_camera/camera_info"
+"""sensor_msgs/CameraInfo of the overhead camera, stamped like its image."""
 MARKER_DETECTIONS = "/whycode/detections"
 
 ARENA_FRAME = "arena"

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fl_swarm_sim.arena import ArenaConfig
 from fl_swarm_sim.layouts import LayoutError, load_layout
 from fl_swarm_sim.lidar import LidarConfig
+
+if TYPE_CHECKING:
+    from fl_swarm_sim.camera import CameraSimConfig
 
 MODES = ("lockstep", "free_run")
 
@@ -44,6 +47,10 @@ class SimNodeConfig:
     goal_radius: float = 0.2
     min_start_goal_distance: float = 1.0
     max_episode_steps: int = 0
+    camera: bool = False
+    camera_rate_hz: float = 5.0
+    camera_noise_sigma: float = 2.0
+    publish_ground_truth_pose: bool = True
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> SimNodeConfig:
@@ -83,6 +90,54 @@ class SimNodeConfig:
             self.to_arena_config()
         except ValueError as exc:
             raise ConfigError(f"invalid simulator parameters: {exc}") from exc
+        self._validate_camera()
+
+    def _validate_camera(self) -> None:
+        if not self.publish_ground_truth_pose and not self.camera:
+            raise ConfigError(
+                "parameter 'publish_ground_truth_pose' is false but 'camera' is off: "
+                "no pose would be published (poses then come from the localiser)"
+            )
+        if not self.camera:
+            return
+        # Imported here: the camera pulls in OpenCV and the localiser, which runs without it
+        # do not need.
+        from fl_swarm_sim.camera import MAX_CAMERA_ROBOTS
+
+        arenas = len(load_layout(self.layout).arenas)
+        if arenas != 1:
+            raise ConfigError(
+                f"parameter 'camera': the overhead camera watches one shared arena, layout "
+                f"{self.layout!r} has {arenas}"
+            )
+        if self.num_robots > MAX_CAMERA_ROBOTS:
+            raise ConfigError(
+                f"parameter 'camera': {self.num_robots} robots, but the markers tell only "
+                f"{MAX_CAMERA_ROBOTS} apart"
+            )
+        try:
+            steps = self.camera_frame_steps
+            self.camera_config()
+        except ValueError as exc:
+            raise ConfigError(f"camera parameters: {exc}") from exc
+        if not self.publish_ground_truth_pose and self.mode == "lockstep" and steps != 1:
+            raise ConfigError(
+                f"parameter 'camera_rate_hz' must equal control_rate_hz in lockstep without "
+                f"ground-truth poses (agents answer only steps with a pose), got "
+                f"{self.camera_rate_hz} vs {self.control_rate_hz}"
+            )
+
+    @property
+    def camera_frame_steps(self) -> int:
+        """Control steps per camera frame (a frame on every k-th step)."""
+        from fl_swarm_sim.camera import frame_steps
+
+        return frame_steps(self.control_rate_hz, self.camera_rate_hz)
+
+    def camera_config(self) -> CameraSimConfig:
+        from fl_swarm_sim.camera import CameraSimConfig
+
+        return CameraSimConfig(noise_sigma=self.camera_noise_sigma, seed=self.seed)
 
     @property
     def control_period_ns(self) -> int:
@@ -136,4 +191,11 @@ PARAMETER_DESCRIPTIONS = {
     "goal_radius": "Distance [m] within which the goal counts as reached.",
     "min_start_goal_distance": "Smallest start-to-goal distance [m] of sampled episodes.",
     "max_episode_steps": "Sim-side episode limit in control steps; 0 = none (agent resets).",
+    "camera": "Publish the overhead camera (1080p mono8 Image + CameraInfo) of a one-room layout, "
+    "and every robot's ground_truth_pose.",
+    "camera_rate_hz": "Camera frames per simulated second; divides control_rate_hz (a frame on "
+    "every k-th step).",
+    "camera_noise_sigma": "Camera sensor noise, standard deviation [grey levels].",
+    "publish_ground_truth_pose": "Publish each robot's true pose on 'pose'; false = hardware-like: "
+    "poses come only from the localiser (needs camera).",
 }

@@ -11,12 +11,20 @@ name                      type                       QoS                 directi
 ``cmd_vel``               geometry_msgs/Twist        ``COMMAND_QOS``     free-run command
 ``cmd_vel_stamped``       geometry_msgs/TwistStamped ``COMMAND_QOS``     lockstep answer
 ``reset_episode``         std_srvs/Trigger           service             new start and goal
+``ground_truth_pose``     geometry_msgs/PoseStamped  ``SENSOR_QOS``      every step, with camera
 ========================  =========================  ==================  ======================
 
 plus ``/clock`` (rosgraph_msgs/Clock, ``CLOCK_QOS``), so every other node runs with
-``use_sim_time:=true``. Poses and goals are in frame ``arena`` (the robot's own room, origin at
-its inner lower-left corner); scans in ``robot_<i>/base_scan``, REP 117 ranges (``+inf`` no
-return, ``-inf`` closer than ``range_min``). The node itself keeps wall-clock (steady) timers.
+``use_sim_time:=true``. With ``camera:=true`` (a one-room layout) the node also publishes the
+overhead camera, :mod:`fl_swarm_sim.camera`: ``/overhead_camera/image_raw`` (sensor_msgs/Image
+mono8, 1920 × 1080) and ``/overhead_camera/camera_info`` (the same stamp), both ``SENSOR_QOS``,
+on every k-th step (k = ``control_rate_hz / camera_rate_hz``), stamped with that step's
+observation; and every robot's true pose on ``ground_truth_pose`` (a debug topic: the
+localiser's error). ``publish_ground_truth_pose:=false`` stops the true ``pose``: poses then
+come only from the WhyCode localiser, as on hardware. Poses and goals are in frame ``arena``
+(the robot's own room, origin at its inner lower-left corner); scans in
+``robot_<i>/base_scan``, REP 117 ranges (``+inf`` no return, ``-inf`` closer than
+``range_min``). The node itself keeps wall-clock (steady) timers.
 
 Lockstep protocol (``mode:=lockstep``, the default for training)
 ------------------------------------------------------------------
@@ -72,7 +80,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
@@ -80,6 +88,7 @@ from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_sim.arena import Arena, Observation
+from fl_swarm_sim.camera import CAMERA_FRAME, OverheadCamera
 from fl_swarm_sim.lockstep import Answer, LockstepGate, RobotCounters
 from fl_swarm_sim.node_config import (
     PARAMETER_DESCRIPTIONS,
@@ -130,6 +139,7 @@ class SimNode(Node):
         self._cmd_subs, self._stamped_subs, self._services = [], [], []
         self._scan_msgs: list[LaserScan] = []
         self._pose_msgs: list[PoseStamped] = []
+        self._truth_pubs: list[Any] = []
         lidar = cfg.lidar_config()
         for i in range(cfg.num_robots):
             t = lambda name, i=i: topics.robot_topic(i, name)  # noqa: E731
@@ -165,6 +175,18 @@ class SimNode(Node):
             pose = PoseStamped()
             pose.header.frame_id = topics.ARENA_FRAME
             self._pose_msgs.append(pose)
+            if cfg.camera:
+                self._truth_pubs.append(
+                    self.create_publisher(PoseStamped, t(topics.GROUND_TRUTH_POSE), SENSOR_QOS)
+                )
+        self._camera: OverheadCamera | None = None
+        self.render_ms: list[float] = []
+        """Wall milliseconds spent rendering each camera frame."""
+        if cfg.camera:
+            self._camera = OverheadCamera(self.arena.layout, cfg.camera_config())
+            self._image_pub = self.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
+            self._info_pub = self.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+            self._info_msg = self._camera_info(self._camera)
 
         self._observation: Observation = self.arena.reset()
         self._publish_goals(range(cfg.num_robots), self._period_ns)
@@ -186,6 +208,12 @@ class SimNode(Node):
             f"({len(self.arena.layout.arenas)} arenas), {cfg.mode}, "
             f"{cfg.control_rate_hz:g} Hz control / {cfg.physics_rate_hz:g} Hz physics, "
             f"{cfg.num_beams} beams, seed {cfg.seed}"
+            + (
+                f", camera {cfg.camera_rate_hz:g} Hz from {self._camera.camera_height:.2f} m"
+                if self._camera is not None
+                else ""
+            )
+            + ("" if cfg.publish_ground_truth_pose else ", no ground-truth pose")
         )
 
     # ------------------------------------------------------------------ parameters
@@ -343,9 +371,41 @@ class SimNode(Node):
             pose.pose.position.y = float(y)
             orientation = pose.pose.orientation
             orientation.x, orientation.y, orientation.z, orientation.w = yaw_to_quaternion(yaw)
-            self._pose_pubs[i].publish(pose)
+            if self.config.publish_ground_truth_pose:
+                self._pose_pubs[i].publish(pose)
+            if self._truth_pubs:
+                self._truth_pubs[i].publish(pose)
+        if self._camera is not None and self.step_index % self.config.camera_frame_steps == 0:
+            self._publish_frame(self._camera, obs, stamp)
         if self.config.mode == "lockstep":
             self._deadline.reset()
+
+    @staticmethod
+    def _camera_info(camera: OverheadCamera) -> CameraInfo:
+        info = CameraInfo()
+        info.header.frame_id = CAMERA_FRAME
+        info.width, info.height = camera.model.width, camera.model.height
+        info.distortion_model = "plumb_bob"
+        info.d = [float(v) for v in camera.dist_coeffs]
+        info.k = [float(v) for v in camera.camera_matrix.reshape(-1)]
+        info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        info.p = [float(v) for v in np.hstack([camera.camera_matrix, np.zeros((3, 1))]).ravel()]
+        return info
+
+    def _publish_frame(self, camera: OverheadCamera, obs: Observation, stamp: Time) -> None:
+        started = time.perf_counter()
+        frame = camera.render(obs.poses)
+        self.render_ms.append(1000.0 * (time.perf_counter() - started))
+        image = Image()
+        image.header.stamp = stamp
+        image.header.frame_id = CAMERA_FRAME
+        image.height, image.width = frame.shape
+        image.encoding = "mono8"
+        image.step = frame.shape[1]
+        image.data = frame.tobytes()  # bytes: an ndarray here would be copied element-wise
+        self._info_msg.header.stamp = stamp
+        self._info_pub.publish(self._info_msg)
+        self._image_pub.publish(image)
 
     def destroy_node(self) -> None:
         if self.config.mode == "lockstep":
@@ -361,6 +421,15 @@ class SimNode(Node):
             rate = (self.step_index - 1) / elapsed if self._started and elapsed > 0 else 0.0
             logger.info(
                 f"stopped after step {self.step_index}, {rate:.1f} steps/s since step 1 ({summary})"
+            )
+        if self.render_ms:
+            logger = (
+                self.get_logger() if self.context.ok() else rclpy.logging.get_logger("sim_node")
+            )
+            logger.info(
+                f"camera: {len(self.render_ms)} frames, render "
+                f"{np.percentile(self.render_ms, 50):.1f} ms p50 / "
+                f"{np.percentile(self.render_ms, 95):.1f} ms p95"
             )
         self.arena.close()
         super().destroy_node()

@@ -25,6 +25,11 @@ from whycode_localiser.tracker import MarkerTracker, Track, TrackerConfig
 
 _MIN_CORNER_SPREAD_PX = 20.0
 
+DEFAULT_CORNER_IDS = (1, 2, 3, 4)
+"""Marker IDs at the arena corners (0,0), (W,0), (W,H), (0,H)."""
+DEFAULT_ROBOT_MARKER_IDS = (5, 6, 7, 8, 9, 10)
+"""Marker ID carried by robot 0, 1, …: the localiser node's default mapping (and the sim's)."""
+
 
 @dataclass(frozen=True)
 class ArenaConfig:
@@ -32,7 +37,7 @@ class ArenaConfig:
 
     size: tuple[float, float] = (4.0, 3.0)
     """Arena extent along x and y [m]; corners at (0,0), (W,0), (W,H), (0,H)."""
-    corner_ids: tuple[int, int, int, int] = (1, 2, 3, 4)
+    corner_ids: tuple[int, int, int, int] = DEFAULT_CORNER_IDS
     """Marker IDs at (0,0), (W,0), (W,H), (0,H), in that order."""
     corner_height: float = 0.0
     """Height of the corner markers above the floor [m]."""

@@ -40,7 +40,13 @@ from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import SENSOR_QOS
 from whycode_localiser.detector import DetectorConfig, image_to_gray
 from whycode_localiser.geometry import CameraModel
-from whycode_localiser.localiser import ArenaConfig, FrameResult, Localiser
+from whycode_localiser.localiser import (
+    DEFAULT_CORNER_IDS,
+    DEFAULT_ROBOT_MARKER_IDS,
+    ArenaConfig,
+    FrameResult,
+    Localiser,
+)
 from whycode_localiser.tracker import TrackerConfig
 
 DIAGNOSTICS = "/diagnostics"
@@ -76,13 +82,16 @@ _PARAMS: dict[str, tuple[object, str]] = {
     "hamming": (3, "minimum Hamming distance of the ID table"),
     "correct_errors": (True, "correct up to (hamming-1)//2 misread bits"),
     "arena_size": ([4.0, 3.0], "arena extent along x and y [m]"),
-    "corner_ids": ([1, 2, 3, 4], "marker IDs at corners (0,0) (W,0) (W,H) (0,H)"),
+    "corner_ids": (list(DEFAULT_CORNER_IDS), "marker IDs at corners (0,0) (W,0) (W,H) (0,H)"),
     "corner_height": (0.0, "height of the corner markers above the floor [m]"),
     "default_height": (0.0, "height of markers without an entry in heights_marker_ids [m]"),
     "heights_marker_ids": ([0], "marker IDs with their own height (0 = none), see heights_m"),
     "heights_m": ([0.0], "heights above the floor of heights_marker_ids [m]"),
-    "robot_ids": ([0, 1, 2, 3, 4, 5], "robot indices, published as /robot_<i>/pose"),
-    "robot_marker_ids": ([5, 6, 7, 8, 9, 10], "marker ID carried by each of robot_ids"),
+    "robot_ids": (
+        list(range(len(DEFAULT_ROBOT_MARKER_IDS))),
+        "robot indices, published as /robot_<i>/pose",
+    ),
+    "robot_marker_ids": (list(DEFAULT_ROBOT_MARKER_IDS), "marker ID carried by each of robot_ids"),
     "search_period": (15, "full-frame search every N frames while tracking"),
     "reacquire_period": (3, "full-frame search period while markers are missing"),
     "expected_markers": (-1, "markers normally in view (-1 = corners + robots)"),

@@ -209,6 +209,63 @@ def _draw_clutter(img: FloatArray, n: int, rng: np.random.Generator, scale_px: f
             )
 
 
+def marker_bbox(
+    camera: CameraModel, pose: CameraPose, spec: MarkerSpec
+) -> tuple[int, int, int, int] | None:
+    """Pixel window ``(x0, y0, x1, y1)`` (end-exclusive) that holds the marker's paper, or None
+    when it is behind the camera or outside the frame."""
+    return _marker_bbox(camera, pose, spec)
+
+
+def draw_marker(
+    img: FloatArray,
+    camera: CameraModel,
+    pose: CameraPose,
+    spec: MarkerSpec,
+    options: RenderOptions,
+    offset: tuple[int, int] = (0, 0),
+) -> None:
+    """Composite ``spec`` into the reflectance image ``img`` in place.
+
+    ``img`` is the window of ``camera``'s frame whose top-left pixel is ``offset`` = (x, y), so
+    a caller can redraw one marker into a small window of a frame it keeps.
+    """
+    bbox = _marker_bbox(camera, pose, spec)
+    if bbox is None:
+        return
+    ox, oy = offset
+    x0, y0 = max(bbox[0], ox), max(bbox[1], oy)
+    x1, y1 = min(bbox[2], ox + img.shape[1]), min(bbox[3], oy + img.shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return
+    ss = max(1, int(options.supersample))
+    offs = (np.arange(ss) + 0.5) / ss - 0.5
+    cam_centre = pose.centre
+    gy, gx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+    sx = (gx[:, :, None, None] + offs[None, None, None, :]).repeat(ss, axis=2)
+    sy = (gy[:, :, None, None] + offs[None, None, :, None]).repeat(ss, axis=3)
+    pts = np.column_stack([sx.reshape(-1), sy.reshape(-1)])
+    rays_c = camera.pixel_rays(pts)
+    rays_w = rays_c @ pose.r  # r.T @ ray for each row
+    normal = spec.rotation[:, 2]
+    denom = rays_w @ normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = ((spec.position - cam_centre) @ normal) / denom
+    hit = cam_centre + s[:, None] * rays_w - spec.position
+    radius = 0.5 * spec.diameter
+    a = hit @ spec.rotation[:, 0] / radius
+    b = hit @ spec.rotation[:, 1] / radius
+    value, alpha = marker_reflectance(a, b, spec, options.black, options.white)
+    valid = np.isfinite(s) & (s > 0)
+    alpha = np.where(valid, alpha, 0.0)
+    value = np.where(valid, value, 0.0)
+    shape = (y1 - y0, x1 - x0, ss * ss)
+    cover = alpha.reshape(shape).mean(axis=2)
+    shade = (alpha * value).reshape(shape).mean(axis=2)
+    patch = img[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
+    img[y0 - oy : y1 - oy, x0 - ox : x1 - ox] = shade + (1.0 - cover) * patch
+
+
 def render_reflectance(
     camera: CameraModel,
     pose: CameraPose,
@@ -221,38 +278,14 @@ def render_reflectance(
     img = np.full((camera.height, camera.width), options.floor, dtype=np.float64)
     if options.clutter:
         _draw_clutter(img, options.clutter, rng, 0.015 * max(camera.width, camera.height))
-    ss = max(1, int(options.supersample))
-    offs = (np.arange(ss) + 0.5) / ss - 0.5
-    cam_centre = pose.centre
     for spec in markers:
-        bbox = _marker_bbox(camera, pose, spec)
-        if bbox is None:
-            continue
-        x0, y0, x1, y1 = bbox
-        gy, gx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
-        sx = (gx[:, :, None, None] + offs[None, None, None, :]).repeat(ss, axis=2)
-        sy = (gy[:, :, None, None] + offs[None, None, :, None]).repeat(ss, axis=3)
-        pts = np.column_stack([sx.reshape(-1), sy.reshape(-1)])
-        rays_c = camera.pixel_rays(pts)
-        rays_w = rays_c @ pose.r  # r.T @ ray for each row
-        normal = spec.rotation[:, 2]
-        denom = rays_w @ normal
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = ((spec.position - cam_centre) @ normal) / denom
-        hit = cam_centre + s[:, None] * rays_w - spec.position
-        radius = 0.5 * spec.diameter
-        a = hit @ spec.rotation[:, 0] / radius
-        b = hit @ spec.rotation[:, 1] / radius
-        value, alpha = marker_reflectance(a, b, spec, options.black, options.white)
-        valid = np.isfinite(s) & (s > 0)
-        alpha = np.where(valid, alpha, 0.0)
-        value = np.where(valid, value, 0.0)
-        shape = (y1 - y0, x1 - x0, ss * ss)
-        cover = alpha.reshape(shape).mean(axis=2)
-        shade = (alpha * value).reshape(shape).mean(axis=2)
-        patch = img[y0:y1, x0:x1]
-        img[y0:y1, x0:x1] = shade + (1.0 - cover) * patch
+        draw_marker(img, camera, pose, spec, options)
     return img
+
+
+def illumination(camera: CameraModel, options: RenderOptions) -> FloatArray:
+    """(H, W) relative illumination (gradient and vignetting) of ``options``."""
+    return _illumination(camera, options)
 
 
 def render_scene(
