@@ -7,8 +7,10 @@ robot's final policy 20 times; a design experiment compares FLDDPG's hard (τ = 
 configurations × seeds) at a :data:`SCALES` preset, optionally shortened with ``episodes`` /
 ``steps``. :func:`run_experiment` runs them as ``fl-swarm train ... --evaluate 20`` subprocesses,
 ``jobs`` at a time, one torch thread each, and skips the runs already finished, so a stopped
-experiment continues where it was. :func:`write_results` turns the finished runs into
-``results.md``, ``results.json`` and figures, beside :data:`PAPER_RESULTS`.
+experiment continues where it was: a run with ``summary.json`` and ``evaluation.json`` is done,
+one with only the summary is evaluated again, and a half-finished one is deleted and trained
+again from scratch (an in-process run cannot resume). :func:`write_results` turns the finished
+runs into ``results.md``, ``results.json`` and figures, beside :data:`PAPER_RESULTS`.
 
 Layout of the results folder (``--out``)::
 
@@ -390,8 +392,9 @@ class RunStatus:
 def status_lines(statuses: Sequence[RunStatus], now: float, started: float) -> list[str]:
     """One header line and one line per run: state, episodes done/total, elapsed."""
     counts = {s: sum(r.state == s for r in statuses) for s in ("done", "running", "failed")}
+    finished = counts["done"] + sum(r.state == "skipped" for r in statuses)
     header = (
-        f"experiment: {counts['done']}/{len(statuses)} done, {counts['running']} running, "
+        f"experiment: {finished}/{len(statuses)} done, {counts['running']} running, "
         f"{counts['failed']} failed, {_clock(now - started)} elapsed"
     )
     width = max((len(s.name) for s in statuses), default=4)

@@ -134,13 +134,14 @@ def test_status_lines_show_every_run_with_episodes_and_elapsed_time():
         RunStatus("iddpg-s0", "done", 8, 8, started=0.0, finished=65.0),
         RunStatus("flddpg-s0", "running", 3, 8, started=60.0),
         RunStatus("seddpg-s0", "pending", 0, 8),
+        RunStatus("snddpg-s0", "skipped", 8, 8),
     ]
 
     # Execute
     lines = status_lines(statuses, now=100.0, started=0.0)
 
     # Assert
-    assert lines[0].startswith("experiment: 1/3 done, 1 running, 0 failed, 01:40 elapsed")
+    assert lines[0].startswith("experiment: 2/4 done, 1 running, 0 failed, 01:40 elapsed")
     assert "iddpg-s0" in lines[1] and "8/8" in lines[1] and "01:05" in lines[1]
     assert "running" in lines[2] and "3/8" in lines[2] and "00:40" in lines[2]
     assert "pending" in lines[3] and "--:--" in lines[3]

@@ -3,9 +3,12 @@ from PIL import Image
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
 from fl_swarm_sim.plots import (
+    BarSeries,
     average_over_agents,
+    plot_bar_panels,
     plot_bytes,
     plot_outcomes,
+    plot_reward_bands,
     plot_reward_curve,
     plot_robot_rewards,
     rewards_by_robot,
@@ -61,3 +64,24 @@ def test_every_plot_writes_a_real_png(tmp_path):
     for path in paths:
         with Image.open(path) as image:
             assert image.format == "PNG" and image.width > 300 and image.height > 200
+
+
+def test_seed_bands_and_bar_panels_write_real_pngs_with_missing_values(tmp_path):
+    # Prepare: one label with two seeds of unequal length, one without any; a NaN bar.
+    curves = {"a": [np.arange(12.0), np.arange(10.0) + 1], "none": []}
+    bars = {
+        "ours": BarSeries([1.0, float("nan")], [0.5, float("nan")]),
+        "paper": BarSeries([0.33, 2.0]),
+    }
+
+    # Execute
+    paths = [
+        plot_reward_bands(curves, tmp_path / "bands.png", title="bands"),
+        plot_bar_panels(["x", "y"], [("N", "count", bars)], tmp_path / "bars.png"),
+    ]
+
+    # Assert
+    for path in paths:
+        with Image.open(path) as image:
+            assert image.format == "PNG" and image.width > 300
+            assert image.convert("L").getextrema()[0] < 128  # something dark was drawn
