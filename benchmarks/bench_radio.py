@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import os
 import platform
@@ -33,7 +32,6 @@ sys.path.insert(0, str(ROOT / "tests"))
 import netns  # noqa: E402
 
 from fl_swarm_sim import launcher  # noqa: E402
-from fl_swarm_sim.supervisor import ProcessSpec  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = 4
@@ -45,20 +43,6 @@ OVERRIDES = [
     "federated.round_timeout_s=90.0",
     "ddpg.batch_size=256",
 ]
-
-
-def place_in(net: netns.SwarmNet) -> Any:
-    def place(spec: ProcessSpec) -> ProcessSpec:
-        ns = net.namespace_of(spec.name)
-        restart = spec.restart_argv
-        return dataclasses.replace(
-            spec,
-            argv=net.wrap(ns, spec.argv),
-            env={**spec.env, **net.ros_vars(ns)},
-            restart_argv=None if restart is None else net.wrap(ns, restart),
-        )
-
-    return place
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -88,7 +72,7 @@ def main() -> int:
         before = [net.radio_bytes(r) for r in range(ROBOTS)]
         started = time.monotonic()
         summary = launcher.train_graph(
-            run, resume=False, transport="chunked", transfer_deadline_s=80.0, place=place_in(net)
+            run, resume=False, transport="chunked", transfer_deadline_s=80.0, place=net.place
         )
         wall = time.monotonic() - started
         after = [net.radio_bytes(r) for r in range(ROBOTS)]

@@ -29,6 +29,7 @@ Needs root (CAP_NET_ADMIN) and ``ip``; loss needs ``nft`` (``apt-get install -y 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import random
 import re
@@ -38,6 +39,8 @@ import subprocess
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+
+from fl_swarm_sim.supervisor import ProcessSpec
 
 PREFIX = "flsw_"
 SUBNET_FIRST_OCTETS = "10.213"
@@ -369,6 +372,18 @@ class SwarmNet:
     def wrap(self, namespace: str, argv: Sequence[str]) -> list[str]:
         """``argv`` run inside ``namespace``."""
         return ["ip", "netns", "exec", namespace, *argv]
+
+    def place(self, spec: ProcessSpec) -> ProcessSpec:
+        """``spec`` (a node of ``launcher.graph_specs``) run in its namespace with the ROS
+        settings of its links: ``train_graph(..., place=net.place)``."""
+        ns = self.namespace_of(spec.name)
+        restart = spec.restart_argv
+        return dataclasses.replace(
+            spec,
+            argv=self.wrap(ns, spec.argv),
+            env={**spec.env, **self.ros_vars(ns)},
+            restart_argv=None if restart is None else self.wrap(ns, restart),
+        )
 
     def namespace_of(self, node_name: str) -> str:
         """Where a swarm node of ``fl_swarm_sim.launcher.graph_specs`` runs: the sim node in the

@@ -15,7 +15,6 @@ Skips where namespaces cannot be made (not root, no ``ip``/``tc``/``nft``).
 from __future__ import annotations
 
 import csv
-import dataclasses
 import os
 import re
 import signal
@@ -33,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns
 
 from fl_swarm_sim import launcher
-from fl_swarm_sim.supervisor import ProcessSpec
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -64,22 +62,6 @@ def star() -> Iterator[netns.SwarmNet]:
     assert not any(ns in listed for ns in net.namespaces), "namespaces left behind"
 
 
-def placed_in(net: netns.SwarmNet) -> Callable[[ProcessSpec], ProcessSpec]:
-    """Run each node of the swarm in its namespace, with the ROS settings for its links."""
-
-    def place(spec: ProcessSpec) -> ProcessSpec:
-        ns = net.namespace_of(spec.name)
-        restart = spec.restart_argv
-        return dataclasses.replace(
-            spec,
-            argv=net.wrap(ns, spec.argv),
-            env={**spec.env, **net.ros_vars(ns)},
-            restart_argv=None if restart is None else net.wrap(ns, restart),
-        )
-
-    return place
-
-
 def run_config(tmp_path: Path, name: str, episodes: int) -> launcher.RunConfig:
     argv = ["train", "--robots", str(ROBOTS), "--episodes", str(episodes), "--steps", str(STEPS)]
     argv += ["--seed", "3", "--runs-dir", str(tmp_path), "--name", name]
@@ -104,7 +86,7 @@ class Background:
     def _main(self, run: launcher.RunConfig, net: netns.SwarmNet, kw: dict[str, Any]) -> None:
         try:
             self.summary = launcher.train_graph(
-                run, resume=False, transport="chunked", place=placed_in(net), **kw
+                run, resume=False, transport="chunked", place=net.place, **kw
             )
         except BaseException as exc:  # re-raised in the test's thread by join()
             self.error = exc
