@@ -7,7 +7,9 @@ export it). Robots and server each keep their own ledger of the same messages.
 
 Sync period, as the paper chooses it: the smallest period p (episodes between syncs) such that
 ``floor(M / p) * cycle_bytes(p) <= budget``, where a *cycle* is one robot's upload plus its
-download. Cycles are sized from our own messages (:func:`cycle_bytes`):
+download. Cycles are sized from our own messages (:func:`cycle_bytes`), their headers at the
+largest the run can make them (last round, every contributor, widest metrics), so a cycle never
+costs more than planned:
 
 - FLDDPG: ModelUpload(actor + critic) up, GlobalModel(actor + critic) down.
 - SNDDPG: ExperienceUpload up, GlobalModel(actor + critic) down. The critic travels too, so a
@@ -23,15 +25,15 @@ a run is M × T transitions whatever p is, so only the model part of a cycle shr
 
 How the paper's 0.55 MB per transfer relates to ours: actor (277,506 parameters) + critic
 (278,017) = 555,523 parameters (+ 6 action-scaling buffer values that travel with the actor).
-As float32 that is 2.22 MB (our FLOAT32 ModelUpload: 2,223,484 B), as float16 1.11 MB, as int8
-0.558 MB (our INT8 ModelUpload: 558,050 B incl. per-tensor scales and header). The paper's
-0.55 MB is therefore one byte per parameter: the parameter count in millions read as megabytes
-(or an 8-bit transfer); a float32 transfer of these networks is 4x larger. Consequences under
-132 MB per robot: float32 FLDDPG syncs every 5 episodes (106.7 MB), not every episode; even int8
-needs 133.9 MB for 120 full cycles, 1.4 % over, so p = 2. SNDDPG's experience upload of one
-episode (1024 transitions) is 0.227 MB as float32 (224 B per transition + header); the paper's
-2.4 MB per sync is ~10.7k float32 transitions or ~5.4k float64 ones, so its exact meaning is
-not recoverable from the text.
+As float32 that is 2.22 MB (our FLOAT32 ModelUpload: at most 2,223,546 B), as float16 1.11 MB,
+as int8 0.558 MB (our INT8 ModelUpload: at most 558,112 B incl. per-tensor scales and header).
+The paper's 0.55 MB is therefore one byte per parameter: the parameter count in millions read
+as megabytes (or an 8-bit transfer); a float32 transfer of these networks is 4x larger.
+Consequences under 132 MB per robot: float32 FLDDPG syncs every 5 episodes (106.7 MB), not every
+episode; even int8 needs 133.9 MB for 120 full cycles, 1.4 % over, so p = 2. SNDDPG's experience
+upload of one episode (1024 transitions) is 0.227 MB as float32 (224 B per transition +
+header); the paper's 2.4 MB per sync is ~10.7k float32 transitions or ~5.4k float64 ones, so its
+exact meaning is not recoverable from the text.
 """
 
 from __future__ import annotations
@@ -256,31 +258,74 @@ def cycle_bytes(
     *,
     auth_key: bytes | None = None,
 ) -> CycleSize:
-    """Exact sizes of one robot's sync messages for ``strategy`` at sync ``period``
-    (``auth_key``: with the swarm key's HMAC tag)."""
+    """Sizes of one robot's sync messages for ``strategy`` at sync ``period`` (``auth_key``:
+    with the swarm key's HMAC tag): exact for the tensors, and for the header the largest it
+    can be in the run (see :func:`largest_header_fields`), so a cycle never costs more."""
     size = functools.partial(encoded_size, encoding=encoding, auth_key=auth_key)
     if strategy == "iddpg":
         return CycleSize(0, 0)
     net = config.network
+    fields = largest_header_fields(config, period)
     full_model = model_tensors(config)
-    down_model = GlobalModel(round=1, strategy=strategy, tensors=full_model, contributors=(0,))
+    down_model = GlobalModel(
+        round=fields.round,
+        strategy=strategy,
+        tensors=full_model,
+        contributors=fields.contributors,
+    )
     if strategy == "flddpg":
         up: Message = ModelUpload(
-            robot_id=0,
-            round=1,
+            robot_id=fields.robot_id,
+            round=fields.round,
             strategy=strategy,
             tensors=full_model,
-            num_samples=period * config.training.steps_per_episode,
-            metrics={"episodic_return": -123.456},
+            num_samples=fields.num_samples,
+            metrics=fields.metrics,
         )
         return CycleSize(size(up), size(down_model))
     count = experience_per_sync(config, period)
     experience = experience_tensors(count, net.obs_dim, net.action_dim)
-    up = ExperienceUpload(robot_id=0, round=1, tensors=experience)
+    up = ExperienceUpload(robot_id=fields.robot_id, round=fields.round, tensors=experience)
     if strategy == "snddpg":
         return CycleSize(size(up), size(down_model))
-    down = ExperienceDownload(round=1, tensors=experience)
+    down = ExperienceDownload(round=fields.round, tensors=experience)
     return CycleSize(size(up), size(down))
+
+
+UPLOAD_METRICS: tuple[str, ...] = ("reward", "steps")
+"""The episode metrics a robot sends with each model upload
+(:class:`~fl_swarm_agent.robot.RobotController`)."""
+WIDEST_FLOAT = -2.2250738585072014e-308
+"""A finite float with the longest JSON text, 24 characters."""
+
+
+@dataclass(frozen=True)
+class HeaderFields:
+    """Header values that make a run's sync messages as large as they can be."""
+
+    robot_id: int
+    round: int
+    contributors: tuple[int, ...]
+    num_samples: int
+    metrics: dict[str, float]
+
+
+def largest_header_fields(config: AgentConfig, period: int) -> HeaderFields:
+    """The widest header values of a run syncing every ``period`` episodes.
+
+    Sizing a cycle with small ones (robot 0, round 1, one contributor) under-counts every real
+    cycle by tens of bytes: under a budget of exactly the planned total the last planned round
+    was then refused, and a robot could end a few bytes over its budget because its check
+    counted the download short.
+    """
+    robots = config.training.num_robots
+    return HeaderFields(
+        robot_id=robots - 1,
+        round=max(1, config.training.episodes // max(1, period)),
+        contributors=tuple(range(robots)),
+        num_samples=config.replay.capacity,  # an upload's num_samples is its replay's length
+        metrics=dict.fromkeys(UPLOAD_METRICS, WIDEST_FLOAT),
+    )
 
 
 def sync_period(budget_bytes: int, episodes: int, cycle: Callable[[int], int]) -> int | None:

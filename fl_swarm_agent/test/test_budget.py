@@ -1,12 +1,17 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fl_swarm_agent.budget import (
+    UPLOAD_METRICS,
+    WIDEST_FLOAT,
     CommLedger,
     cycle_bytes,
     experience_tensors,
@@ -14,7 +19,9 @@ from fl_swarm_agent.budget import (
     plan,
     sync_period,
 )
-from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.config import AgentConfig, apply_overrides
+from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.strategies import make_robot_strategy
 from fl_swarm_msgs_py.wire import (
     Encoding,
     ExperienceUpload,
@@ -24,6 +31,7 @@ from fl_swarm_msgs_py.wire import (
 )
 
 MB = 1_000_000
+MakeConfig = Callable[..., AgentConfig]
 
 
 @pytest.mark.parametrize(
@@ -42,20 +50,21 @@ def test_unaffordable_and_unlimited() -> None:
 
 
 @pytest.mark.parametrize("encoding", list(Encoding))
-def test_cycle_sizes_are_the_encoded_lengths(encoding: Encoding) -> None:
-    # Prepare
+def test_cycle_sizes_are_the_encoded_lengths_of_the_largest_headers(encoding: Encoding) -> None:
+    # Prepare: 4 robots × 120 episodes; at period 1 the last round is 120.
     config = AgentConfig()
     model = model_tensors(config)
+    widest = dict.fromkeys(UPLOAD_METRICS, WIDEST_FLOAT)
     up = ModelUpload(
         robot_id=3,
-        round=9,
+        round=120,
         strategy="flddpg",
         tensors=model,
-        num_samples=1024,
-        metrics={"episodic_return": -123.456},
+        num_samples=config.replay.capacity,
+        metrics=widest,
     )
-    down = GlobalModel(round=9, strategy="flddpg", tensors=model, contributors=(0,))
-    experience = ExperienceUpload(robot_id=3, round=9, tensors=experience_tensors(2048, 26, 2))
+    down = GlobalModel(round=120, strategy="flddpg", tensors=model, contributors=(0, 1, 2, 3))
+    experience = ExperienceUpload(robot_id=3, round=60, tensors=experience_tensors(2048, 26, 2))
 
     # Execute
     fl = cycle_bytes("flddpg", 1, config, encoding)
@@ -63,8 +72,70 @@ def test_cycle_sizes_are_the_encoded_lengths(encoding: Encoding) -> None:
 
     # Assert
     assert fl.up == len(encode(up, encoding)) and fl.down == len(encode(down, encoding))
-    assert sn.up == len(encode(experience, encoding)) and sn.down == fl.down
+    assert sn.up == len(encode(experience, encoding))
+    assert sn.down == len(encode(dataclasses.replace(down, round=60, strategy="snddpg"), encoding))
     assert cycle_bytes("iddpg", 1, config, encoding).total == 0
+    assert len(json.dumps(WIDEST_FLOAT)) == 24 == len(repr(-1.2345678901234567e-100))
+
+
+def test_a_budget_of_exactly_the_planned_total_affords_every_planned_round(
+    make_config: MakeConfig,
+) -> None:
+    # Prepare: robot 3 of 4 syncing every episode for 12 episodes, under exactly the bytes
+    # the plan says that takes. Rounds 10-12, all four contributors and real metrics make
+    # the messages larger than robot 0's first round; the plan was sized with those and the
+    # twelfth round used to be refused (11 rounds), and a download could overshoot the budget.
+    base = make_config(training={"episodes": 12, "num_robots": 4})
+    budget = plan("flddpg", apply_overrides(base, ["federated.budget_bytes=0"]), Encoding.FLOAT32)
+    exact = 12 * budget.cycle.total
+    config = apply_overrides(base, [f"federated.budget_bytes={exact}"])
+    ledger = CommLedger(budget_bytes=exact)
+    robot = make_robot_strategy(DDPGAgent(config, robot_id=3), ledger=ledger)
+
+    # Execute
+    rounds = 0
+    for episode in range(1, 13):
+        metrics = {"reward": -87.12345678901234, "steps": 1024.0}
+        for upload in robot.end_of_episode(episode, metrics):
+            assert isinstance(upload, ModelUpload)
+            download = GlobalModel(
+                round=upload.round,
+                strategy="flddpg",
+                tensors=upload.tensors,
+                contributors=(0, 1, 2, 3),
+            )
+            rounds += robot.receive(download)
+
+    # Assert
+    assert plan("flddpg", config, Encoding.FLOAT32).period == 1
+    assert rounds == 12
+    assert ledger.spent(3) <= exact
+
+
+def test_a_robot_uploads_only_the_metrics_the_plan_sizes(make_config: MakeConfig) -> None:
+    # Prepare: one 3-step FLDDPG episode of a robot that does not move.
+    from fl_swarm_agent.observation import ScanGeometry
+    from fl_swarm_agent.robot import RobotController
+
+    config = make_config(
+        training={"steps_per_episode": 3, "episodes": 2}, federated={"sync_period": 1}
+    )
+    robot = RobotController(1, config, clock=lambda: 0.0)
+    geometry = ScanGeometry(
+        angle_min=0.0, angle_increment=2 * np.pi / 360, range_min=0.12, range_max=3.5
+    )
+    scan = np.full(360, np.inf, np.float32)
+
+    # Execute
+    decisions = [
+        robot.on_observation(scan, geometry, (0.0, 0.0, 0.0), (2.0, 0.0), 0.1 * k) for k in range(4)
+    ]
+
+    # Assert
+    (upload,) = decisions[-1].outgoing
+    assert isinstance(upload, ModelUpload)
+    assert set(upload.metrics) == set(UPLOAD_METRICS)
+    assert len(encode(upload)) <= cycle_bytes("flddpg", 1, config, Encoding.FLOAT32).up
 
 
 def test_float32_model_is_four_bytes_per_parameter() -> None:
