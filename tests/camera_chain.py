@@ -55,6 +55,8 @@ _BIG_SHM_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
     <transport_descriptor>
       <transport_id>udp</transport_id>
       <type>UDPv4</type>
+      <sendBufferSize>4194304</sendBufferSize>
+      <receiveBufferSize>4194304</receiveBufferSize>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="camera_frames" is_default_profile="true">
@@ -64,14 +66,17 @@ _BIG_SHM_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         <transport_id>udp</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <sendSocketBufferSize>4194304</sendSocketBufferSize>
+      <listenSocketBufferSize>4194304</listenSocketBufferSize>
     </rtps>
   </participant>
 </profiles>
 """
 """Fast DDS's default shared-memory segment (512 kB) cannot hold a 2 MB frame, which then goes
-as ~32 UDP fragments, and a best-effort frame with one lost fragment is lost: on this loaded
-machine most frames were (the agent then stopped on stale poses). A 16 MB segment carries
-them whole. ``big_shm=False`` runs with the defaults."""
+as ~32 UDP fragments; a best-effort frame with one fragment lost is lost. This profile (16 MB
+segment, 4 MB socket buffers) was meant to carry frames whole, but on this loaded machine a bare
+subscriber still got only 20 of 120 frames in 25 s (13-15 reached the localiser, with or without
+it): the chain runs on ~1.4 localised poses/s, not 5. ``big_shm=False`` runs with the defaults."""
 
 
 def _pose(msg: PoseStamped) -> tuple[int, tuple[float, float, float]]:
