@@ -152,7 +152,9 @@ def load_agent(agent: DDPGAgent, path: str | Path, *, restore_global_rng: bool =
         ("target_critic", agent.target_critic),
     ):
         sub = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
-        module.load_state_dict(sub)
+        # Checkpoints of older versions also hold the action bounds; the config sets them now.
+        settings = {name for name, _ in module.named_buffers()} - set(module.state_dict())
+        module.load_state_dict({k: v for k, v in sub.items() if k not in settings})
     _load_optimizer(
         "optim.actor", agent.actor_optimizer, tensors, state["optimizers"]["optim.actor"]
     )

@@ -44,10 +44,19 @@ class Actor(nn.Module):
             raise ValueError("action_low, action_high and head need action_dim entries each")
         if any(kind not in ("sigmoid", "tanh") for kind in head):
             raise ValueError(f"head entries must be 'sigmoid' or 'tanh', got {list(head)}")
-        self.register_buffer("action_low", torch.tensor(action_low, dtype=torch.float32))
-        self.register_buffer("action_high", torch.tensor(action_high, dtype=torch.float32))
+        # Settings, not weights: kept out of the state dict, so they are never averaged with
+        # other robots' nor rounded by a float16/int8 wire encoding (an int8 swarm ended at
+        # v_max 0.2474 m/s when they were), and checkpoints take them from the config.
         self.register_buffer(
-            "sigmoid_mask", torch.tensor([k == "sigmoid" for k in head], dtype=torch.float32)
+            "action_low", torch.tensor(action_low, dtype=torch.float32), persistent=False
+        )
+        self.register_buffer(
+            "action_high", torch.tensor(action_high, dtype=torch.float32), persistent=False
+        )
+        self.register_buffer(
+            "sigmoid_mask",
+            torch.tensor([k == "sigmoid" for k in head], dtype=torch.float32),
+            persistent=False,
         )
 
     @classmethod

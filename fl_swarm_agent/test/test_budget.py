@@ -141,7 +141,7 @@ def test_a_robot_uploads_only_the_metrics_the_plan_sizes(make_config: MakeConfig
 def test_float32_model_is_four_bytes_per_parameter() -> None:
     parameters = sum(v.size for v in model_tensors(AgentConfig()).values())
     size = cycle_bytes("flddpg", 1, AgentConfig(), Encoding.FLOAT32).down
-    assert parameters == 555_523 + 6  # actor + critic + action-scaling buffers
+    assert parameters == 555_523  # actor + critic; the action bounds are settings, not sent
     assert 4 * parameters < size < 4 * parameters + 10_000
 
 

@@ -179,7 +179,7 @@ def test_weights_payload_names_and_roundtrip(make_config: MakeConfig) -> None:
     # Assert
     assert all(k.startswith(("actor.", "critic.")) for k in weights)
     assert "actor.fc1.weight" in weights and "critic.fc2.weight" in weights
-    assert "actor.action_high" in weights  # the scaling travels with the model
+    assert "actor.action_high" not in weights  # the bounds are settings: never sent
     assert all(v.dtype == np.float32 for v in weights.values())
     assert _weights_equal(a, b)
 
@@ -233,3 +233,27 @@ def test_act_without_exploration_is_the_policy(make_config: MakeConfig) -> None:
     agent = DDPGAgent(make_config())
     obs = np.full(26, 0.5)
     assert np.array_equal(agent.act(obs, explore=False), agent.policy(obs))
+
+
+def test_a_checkpoint_that_still_holds_the_action_bounds_loads(
+    make_config: MakeConfig, tmp_path: Path
+) -> None:
+    # Prepare: a checkpoint as older versions wrote it, with the bounds among the tensors.
+    from safetensors.numpy import load_file, save_file
+
+    from fl_swarm_agent.checkpoint import TENSORS_FILE
+
+    agent = DDPGAgent(make_config())
+    agent.save(str(tmp_path / "ckpt"))
+    tensors = load_file(str(tmp_path / "ckpt" / TENSORS_FILE))
+    for prefix in ("actor", "target_actor"):
+        tensors[f"{prefix}.action_high"] = np.array([9.0, 9.0], np.float32)
+    save_file(tensors, str(tmp_path / "ckpt" / TENSORS_FILE))
+
+    # Execute
+    loaded = DDPGAgent(make_config())
+    loaded.load(str(tmp_path / "ckpt"))
+
+    # Assert: the weights came back; the bounds are the config's, not the file's.
+    assert _weights_equal(agent, loaded)
+    assert loaded.actor.action_high.tolist() == pytest.approx(make_config().network.action_high)

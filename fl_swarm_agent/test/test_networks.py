@@ -44,7 +44,7 @@ def test_navigation_head_bounds_and_saturation() -> None:
     assert torch.allclose(centre[:, 1], torch.zeros(4), atol=1e-7)
 
 
-def test_scaling_travels_in_the_state_dict() -> None:
+def test_the_action_bounds_are_settings_kept_out_of_the_state_dict() -> None:
     # Prepare
     actor = Actor(
         obs_dim=3,
@@ -55,13 +55,17 @@ def test_scaling_travels_in_the_state_dict() -> None:
         head=("tanh",),
     )
 
-    # Execute
+    # Execute: load a state dict of zeros; the bounds and heads stay the constructor's
+    # (never averaged, never rounded by a wire encoding).
     state = actor.state_dict()
+    actor.load_state_dict({k: torch.zeros_like(v) for k, v in state.items()})
+    out = actor(torch.zeros(1, 3))
 
     # Assert
-    assert state["action_low"].tolist() == [-2.0]
-    assert state["action_high"].tolist() == [2.0]
-    assert state["sigmoid_mask"].tolist() == [0.0]
+    assert "action_low" not in state and "action_high" not in state
+    assert actor.action_low.tolist() == [-2.0] and actor.action_high.tolist() == [2.0]
+    assert out.item() == pytest.approx(0.0)  # tanh(0) scaled into (-2, 2)
+    assert "sigmoid_mask" not in state and actor.sigmoid_mask.tolist() == [0.0]
 
 
 def test_actions_stay_in_bounds_for_random_inputs() -> None:
