@@ -210,7 +210,7 @@ def chain_specs(
     )
     # Numeric arrays (node_argv writes lists as string arrays).
     localiser_argv += ["-p", f"arena_size:=[{float(size[0])},{float(size[1])}]"]
-    localiser_argv += ["-p", f"robot_ids:=[{ROBOT}]"]
+    localiser_argv += ["-p", f"robot_ids:=[{ROBOT}]", "-p", "reliable_frames:=true"]
     localiser_argv += ["-p", f"robot_marker_ids:=[{DEFAULT_ROBOT_MARKER_IDS[ROBOT]}]"]
     if not camera_poses:
         pose = topics.robot_topic(ROBOT, topics.POSE)

@@ -26,6 +26,16 @@ from fl_swarm_msgs_py import topics
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
 """scan, pose, camera image and info: best effort, volatile, keep last 5."""
 
+CAMERA_FRAME_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""The sim's overhead camera: a 2 MB best-effort frame is cut into ~32 fragments and lost
+whole if one is, which on a loaded host was most frames; a reliable writer repairs them, keeps
+only the latest, and still matches best-effort readers (a camera driver's usual QoS)."""
+
 COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,

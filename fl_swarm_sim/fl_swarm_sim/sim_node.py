@@ -86,7 +86,13 @@ from std_srvs.srv import Trigger
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
-from fl_swarm_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import (
+    CAMERA_FRAME_QOS,
+    CLOCK_QOS,
+    COMMAND_QOS,
+    LATEST_STATE_QOS,
+    SENSOR_QOS,
+)
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.camera import CAMERA_FRAME, OverheadCamera
 from fl_swarm_sim.lockstep import Answer, LockstepGate, RobotCounters
@@ -184,8 +190,8 @@ class SimNode(Node):
         """Wall milliseconds spent rendering each camera frame."""
         if cfg.camera:
             self._camera = OverheadCamera(self.arena.layout, cfg.camera_config())
-            self._image_pub = self.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
-            self._info_pub = self.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+            self._image_pub = self.create_publisher(Image, topics.CAMERA_IMAGE, CAMERA_FRAME_QOS)
+            self._info_pub = self.create_publisher(CameraInfo, topics.CAMERA_INFO, CAMERA_FRAME_QOS)
             self._info_msg = self._camera_info(self._camera)
 
         self._observation: Observation = self.arena.reset()

@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
-from fl_swarm_msgs_py.qos import SENSOR_QOS
+from fl_swarm_msgs_py.qos import CAMERA_FRAME_QOS, SENSOR_QOS
 from whycode_localiser.detector import DetectorConfig, image_to_gray
 from whycode_localiser.geometry import CameraModel
 from whycode_localiser.localiser import (
@@ -102,6 +102,10 @@ _PARAMS: dict[str, tuple[object, str]] = {
     "calibration_frames": (5, "frames of corner centres averaged per calibration"),
     "max_residual_px": (1.5, "corner reprojection RMS that raises a warning [px]"),
     "debug_image_period": (1.0, "seconds between debug images (0 = never)"),
+    "reliable_frames": (
+        False,
+        "subscribe to the camera reliably (a publisher offering reliable, e.g. the sim node)",
+    ),
     "video_source": ("", "'' = subscribe to the camera topics; else a device index or file"),
     "video_fps": (30.0, "frame rate at which video_source is read"),
     "camera_matrix": ([0.0], "row-major 3x3 K for video_source (unused with camera_info)"),
@@ -154,10 +158,15 @@ class LocaliserNode(Node):
         if self.config.video_source:
             self._open_video()
         else:
-            self.create_subscription(
-                CameraInfo, topics.CAMERA_INFO, self._on_info, LATEST_FRAME_QOS
+            # A best-effort reader matches any camera driver; a reliable one only a reliable
+            # writer, but gets every fragment of the latest frame repaired.
+            frames = (
+                CAMERA_FRAME_QOS
+                if self.get_parameter("reliable_frames").value
+                else LATEST_FRAME_QOS
             )
-            self.create_subscription(Image, topics.CAMERA_IMAGE, self._on_image, LATEST_FRAME_QOS)
+            self.create_subscription(CameraInfo, topics.CAMERA_INFO, self._on_info, frames)
+            self.create_subscription(Image, topics.CAMERA_IMAGE, self._on_image, frames)
         self.get_logger().info(
             f"WhyCode localiser: {self.localiser.detector.table.num_ids} IDs "
             f"({self.config.detector.bits} bits, hamming {self.config.detector.hamming}), "
