@@ -7,6 +7,7 @@ runner and against the federated traffic a test node records from the wire.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -16,9 +17,6 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import UInt8MultiArray
 
-from fl_swarm_agent.config import AgentConfig
-from fl_swarm_agent.ddpg import DDPGAgent
-from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
@@ -27,42 +25,9 @@ from fl_swarm_sim.reports import load_episodes, load_transfers
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-TINY = [
-    "network.hidden_sizes=[32,32]",
-    "ddpg.batch_size=16",
-    "ddpg.learning_starts=16",
-    "federated.budget_bytes=0",
-    "federated.sync_period=1",
-    "federated.round_timeout_s=20.0",
-]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-
-def run_config(tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str):
-    args = launcher.build_parser().parse_args(
-        [
-            "train",
-            "--robots", str(robots),
-            "--episodes", str(episodes),
-            "--steps", str(steps),
-            "--seed", "7",
-            "--runs-dir", str(tmp_path),
-            "--name", name,
-            *[item for override in (*TINY, *extra) for item in ("--set", override)],
-        ]
-    )  # fmt: skip
-    run = launcher.resolve_config(args)
-    launcher.prepare_run_dir(run, resume=False)
-    return run
-
-
-def final_weights(run_dir: Path, config: AgentConfig, robot: int) -> dict[str, np.ndarray]:
-    files = RobotRunFiles(run_dir, robot, tensorboard=False)
-    checkpoint = files.latest_checkpoint()
-    files.close()
-    assert checkpoint is not None, f"robot {robot} left no checkpoint"
-    agent = DDPGAgent(config, robot_id=robot)
-    agent.load(str(checkpoint), restore_global_rng=False)
-    return dict(agent.get_weights())
+from swarm_runs import TINY, final_weights, run_config  # noqa: E402
 
 
 def test_graph_and_in_process_take_identical_decisions(tmp_path):

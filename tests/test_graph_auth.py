@@ -3,6 +3,7 @@ take the same decisions and charge the same bytes (the tagged sizes: test_in_pro
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,25 +11,11 @@ import pytest
 from fl_swarm_sim import launcher
 from fl_swarm_sim.reports import load_episodes, load_transfers
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from swarm_runs import run_config
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-TINY = [
-    "network.hidden_sizes=[32,32]",
-    "ddpg.batch_size=16",
-    "ddpg.learning_starts=16",
-    "federated.budget_bytes=0",
-    "federated.sync_period=1",
-    "federated.round_timeout_s=20.0",
-]
-
-
-def run_config(tmp_path: Path, name: str) -> launcher.RunConfig:
-    argv = ["train", "--robots", "2", "--episodes", "2", "--steps", "40", "--seed", "7"]
-    argv += ["--runs-dir", str(tmp_path), "--name", name]
-    argv += [item for override in TINY for item in ("--set", override)]
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
-    return run
 
 
 def test_an_authenticated_graph_matches_the_authenticated_in_process_run(tmp_path):
@@ -36,7 +23,10 @@ def test_an_authenticated_graph_matches_the_authenticated_in_process_run(tmp_pat
     key = tmp_path / "swarm.key"
     key.write_bytes(b"graph swarm key, 32 bytes long!!")
     key.chmod(0o600)
-    graph, inproc = run_config(tmp_path, "graph"), run_config(tmp_path, "inproc")
+    graph, inproc = (
+        run_config(tmp_path, "graph", 2, 2, 40),
+        run_config(tmp_path, "inproc", 2, 2, 40),
+    )
     # Execute
     launcher.train_graph(graph, resume=False, swarm_key_file=str(key))
     launcher.train_in_process(inproc, swarm_key_file=str(key))

@@ -3,50 +3,25 @@ the graph still takes exactly the in-process runner's decisions (lockstep is det
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
-from fl_swarm_agent.ddpg import DDPGAgent
-from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_sim import launcher
 from fl_swarm_sim.reports import load_episodes, load_transfers
 
-TINY = [
-    "network.hidden_sizes=[32,32]",
-    "ddpg.batch_size=16",
-    "ddpg.learning_starts=16",
-    "federated.budget_bytes=0",
-    "federated.sync_period=1",
-    "federated.round_timeout_s=20.0",
-]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from swarm_runs import final_weights, run_config
 
 
-def run_config(tmp_path: Path, name: str) -> launcher.RunConfig:
-    argv = ["train", "--robots", "2", "--episodes", "2", "--steps", "40", "--seed", "7"]
-    argv += ["--runs-dir", str(tmp_path), "--name", name]
-    argv += [item for override in TINY for item in ("--set", override)]
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
-    return run
-
-
-def final_weights(run: launcher.RunConfig, robot: int) -> dict[str, np.ndarray]:
-    files = RobotRunFiles(run.run_dir, robot, tensorboard=False)
-    checkpoint = files.latest_checkpoint()
-    files.close()
-    assert checkpoint is not None, f"robot {robot} left no checkpoint"
-    agent = DDPGAgent(run.learning, robot_id=robot)
-    agent.load(str(checkpoint), restore_global_rng=False)
-    return dict(agent.get_weights())
-
-
-@pytest.mark.ros
-@pytest.mark.slow
 def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
     # Prepare
-    graph, inproc = run_config(tmp_path, "graph"), run_config(tmp_path, "inproc")
+    graph, inproc = (
+        run_config(tmp_path, "graph", 2, 2, 40),
+        run_config(tmp_path, "inproc", 2, 2, 40),
+    )
 
     # Execute
     launcher.train_graph(graph, resume=False, transport="chunked")
@@ -59,7 +34,10 @@ def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
     ]
     assert len(rewards[0]) == 4 and rewards[0] == rewards[1]
     for robot in range(2):
-        a, b = final_weights(graph, robot), final_weights(inproc, robot)
+        a, b = (
+            final_weights(graph.run_dir, graph.learning, robot),
+            final_weights(inproc.run_dir, inproc.learning, robot),
+        )
         assert all(np.array_equal(a[k], b[k]) for k in a), f"robot {robot} weights differ"
     transfers = [
         sorted((t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(r.run_dir))
