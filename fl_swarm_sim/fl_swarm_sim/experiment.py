@@ -786,7 +786,10 @@ def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -
     suffix = (
         ""
         if ExperimentPlan(**{**results["plan"], "runs": ()}).is_paper_scale
-        else (f" — {plan.scale} scale, {plan.episodes} episodes ≤ {plan.steps} steps")
+        else (
+            f"\n{plan.scale} scale: {plan.episodes} episodes ≤ {plan.steps} steps, "
+            f"{plan.seeds} seed{'s' * (plan.seeds > 1)} (not the paper's)"
+        )
     )
     paths = [
         plot_reward_bands(
@@ -833,7 +836,7 @@ def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -
                 ),
             ],
             out / FIGURES["interference_failed"],
-            title=suffix.removeprefix(" — "),
+            title=suffix.strip(),
         )
     )
     paths.append(
@@ -860,7 +863,7 @@ def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -
                 ),
             ],
             out / FIGURES["success_completion"],
-            title=suffix.removeprefix(" — "),
+            title=suffix.strip(),
         )
     )
     return paths
@@ -873,9 +876,22 @@ def write_results(plan: ExperimentPlan, out: Path, *, command: str = "") -> dict
         raise ExperimentError(f"no finished run in {runs_dir(out)} to report on")
     write_figures(plan, out, results)
     results["figures"] = dict(FIGURES)
-    (out / RESULTS_JSON).write_text(json.dumps(results, indent=2, default=_plain))
+    (out / RESULTS_JSON).write_text(
+        json.dumps(_nan_to_null(results), indent=2, default=_plain, allow_nan=False)
+    )
     (out / RESULTS_MD).write_text(results_markdown(results, command=command))
     return results
+
+
+def _nan_to_null(value: Any) -> Any:
+    """Strict JSON: a NaN (no success, one seed's std) becomes null."""
+    if isinstance(value, dict):
+        return {key: _nan_to_null(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_nan_to_null(item) for item in value]
+    if isinstance(value, float | np.floating) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _plain(value: Any) -> Any:

@@ -145,7 +145,9 @@ def plot_reward_bands(
         common = min(len(c) for c in seeds)
         window = max(3, common // 10)
         smooth = np.stack([rolling_mean(c[:common], window) for c in seeds])
-        (line,) = axes.plot(smooth.mean(axis=0), lw=2, label=f"{label} ({len(seeds)} seeds)")
+        (line,) = axes.plot(
+            smooth.mean(axis=0), lw=2, label=f"{label} ({len(seeds)} seed{'s' * (len(seeds) > 1)})"
+        )
         if len(seeds) > 1:
             episodes = np.arange(common)
             low, high = smooth.min(axis=0), smooth.max(axis=0)
