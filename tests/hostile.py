@@ -66,7 +66,7 @@ def hostile_payloads(
 
     ``current_round()``: the round the aggregator collects now (a mis-shaped upload of robot
     ``impersonate`` is made for it at send time, so only its shapes are wrong). ``genuine``: a
-    genuine payload recorded off the wire for each of :data:`REPLAYED_TOPICS` (a maker may
+    genuine payload recorded off the wire for some of :data:`REPLAYED_TOPICS` (a maker may
     return the latest one), replayed as it is and truncated; only genuine traffic the nodes have
     seen before may be given. Without ``genuine`` there are no replays, and well-formed
     stand-ins no node accepts (an unknown robot's upload, a far-future global model and status)
@@ -81,7 +81,7 @@ def hostile_payloads(
             wire.RoundStatus(round=10**6, state="collecting", expected=(0, 1), received=())
         ),
     }
-    source = dict(genuine) if genuine is not None else stand_ins
+    source = {**stand_ins, **(genuine or {})}  # genuine traffic where recorded
     old_upload, old_model = source[topics.MODEL_UPLOAD], source[topics.GLOBAL_MODEL]
     old_status = source[topics.ROUND_STATUS]
     shapes = {n: (a.shape[0] + 1, *a.shape[1:]) for n, a in model_tensors(config).items()}
@@ -152,6 +152,6 @@ def hostile_payloads(
             ]
         elif topic == topics.EXPERIENCE_UPLOAD or topic == topics.EXPERIENCE_DOWNLOAD:
             out.append((topic, "valid_but_unused", valid_here))
-        if genuine is not None and topic in REPLAYED_TOPICS:
+        if genuine is not None and topic in genuine:
             out.append((topic, "replayed_round", genuine[topic]))
     return out

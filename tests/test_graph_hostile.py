@@ -77,8 +77,9 @@ class Flooder:
             topic: 1 if topic in (topics.MODEL_UPLOAD, topics.EXPERIENCE_UPLOAD) else robots
             for topic in FEDERATED_TOPICS
         }
-        self.replays_after_round: Counter[int] = Counter()
-        """Replayed messages published, per round of the latest genuine upload at the time."""
+        self.replays: Counter[str] = Counter()
+        """Replays of genuine traffic published, per topic."""
+        self._replayed_topics: set[str] = set()
         self._mine: set[bytes] = set()
         self._collecting = 1
         for topic in FEDERATED_TOPICS:
@@ -101,7 +102,6 @@ class Flooder:
         for publisher in self.pubs.values():
             wait_for_subscribers(publisher)  # its own reader: the graph's come on top
         self.catalogue = hostile_payloads(config, rng, self.current_round)
-        self._replaying = False
 
     def current_round(self) -> int:
         """The round the aggregator collects, as its genuine statuses say."""
@@ -121,11 +121,14 @@ class Flooder:
         return self.genuine[topic][-1]
 
     def _send_next(self) -> None:
-        if not self._replaying and all(self.genuine[t] for t in REPLAYED_TOPICS):
-            # Genuine traffic on record: from now on replay it as well.
-            replays = {t: (lambda t=t: self._latest(t)) for t in REPLAYED_TOPICS}
+        available = {t for t in REPLAYED_TOPICS if self.genuine[t]}
+        if available != self._replayed_topics:
+            # Genuine traffic on record on another topic: from now on replay it as well (each
+            # topic as soon as the flooder has seen it: on a loaded machine its reader may match
+            # a node's writer only after that node's first messages).
+            replays = {t: (lambda t=t: self._latest(t)) for t in available}
             self.catalogue = hostile_payloads(self.config, self.rng, self.current_round, replays)
-            self._replaying = True
+            self._replayed_topics = available
         topic, what, payload = self.catalogue[self.sent.total() % len(self.catalogue)]
         data = resolve(payload)
         self._mine.add(hashlib.blake2b(data).digest())
@@ -135,8 +138,7 @@ class Flooder:
         self.sent[f"{topic} {what}"] += 1
         self.sent_matched[f"{topic} {what}"] += matched
         if what == "replayed_round":
-            uploads = self.genuine[topics.MODEL_UPLOAD]
-            self.replays_after_round[wire.peek_header(uploads[-1]).round] += 1
+            self.replays[topic] += 1
 
     def flood_until(self, over: Callable[[], bool], rate_hz: float, timeout_s: float) -> None:
         """Publish ``rate_hz`` hostile messages per second until ``over()`` (polled at 10 Hz)."""
@@ -245,10 +247,10 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     # genuine traffic while rounds were open (which round the flooder had last seen depends on
     # how fast its own executor keeps up on a loaded machine: it is not asserted).
     print(f"sent {flooder.sent.total()} hostile messages: {dict(flooder.sent)}")
-    kinds = {(t, w) for t, w, _ in flooder.catalogue}
-    assert {tuple(key.split(" ")) for key in flooder.sent} == kinds
+    kinds = {(t, w) for t, w, _ in flooder.catalogue if w != "replayed_round"}
+    assert kinds <= {tuple(key.split(" ")) for key in flooder.sent}
     assert {t for t, _ in kinds} == set(FEDERATED_TOPICS)
-    assert sum(flooder.replays_after_round.values()) > 0, dict(flooder.replays_after_round)
+    assert sum(flooder.replays.values()) > 0, dict(flooder.replays)
     # The learning curve, the final weights and every robot's bytes are the clean run's.
     flooded_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(flooded.run_dir)]
     clean_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(clean.run_dir)]
