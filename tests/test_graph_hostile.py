@@ -207,14 +207,19 @@ def agent_rejections(run: launcher.RunConfig, robot: int) -> Counter[str]:
     "budget", [pytest.param([], id="unlimited"), pytest.param(budget_overrides(), id="budget")]
 )
 def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clean_run(
-    tmp_path, rclpy_context, ros_domain_id, budget
+    tmp_path, request, ros_domain_id, budget
 ):
     # Prepare: the same FLDDPG configuration, flooded through ROS and clean in one process.
     # test_graph.py's sizes: 2 robots, 2 episodes of 40 steps, a round after each.
     # With a budget, an upload charged in a robot's name would get its genuine ones refused.
     flooded = run_config(tmp_path, "flooded", 2, 2, 40, *budget)
     clean = run_config(tmp_path, "clean", 2, 2, 40, *budget)
-    flooder = Flooder(rclpy_context, flooded.learning, np.random.default_rng(7))
+    # The flooder's own context on the graph's domain, whatever domain the session's context
+    # was made on (in a clean-clone CI run the junk once reached no node at all).
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    request.addfinalizer(lambda: context.try_shutdown())
+    flooder = Flooder(context, flooded.learning, np.random.default_rng(7))
     failure: list[BaseException] = []
 
     def train() -> None:
