@@ -17,15 +17,15 @@ name                      type                       QoS                 directi
 plus ``/clock`` (rosgraph_msgs/Clock, ``CLOCK_QOS``), so every other node runs with
 ``use_sim_time:=true``. With ``camera:=true`` (a one-room layout) the node also publishes the
 overhead camera, :mod:`fl_swarm_sim.camera`: ``/overhead_camera/image_raw`` (sensor_msgs/Image
-mono8, 1920 × 1080) and ``/overhead_camera/camera_info`` (the same stamp), both ``CAMERA_FRAME_QOS``
-(reliable, keep-last 1: a best-effort 2 MB frame is mostly lost in DDS fragments; a subscriber
-with best-effort QoS still matches), on every k-th step (k = ``control_rate_hz / camera_rate_hz``), stamped with that step's
-observation; and every robot's true pose on ``ground_truth_pose`` (a debug topic: the
-localiser's error). ``publish_ground_truth_pose:=false`` stops the true ``pose``: poses then
-come only from the WhyCode localiser, as on hardware. Poses and goals are in frame ``arena``
-(the robot's own room, origin at its inner lower-left corner); scans in
-``robot_<i>/base_scan``, REP 117 ranges (``+inf`` no return, ``-inf`` closer than
-``range_min``). The node itself keeps wall-clock (steady) timers.
+mono8, 1920 × 1080) and ``/overhead_camera/camera_info`` (the same stamp), both
+``CAMERA_FRAME_QOS`` (reliable, keep-last 1: a best-effort 2 MB frame is mostly lost in DDS
+fragments; a subscriber with best-effort QoS still matches), on every k-th step (k =
+``control_rate_hz / camera_rate_hz``), stamped with that step's observation; and every robot's true
+pose on ``ground_truth_pose`` (a debug topic: the localiser's error).
+``publish_ground_truth_pose:=false`` stops the true ``pose``: poses then come only from the WhyCode
+localiser, as on hardware. Poses and goals are in frame ``arena`` (the robot's own room, origin at
+its inner lower-left corner); scans in ``robot_<i>/base_scan``, REP 117 ranges (``+inf`` no return,
+``-inf`` closer than ``range_min``). The node itself keeps wall-clock (steady) timers.
 
 Lockstep protocol (``mode:=lockstep``, the default for training)
 ------------------------------------------------------------------
