@@ -145,6 +145,8 @@ class RewardConfig:
     """a: r_p = a·d with d the reduction of goal distance over the step [m]."""
     approach_lambda: float = math.log(2.0)
     """λ: r_a = -exp(λ·max(s_laser)) when any inverted laser reading is > 0."""
+    approach_scale: float = 1.0
+    """Multiplier of r_a (paper: 1; see README "Beyond the paper" for why less than 1 helps)."""
     goal_radius: float = 0.2
     """Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value)."""
     collision_distance: float = 0.15

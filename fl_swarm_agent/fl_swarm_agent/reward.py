@@ -71,7 +71,7 @@ def compute_reward(
     """The reward terms of one step; ``laser`` is the inverted normalised (24,) reading."""
     laser = np.asarray(laser, dtype=np.float64)
     approach = (
-        -math.exp(float(laser.max()) * config.approach_lambda)
+        -config.approach_scale * math.exp(float(laser.max()) * config.approach_lambda)
         if laser.size and bool(np.any(laser > 0.0))
         else 0.0
     )

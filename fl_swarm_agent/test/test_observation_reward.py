@@ -162,6 +162,22 @@ def test_reward_moving_away_near_an_obstacle() -> None:
     assert terms.total == pytest.approx(-0.1 - math.sqrt(2.0))
 
 
+def test_approach_scale_multiplies_only_the_approach_penalty() -> None:
+    laser = np.zeros(24)
+    laser[7] = 1.0  # touching: the paper's -exp(log 2) = -2
+
+    terms = compute_reward(
+        previous_goal_distance=1.0,
+        goal_distance=0.975,
+        laser=laser,
+        outcome=StepOutcome(False, False),
+        config=RewardConfig(approach_scale=0.1),
+    )
+
+    assert terms.approach == pytest.approx(-0.2)
+    assert terms.progress == pytest.approx(0.1)
+
+
 def test_reward_goal_and_collision_terms() -> None:
     config = RewardConfig()
     touching = np.zeros(24)
