@@ -7,6 +7,7 @@ supervisor then restarts as the launcher's does (``resume:=true``).
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 from pathlib import Path
@@ -18,6 +19,7 @@ from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
 from fl_swarm_agent.run_artifacts import latest_checkpoint
+from fl_swarm_aggregator.server_checkpoint import ROUNDS_CSV
 from fl_swarm_msgs_py.transport import DDS
 from fl_swarm_sim import launcher
 from fl_swarm_sim.supervisor import ProcessSpec
@@ -69,12 +71,25 @@ def training_over(run: launcher.RunConfig) -> bool:
     return all(latest_episodes_done(run.run_dir, robot) >= episodes for robot in robots)
 
 
-def graph_specs(run: launcher.RunConfig, **agent_params: Any) -> list[ProcessSpec]:
+def closed_rounds(run_dir: Path) -> list[dict[str, str]]:
+    """The aggregator's ``rounds.csv`` rows so far (``reason``, ``contributors``, ``missing``:
+    space-separated robot ids), without a last line still being written."""
+    path = run_dir / "aggregator" / ROUNDS_CSV
+    if not path.is_file():
+        return []
+    with open(path, newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    return [row for row in rows if row.get("arrivals_s") is not None]
+
+
+def graph_specs(
+    run: launcher.RunConfig, step_timeout_s: float = 0.5, **agent_params: Any
+) -> list[ProcessSpec]:
     """The launcher's specs of the run's processes (``launcher.graph_specs``, over DDS, sim
-    step timeout 0.5 s), with ``agent_params`` added to each agent's command and its restart
-    command (``resume:=true``)."""
+    step timeout ``step_timeout_s``), with ``agent_params`` added to each agent's command and
+    its restart command (``resume:=true``)."""
     specs = launcher.graph_specs(
-        run, resume=False, step_timeout_s=0.5, federated_params={"transport": DDS}
+        run, resume=False, step_timeout_s=step_timeout_s, federated_params={"transport": DDS}
     )
     extra = [item for k, v in agent_params.items() for item in ("-p", f"{k}:={v}")]
     return [

@@ -7,6 +7,8 @@ runner and against the federated traffic a test node records from the wire.
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -21,13 +23,14 @@ from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
 from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import load_episodes, load_transfers
+from fl_swarm_sim.reports import episodes_done, load_episodes, load_transfers
+from fl_swarm_sim.supervisor import Supervisor
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from swarm_runs import TINY, final_weights, run_config  # noqa: E402
+from swarm_runs import TINY, closed_rounds, final_weights, graph_specs, run_config  # noqa: E402
 
 
 def test_graph_and_in_process_take_identical_decisions(tmp_path):
@@ -128,75 +131,58 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
     recorder.node.destroy_node()
 
 
-def test_a_killed_agent_does_not_stop_the_round(tmp_path):
-    # Prepare: 3 robots; robot 2 is killed as soon as it has finished its first episode.
-    from fl_swarm_sim.reports import episodes_done
-    from fl_swarm_sim.supervisor import ProcessSpec, Supervisor
+KILLED = 2
+KILL_AFTER_ROUND = 1
+"""Robot ``KILLED`` is killed as soon as this round has closed, before it can upload the next."""
 
+
+def test_a_killed_agent_does_not_stop_the_round(tmp_path):
+    # Prepare: 3 robots, a round after every episode; a round may close by timeout (3 s after
+    # its first upload) with 2 robots. Every lockstep step waits 0.25 s for the dead robot.
+    episodes = KILL_AFTER_ROUND + 2
     run = run_config(
         tmp_path,
         "killed",
         3,
-        2,
-        25,
+        episodes,
+        15,
         "federated.min_participants=2",
         "federated.round_timeout_s=3.0",
     )
-    overrides = launcher.learning_overrides(run.learning)
-    from fl_swarm_msgs_py.topics import robot_namespace
-
+    name = f"agent_node_{KILLED}"
+    deadline = time.monotonic() + 150
+    survivors = [r for r in range(3) if r != KILLED]
     with Supervisor() as supervisor:
-        supervisor.start(
-            ProcessSpec(
-                "sim",
-                launcher.node_argv(
-                    "fl_swarm_sim", "sim_node", None,
-                    {**vars(run.sim), "step_timeout_s": 0.5},
-                ),
-                run.run_dir / "sim.log",
-            )
-        )  # fmt: skip
-        supervisor.start(
-            ProcessSpec(
-                "aggregator",
-                launcher.node_argv(
-                    "fl_swarm_aggregator", "aggregator_node", None,
-                    {"overrides": overrides, "run_dir": str(run.run_dir / "aggregator")},
-                ),
-                run.run_dir / "aggregator.log",
-            )
-        )  # fmt: skip
-        for robot in range(3):
-            supervisor.start(
-                ProcessSpec(
-                    f"agent{robot}",
-                    launcher.node_argv(
-                        "fl_swarm_agent", "agent_node", robot_namespace(robot),
-                        {"robot_id": robot, "overrides": overrides, "run_dir": str(run.run_dir),
-                         "use_sim_time": True},
-                    ),
-                    run.run_dir / f"agent{robot}.log",
-                )
-            )  # fmt: skip
-        deadline = time.monotonic() + 240
-        killed = False
-        while time.monotonic() < deadline:
-            supervisor.check(allowed_to_exit=["agent2"])
-            counts = episodes_done(run.run_dir)
-            if not killed and counts.get(2, 0) >= 1:
-                import os
-                import signal
-
-                os.kill(supervisor.pid("agent2"), signal.SIGKILL)
-                killed = True
-            if killed and counts.get(0, 0) >= 2 and counts.get(1, 0) >= 2:
-                break
+        for spec in graph_specs(run, step_timeout_s=0.25):
+            supervisor.start(spec)
+        # Execute: kill robot 2 right after round KILL_AFTER_ROUND closed: its next episode has
+        # just begun, so it cannot upload round KILL_AFTER_ROUND + 1.
+        while len(closed_rounds(run.run_dir)) < KILL_AFTER_ROUND:
+            assert time.monotonic() < deadline, f"no round closed: {episodes_done(run.run_dir)}"
+            supervisor.check()
+            time.sleep(0.02)
+        os.kill(supervisor.pid(name), signal.SIGKILL)
+        assert supervisor.wait(name, timeout_s=10) == -signal.SIGKILL
+        killed_after = episodes_done(run.run_dir)[KILLED]
+        # The survivors finish every episode: the round without robot 2 closed and they went on.
+        while not all(episodes_done(run.run_dir).get(r, 0) >= episodes for r in survivors):
+            assert time.monotonic() < deadline, f"survivors stuck: {episodes_done(run.run_dir)}"
+            supervisor.check(allowed_to_exit=[name])
             time.sleep(0.2)
-        else:
-            pytest.fail(f"the surviving robots did not finish: {episodes_done(run.run_dir)}")
-    aggregator_log = (run.run_dir / "aggregator.log").read_text()
-    assert "timeout" in aggregator_log
-    assert episodes_done(run.run_dir)[2] == 1
+    # Assert: the rounds before the kill had everyone; the next closed by timeout with the
+    # survivors and named robot 2 missing; robot 2 did not go on.
+    rounds = {int(row["round"]): row for row in closed_rounds(run.run_dir)}
+    for number in range(1, KILL_AFTER_ROUND + 1):
+        row = rounds[number]
+        assert (row["reason"], row["contributors"], row["missing"]) == ("quorum", "0 1 2", ""), row
+    after = rounds[KILL_AFTER_ROUND + 1]
+    assert (after["reason"], after["contributors"], after["missing"]) == ("timeout", "0 1", "2")
+    assert float(after["open_s"]) >= 3.0
+    for robot in survivors:
+        log = (run.run_dir / "logs" / f"agent_node_{robot}.log").read_text()
+        assert f"merged GlobalModel of round {KILL_AFTER_ROUND + 1}" in log, robot
+    assert killed_after == KILL_AFTER_ROUND
+    assert episodes_done(run.run_dir)[KILLED] == KILL_AFTER_ROUND
 
 
 def test_cli_rejects_a_bad_override_clearly(tmp_path, capsys):
