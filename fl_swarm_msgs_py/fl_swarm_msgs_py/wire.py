@@ -8,15 +8,23 @@ round status) is a frozen dataclass here, and :func:`encode` turns it into one b
     4        4     H: length of the header, unsigned little-endian
     8        H     header: canonical JSON (ASCII, sorted keys, no blanks), e.g.
                    {"auth":null,"encoding":"int8","kind":"model_upload","metrics":{...},
-                    "num_samples":2048,"robot_id":3,"round":7,"strategy":"fedavg","v":1}
+                    "num_samples":2048,"robot_id":3,"round":7,"strategy":"fedavg","v":2}
     8+H      B     safetensors blob (its own u64 length, JSON tensor table, raw tensor bytes)
     8+H+B    32    HMAC-SHA256 tag, present only when the header says "auth":"hmac-sha256"
+    end-4    4     CRC-32 (zlib.crc32) of every byte before it, unsigned little-endian
 
 Why a length-prefixed JSON header rather than safetensors' ``__metadata__``: the header is read
 and checked (size cap, magic, version, kind, authentication) before the tensor parser sees a
 byte; it holds typed values (ints, lists, floats) instead of strings only; and because the
 library writes ``__metadata__`` from a hash map, its bytes are not reproducible, whereas this
 header is, so :func:`decode` can insist on the canonical form and :func:`encoded_size` is exact.
+
+Why the CRC: without it a flipped digit of the round number, or of a weight, is a valid payload
+of another message, and nothing downstream can tell. With it any damage on the way (every burst
+of up to 32 bits, anything else but for one in 2**32) is the typed error ``corrupt``, or
+``truncated`` when the frame's own lengths say bytes are missing. It sits last, after the
+schema-1 layout's bytes, so that a decoder of either version still reads the other's header and
+reports ``unsupported_version``; schema 2 is schema 1 plus this trailer.
 
 Encodings apply to floating-point tensors; bool and integer tensors always travel losslessly
 and keep their dtype. ``float32`` is exact for float32 input; ``float16`` has a relative error
@@ -45,6 +53,7 @@ import numbers
 import operator
 import re
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -59,8 +68,10 @@ from fl_swarm_msgs_py import topics
 
 Array: TypeAlias = npt.NDArray[Any]
 
-SCHEMA_VERSION: Final = 1
-"""Version of the header layout and of the meaning of its fields; decode accepts only this."""
+SCHEMA_VERSION: Final = 2
+"""Version of the frame layout and of the meaning of its header fields; decode accepts only this.
+
+2 added the CRC-32 trailer."""
 MAGIC: Final = b"FLSW"
 DEFAULT_MAX_BYTES: Final = 64 * 1024 * 1024
 """Largest payload :func:`decode` accepts unless told otherwise (a paper-size model is ~2.2 MB)."""
@@ -68,6 +79,7 @@ MAX_HEADER_BYTES: Final = 64 * 1024
 """Largest JSON header either side accepts; ids, metrics and the status text must fit."""
 AUTH_HMAC_SHA256: Final = "hmac-sha256"
 TAG_BYTES: Final = 32
+CRC_BYTES: Final = 4
 SCALE_SUFFIX: Final = ":scale"
 """An int8 tensor ``name`` has its scale in the 0-d float32 tensor ``name + SCALE_SUFFIX``."""
 TRANSITION_KEYS: Final = ("obs", "action", "reward", "next_obs", "done")
@@ -80,6 +92,7 @@ FLOAT16_LIMIT: Final = 65520.0
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9_./\-]+")
 _PREFIX = struct.Struct("<4sI")
 _BLOB_PREFIX = struct.Struct("<Q")
+_CRC = struct.Struct("<I")
 
 
 class Encoding(StrEnum):
@@ -121,6 +134,7 @@ class RejectReason(StrEnum):
     UNKNOWN_KIND = "unknown_kind"
     UNEXPECTED_KIND = "unexpected_kind"
     UNKNOWN_ENCODING = "unknown_encoding"
+    CORRUPT = "corrupt"
     AUTH_FAILED = "auth_failed"
     MALFORMED_TENSORS = "malformed_tensors"
     NON_FINITE = "non_finite"
@@ -491,7 +505,7 @@ def encode(
     payload = b"".join((_PREFIX.pack(MAGIC, len(header)), header, blob))
     if auth_key is not None:
         payload += hmac.digest(auth_key, payload, hashlib.sha256)
-    return payload
+    return payload + _CRC.pack(zlib.crc32(payload))
 
 
 # safetensors 0.8 writes its tensor table ordered by dtype (this rank), then by name, with data
@@ -554,7 +568,7 @@ def encoded_size(
         if native not in _EXACT_DTYPES and encoding is Encoding.INT8:
             table.append((name + SCALE_SUFFIX, "F32", 4, ()))
     tag = TAG_BYTES if auth_key is not None else 0
-    return _PREFIX.size + len(header) + _safetensors_size(table) + tag
+    return _PREFIX.size + len(header) + _safetensors_size(table) + tag + CRC_BYTES
 
 
 # ---------------------------------------------------------------------------------------------
@@ -671,16 +685,20 @@ def _parse_frame(
     except ValueError as exc:
         raise WireFormatError(RejectReason.MALFORMED_HEADER, str(exc)) from exc
     tag_length = TAG_BYTES if auth is not None else 0
-    if size < body_start + tag_length:
+    blob_end = size - tag_length - CRC_BYTES
+    if blob_end < body_start:
         raise WireFormatError(
-            RejectReason.TRUNCATED, f"payload ends {body_start + tag_length - size} bytes early"
+            RejectReason.TRUNCATED, f"payload ends {body_start - blob_end} bytes early"
         )
+    (declared_crc,) = _CRC.unpack_from(data, blob_end + tag_length)
+    if zlib.crc32(memoryview(data)[: blob_end + tag_length]) != declared_crc:
+        raise _damage_error(data[body_start:blob_end])
     if auth_key is not None:
         if auth is None:
             raise WireFormatError(RejectReason.AUTH_FAILED, "payload carries no tag")
-        signed = memoryview(data)[: size - TAG_BYTES]
         if not hmac.compare_digest(
-            hmac.digest(auth_key, signed, hashlib.sha256), data[size - TAG_BYTES :]
+            hmac.digest(auth_key, memoryview(data)[:blob_end], hashlib.sha256),
+            data[blob_end : blob_end + tag_length],
         ):
             raise WireFormatError(RejectReason.AUTH_FAILED, "HMAC-SHA256 tag does not match")
     wire_header = WireHeader(
@@ -693,7 +711,7 @@ def _parse_frame(
         fields=MappingProxyType(fields),
         payload_bytes=size,
     )
-    return wire_header, data[body_start : size - tag_length]
+    return wire_header, data[body_start:blob_end]
 
 
 def _as_none(name: str, value: object) -> None:
@@ -701,15 +719,18 @@ def _as_none(name: str, value: object) -> None:
         raise ValueError(f"{name} must be null for this kind, got {value!r}")
 
 
-def _blob_error(blob: bytes, exc: Exception) -> WireFormatError:
-    """Tell a truncated blob from a malformed one after safetensors refused it."""
+def _blob_extent(blob: bytes) -> int | None:
+    """Bytes the blob's own lengths declare (prefix, table, data); None if its table is unreadable.
+
+    Raises the TRUNCATED error when they already exceed ``len(blob)`` before the table is read.
+    """
     if len(blob) < _BLOB_PREFIX.size:
-        return WireFormatError(
+        raise WireFormatError(
             RejectReason.TRUNCATED, f"tensor blob of {len(blob)} bytes lacks its length prefix"
         )
     (table_length,) = _BLOB_PREFIX.unpack_from(blob)
     if _BLOB_PREFIX.size + table_length > len(blob):
-        return WireFormatError(
+        raise WireFormatError(
             RejectReason.TRUNCATED,
             f"tensor table declares {table_length} bytes, {len(blob) - 8} follow",
         )
@@ -720,12 +741,33 @@ def _blob_error(blob: bytes, exc: Exception) -> WireFormatError:
             default=0,
         )
     except Exception:
-        return WireFormatError(RejectReason.MALFORMED_TENSORS, f"unreadable tensor table: {exc}")
+        return None
     if _BLOB_PREFIX.size + table_length + end > len(blob):
-        return WireFormatError(
+        raise WireFormatError(
             RejectReason.TRUNCATED,
             f"tensor data declares {end} bytes, {len(blob) - 8 - table_length} follow",
         )
+    return _BLOB_PREFIX.size + table_length + end
+
+
+def _damage_error(blob: bytes) -> WireFormatError:
+    """The CRC failed: truncated if the blob's own lengths say bytes are missing, else corrupt."""
+    try:
+        _blob_extent(blob)
+    except WireFormatError as truncated:
+        return truncated
+    return WireFormatError(RejectReason.CORRUPT, "CRC-32 does not match: the payload was damaged")
+
+
+def _blob_error(blob: bytes, exc: Exception) -> WireFormatError:
+    """Tell a truncated blob from a malformed one after safetensors refused it."""
+    try:
+        if _blob_extent(blob) is None:
+            return WireFormatError(
+                RejectReason.MALFORMED_TENSORS, f"unreadable tensor table: {exc}"
+            )
+    except WireFormatError as truncated:
+        return truncated
     return WireFormatError(RejectReason.MALFORMED_TENSORS, f"safetensors refused blob: {exc}")
 
 
@@ -843,7 +885,7 @@ def peek_header(
     expected_kind: Kind | None = None,
     auth_key: bytes | None = None,
 ) -> WireHeader:
-    """Read and check a payload's header (and tag, given a key) without parsing its tensors."""
+    """Read and check a payload's header, CRC (and tag, given a key) without parsing its tensors."""
     header, _ = _parse_frame(_as_bytes(payload, max_bytes), expected_kind, auth_key)
     return header
 

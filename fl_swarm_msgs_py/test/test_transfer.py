@@ -345,7 +345,7 @@ def test_bad_configuration_is_refused():
 # headers per frame, a loaded host's timers.
 RADIO = {"rate_bps": 1e6, "delay_s": 0.001, "overhead_bytes": 132, "jitter_s": 0.02}
 RADIO_QUEUE_BYTES = 1e6 / 8 * 0.3 + 15_000
-FLOAT32_MODEL_BYTES = 2_223_280
+FLOAT32_MODEL_BYTES = 2_223_284
 
 
 def _line_rate_s(payload_bytes: int, rate_bps: float) -> float:

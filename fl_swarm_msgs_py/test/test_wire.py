@@ -6,6 +6,7 @@ import ast
 import json
 import struct
 import tracemalloc
+import zlib
 from dataclasses import FrozenInstanceError
 from pathlib import Path
 
@@ -86,6 +87,15 @@ def every_kind() -> list[wire.Message]:
 KIND_IDS = [kind.value for kind in Kind]
 
 
+def seal(frame: bytes) -> bytes:
+    """``frame`` with the CRC-32 trailer a sender appends: a hand-made payload is not damaged."""
+    return frame + struct.pack("<I", zlib.crc32(frame))
+
+
+def unsealed(payload: bytes) -> bytes:
+    return payload[: -wire.CRC_BYTES]
+
+
 def split(payload: bytes) -> tuple[dict[str, object], int, int]:
     """(header, offset of the safetensors blob, offset of its tensor data) of a payload."""
     (header_length,) = struct.unpack_from("<I", payload, 4)
@@ -104,13 +114,13 @@ def reframe(payload: bytes, **changes: object) -> bytes:
         else:
             header[key] = value
     raw = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
-    return MAGIC + struct.pack("<I", len(raw)) + raw + payload[blob:]
+    return seal(MAGIC + struct.pack("<I", len(raw)) + raw + unsealed(payload)[blob:])
 
 
 def with_blob(payload: bytes, tensors: dict[str, np.ndarray]) -> bytes:
     """``payload`` with its safetensors blob replaced by one holding ``tensors``."""
     _, blob, _ = split(payload)
-    return payload[:blob] + safetensors.numpy.save(tensors)
+    return seal(payload[:blob] + safetensors.numpy.save(tensors))
 
 
 def rejection(payload: bytes, **kwargs: object) -> RejectReason:
@@ -244,7 +254,7 @@ def test_int8_error_is_at_most_half_a_scale_per_tensor():
     }
     message = ExperienceDownload(round=0, tensors=tensors)
     payload = encode(message, Encoding.INT8)
-    blob = safetensors.numpy.load(payload[split(payload)[1] :])
+    blob = safetensors.numpy.load(unsealed(payload)[split(payload)[1] :])
 
     # Execute
     decoded = decode(payload)
@@ -398,14 +408,48 @@ def test_header_problems_each_have_their_reason():
     assert rejection(reframe(status, robot_id=3)) is RejectReason.MALFORMED_HEADER
     # A header that parses but is not byte-for-byte canonical.
     header_length = struct.unpack_from("<I", payload, 4)[0]
-    spaced = payload[8 : 8 + header_length].replace(b'"v":1', b'"v": 1')
-    noncanonical = MAGIC + struct.pack("<I", len(spaced)) + spaced + payload[8 + header_length :]
+    version = f'"v":{SCHEMA_VERSION}'.encode()
+    spaced = payload[8 : 8 + header_length].replace(version, version.replace(b":", b": "))
+    body = unsealed(payload)[8 + header_length :]
+    noncanonical = seal(MAGIC + struct.pack("<I", len(spaced)) + spaced + body)
     assert rejection(noncanonical) is RejectReason.MALFORMED_HEADER
-    huge = reframe(payload, round=1).replace(b'"round":1', b'"round":1e999')
-    huge = MAGIC + struct.pack("<I", struct.unpack_from("<I", huge, 4)[0] + 4) + huge[8:]
+    huge = unsealed(reframe(payload, round=1)).replace(b'"round":1', b'"round":1e999')
+    huge = seal(MAGIC + struct.pack("<I", struct.unpack_from("<I", huge, 4)[0] + 4) + huge[8:])
     assert rejection(huge) is RejectReason.MALFORMED_HEADER
-    too_long = MAGIC + struct.pack("<I", wire.MAX_HEADER_BYTES + 1) + payload[8:]
+    too_long = seal(MAGIC + struct.pack("<I", wire.MAX_HEADER_BYTES + 1) + unsealed(payload)[8:])
     assert rejection(too_long) is RejectReason.MALFORMED_HEADER
+
+
+def test_the_crc_trailer_makes_damage_the_typed_error():
+    # Prepare
+    payload = encode(every_kind()[0])
+    header_length = struct.unpack_from("<I", payload, 4)[0]
+    _, _, data = split(payload)
+
+    # Execute / Assert: the trailer is the CRC-32 of everything before it.
+    assert payload[-4:] == struct.pack("<I", zlib.crc32(payload[:-4]))
+    # A changed digit of the round and a changed weight would each be a valid message: the
+    # CRC makes them corrupt.
+    other_round = payload.replace(b'"round":7', b'"round":3')
+    assert len(other_round) == len(payload)
+    assert rejection(other_round) is RejectReason.CORRUPT
+    weight = bytearray(payload)
+    weight[data + 1] ^= 0x10
+    assert rejection(bytes(weight)) is RejectReason.CORRUPT
+    assert rejection(payload[:-4] + bytes(4)) is RejectReason.CORRUPT
+    assert rejection(payload + b"\0") is RejectReason.CORRUPT
+    # The same defects, sealed by the sender, are what they are.
+    assert isinstance(decode(seal(unsealed(other_round))), ModelUpload)
+    assert rejection(seal(unsealed(payload) + b"\0")) is RejectReason.MALFORMED_TENSORS
+    # peek_header checks the CRC too: it never describes a damaged header.
+    with pytest.raises(WireFormatError) as caught:
+        peek_header(other_round)
+    assert caught.value.reason is RejectReason.CORRUPT
+    # A schema-1 payload (no trailer) still has its header where v1 put it.
+    header = json.loads(payload[8 : 8 + header_length])
+    raw = json.dumps({**header, "v": 1}, sort_keys=True, separators=(",", ":")).encode()
+    v1 = MAGIC + struct.pack("<I", len(raw)) + raw + unsealed(payload)[8 + header_length :]
+    assert rejection(v1) is RejectReason.UNSUPPORTED_VERSION
 
 
 def test_a_payload_of_the_wrong_kind_is_refused_when_a_kind_is_expected():
@@ -433,7 +477,7 @@ def test_tensor_problems_each_have_their_reason():
     assert rejection(with_blob(int8, bad_scale)) is RejectReason.MALFORMED_TENSORS
     negative = {"w": np.ones(3, np.int8), "w" + SCALE_SUFFIX: np.array(-0.1, np.float32)}
     assert rejection(with_blob(int8, negative)) is RejectReason.MALFORMED_TENSORS
-    assert rejection(payload + b"\0") is RejectReason.MALFORMED_TENSORS
+    assert rejection(seal(unsealed(payload) + b"\0")) is RejectReason.MALFORMED_TENSORS
     flags = {"f": np.frombuffer(b"\x00\x01\x02", np.uint8).view(np.bool_)}
     assert rejection(with_blob(payload, flags)) is RejectReason.MALFORMED_TENSORS
     experience = encode(every_kind()[2])
@@ -450,7 +494,7 @@ def nan_at(payload: bytes, name: str, bits: bytes) -> bytes:
     _, blob, data = split(payload)
     table = json.loads(payload[blob + 8 : data])
     start = data + table[name]["data_offsets"][0]
-    return payload[:start] + bits + payload[start + len(bits) :]
+    return seal(unsealed(payload)[:start] + bits + unsealed(payload)[start + len(bits) :])
 
 
 def test_nan_and_inf_are_rejected_in_every_encoding():
@@ -575,7 +619,7 @@ def test_constructors_normalise_sequences_and_numpy_scalars():
 
 def test_describe_names_the_header_fields():
     line = describe(peek_header(encode(every_kind()[0], Encoding.INT8)))
-    assert line.startswith("model_upload v1 robot=3 round=7 encoding=int8 size=")
+    assert line.startswith(f"model_upload v{SCHEMA_VERSION} robot=3 round=7 encoding=int8 size=")
     assert "strategy=fedavg num_samples=2048 metrics={episodic_return:12.5," in line
     status = describe(peek_header(encode(every_kind()[4])))
     assert "state=collecting expected=[0,3,5] received=[3]" in status

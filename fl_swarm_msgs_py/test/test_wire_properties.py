@@ -8,20 +8,17 @@ The properties, stated honestly:
 - Decoding any byte string returns a message or raises ``WireFormatError``; nothing else.
 - A strict prefix of a payload, and a payload with bytes inserted anywhere, always raise: every
   length in the frame is checked exactly.
-- A bit flip may yield a still-valid payload (without a tag nothing can tell a flipped digit of
-  the round number from a real one). If it lies in the tensor data, a successful decode has the
-  original header and tensor names, shapes and dtypes, and at most one tensor differs. Wherever
-  it lies, a successful decode is a well-formed message that round-trips again, and, given an
-  expected spec, matches the spec.
+- Random corruption only ever yields the typed error: a bit flip anywhere, and any overwritten
+  span that changes a byte, raise ``WireFormatError``. The CRC-32 trailer makes this so; it
+  catches every burst of up to 32 bits for certain and longer random damage but for one time in
+  2**32, which no test run reaches.
 - With an authentication key, every bit flip anywhere raises.
 """
 
 from __future__ import annotations
 
-import struct
-
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -37,7 +34,6 @@ from fl_swarm_msgs_py.wire import (
     decode,
     encode,
     encoded_size,
-    messages_equal,
     tensor_spec,
 )
 
@@ -120,23 +116,6 @@ def decode_or_error(payload: bytes, **kwargs: object) -> object:
         return error
 
 
-def data_region(payload: bytes) -> range:
-    """Byte positions of the raw tensor data inside an untagged payload."""
-    (header_length,) = struct.unpack_from("<I", payload, 4)
-    blob = 8 + header_length
-    (table_length,) = struct.unpack_from("<Q", payload, blob)
-    return range(blob + 8 + table_length, len(payload))
-
-
-MESSAGE_TYPES = (ModelUpload, GlobalModel, ExperienceUpload, ExperienceDownload, RoundStatus)
-
-
-def assert_well_formed(message: object) -> None:
-    """A decoded message re-encodes and decodes to an equal message."""
-    assert isinstance(message, MESSAGE_TYPES)
-    assert messages_equal(decode(encode(message)), message)
-
-
 @PROPERTY_SETTINGS
 @given(message=messages, encoding=encodings, tagged=st.booleans())
 def test_encoded_size_is_exact(message, encoding, tagged):
@@ -202,49 +181,29 @@ def test_inserted_bytes_are_always_rejected(message, encoding, data):
 
 @PROPERTY_SETTINGS
 @given(message=messages, encoding=encodings, data=st.data())
-def test_a_bit_flip_yields_the_typed_error_or_a_well_formed_message(message, encoding, data):
+def test_a_bit_flip_anywhere_yields_the_typed_error(message, encoding, data):
     # Prepare
     payload = encode(message, encoding)
     position = data.draw(st.integers(0, len(payload) - 1))
     bit = data.draw(st.integers(0, 7))
     damaged = bytearray(payload)
     damaged[position] ^= 1 << bit
-    original = decode(payload)
+    spec = tensor_spec(decode(payload).tensors)
 
-    # Execute
-    result = decode_or_error(bytes(damaged))
-    with_spec = decode_or_error(bytes(damaged), expected_tensors=tensor_spec(original.tensors))
-
-    # Assert
-    if isinstance(result, WireFormatError):
-        assert isinstance(with_spec, WireFormatError)
-        return
-    assert_well_formed(result)
-    if not isinstance(with_spec, WireFormatError):
-        assert tensor_spec(with_spec.tensors) == tensor_spec(original.tensors)
-    if position in data_region(payload):
-        assert type(result) is type(original)
-        for field in ("robot_id", "round", *original._FIELDS):
-            assert getattr(result, field, None) == getattr(original, field, None)
-        assert tensor_spec(result.tensors) == tensor_spec(original.tensors)
-        changed = [
-            name
-            for name in original.tensors
-            if not np.array_equal(result.tensors[name], original.tensors[name])
-        ]
-        assert len(changed) <= 1
+    # Execute / Assert
+    assert isinstance(decode_or_error(bytes(damaged)), WireFormatError)
+    assert isinstance(decode_or_error(bytes(damaged), expected_tensors=spec), WireFormatError)
 
 
 @PROPERTY_SETTINGS
 @given(message=messages, encoding=encodings, data=st.data())
-def test_overwritten_spans_yield_the_typed_error_or_a_well_formed_message(message, encoding, data):
+def test_overwritten_spans_yield_the_typed_error(message, encoding, data):
     payload = encode(message, encoding)
     start = data.draw(st.integers(0, len(payload) - 1))
     junk = data.draw(st.binary(min_size=1, max_size=16))
-    damaged = payload[:start] + junk + payload[start + len(junk) :]
-    result = decode_or_error(damaged[: len(payload)])
-    if not isinstance(result, WireFormatError):
-        assert_well_formed(result)
+    damaged = (payload[:start] + junk + payload[start + len(junk) :])[: len(payload)]
+    assume(damaged != payload)
+    assert isinstance(decode_or_error(damaged), WireFormatError)
 
 
 @PROPERTY_SETTINGS
