@@ -20,6 +20,7 @@ from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import to_ros
 from fl_swarm_msgs_py.wire import (
+    SCHEMA_VERSION,
     Encoding,
     GlobalModel,
     ModelUpload,
@@ -151,7 +152,7 @@ def test_monitor_process_logs_a_latched_status_and_stops_cleanly_on_sigint(make_
     )
     try:
         output = LineReader(child.stdout)
-        line = output.wait_for("round_status v1", timeout_s=20.0)
+        line = output.wait_for(f"round_status v{SCHEMA_VERSION}", timeout_s=20.0)
         child.send_signal(signal.SIGINT)
         summary = output.wait_for("stopped:", timeout_s=10.0)
         returncode = child.wait(timeout=10.0)
@@ -162,7 +163,8 @@ def test_monitor_process_logs_a_latched_status_and_stops_cleanly_on_sigint(make_
             child.wait()
 
     # Assert
-    assert f"{topics.ROUND_STATUS}: round_status v1 round=9 encoding=float32" in line
+    version = f"round_status v{SCHEMA_VERSION}"
+    assert f"{topics.ROUND_STATUS}: {version} round=9 encoding=float32" in line
     assert "state=collecting expected=[1,2] received=[2]" in line
     assert "accepted 1, rejected 0 (none)" in summary
     assert returncode == 0
