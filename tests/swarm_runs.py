@@ -35,16 +35,62 @@ TINY = [
 """test_graph.py's learning configuration: tiny networks, a round after every episode."""
 
 
+def train_argv(
+    tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str
+) -> list[str]:
+    """``fl-swarm`` arguments of a seed-7 graph run ``tmp_path/name`` of ``TINY`` + ``extra``."""
+    argv = ["train", "--robots", str(robots), "--episodes", str(episodes), "--steps", str(steps)]
+    argv += ["--seed", "7", "--runs-dir", str(tmp_path), "--name", name]
+    return argv + [item for override in (*TINY, *extra) for item in ("--set", override)]
+
+
 def run_config(
     tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str
 ) -> launcher.RunConfig:
     """A prepared run directory ``tmp_path/name`` for a seed-7 run of ``TINY`` + ``extra``."""
-    argv = ["train", "--robots", str(robots), "--episodes", str(episodes), "--steps", str(steps)]
-    argv += ["--seed", "7", "--runs-dir", str(tmp_path), "--name", name]
-    argv += [item for override in (*TINY, *extra) for item in ("--set", override)]
+    argv = train_argv(tmp_path, name, robots, episodes, steps, *extra)
     run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
     launcher.prepare_run_dir(run, resume=False)
     return run
+
+
+RUN_FILES = (
+    "config.yaml",
+    "episodes.csv",
+    "communication.csv",
+    "summary.json",
+    "reward_curve.png",
+    "robot_rewards.png",
+    "bytes.png",
+    "outcomes.png",
+)
+"""What every finished run directory holds at its top, in-process or through the graph."""
+GRAPH_RUN_FILES = (
+    "aggregator/rounds.csv",
+    "aggregator/server_ledger.csv",
+    "logs/sim_node.log",
+    "logs/aggregator_node.log",
+)
+"""What a graph run adds: the aggregator's journals and one log per process."""
+
+
+def missing_run_files(run_dir: Path, robots: int, *, graph: bool) -> list[str]:
+    """The files of a finished run (:data:`RUN_FILES`, per robot its episodes, transfers,
+    latest checkpoint and TensorBoard events; a graph run's :data:`GRAPH_RUN_FILES` and agent
+    logs) that ``run_dir`` lacks."""
+    wanted = [*RUN_FILES, *(GRAPH_RUN_FILES if graph else ())]
+    for robot in range(robots):
+        wanted += [f"robot_{robot}/{n}" for n in ("episodes.csv", "communication.csv")]
+        wanted.append(f"robot_{robot}/checkpoints/latest")
+        if graph:
+            wanted.append(f"logs/agent_node_{robot}.log")
+    missing = [name for name in wanted if not (run_dir / name).is_file()]
+    missing += [
+        f"robot_{robot}/tensorboard/events.out.tfevents.*"
+        for robot in range(robots)
+        if not list((run_dir / f"robot_{robot}" / "tensorboard").glob("events.out.tfevents.*"))
+    ]
+    return missing
 
 
 def final_weights(run_dir: Path, config: AgentConfig, robot: int) -> dict[str, np.ndarray]:

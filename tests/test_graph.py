@@ -30,17 +30,28 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from swarm_runs import TINY, closed_rounds, final_weights, graph_specs, run_config  # noqa: E402
+from swarm_runs import (  # noqa: E402
+    TINY,
+    closed_rounds,
+    final_weights,
+    graph_specs,
+    missing_run_files,
+    run_config,
+    train_argv,
+)
 
 
 def test_graph_and_in_process_take_identical_decisions(tmp_path):
-    # Prepare: the same FLDDPG configuration, through ROS and in one process.
-    graph = run_config(tmp_path, "graph", 2, 2, 40)
+    # Prepare: the same FLDDPG configuration, through ROS (`fl-swarm train`) and in one process.
+    argv = train_argv(tmp_path, "graph", 2, 2, 40)
+    graph = launcher.resolve_config(launcher.build_parser().parse_args(argv))
     inproc = run_config(tmp_path, "inproc", 2, 2, 40)
     # Execute
-    launcher.train_graph(graph, resume=False)
+    assert launcher.main(argv) == 0
     launcher.train_in_process(inproc)
-    # Assert: same episodes, same rewards, same final weights, same bytes.
+    # Assert: the graph run's directory is complete; same episodes, same rewards, same final
+    # weights, same bytes.
+    assert missing_run_files(graph.run_dir, 2, graph=True) == []
     graph_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(graph.run_dir)]
     inproc_rewards = [(e.robot_id, e.episode, e.reward) for e in load_episodes(inproc.run_dir)]
     assert len(graph_rewards) == 4
@@ -203,16 +214,13 @@ def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
     )  # fmt: skip
     assert code == 0
     run_dir = tmp_path / "cli"
-    for name in (
-        "config.yaml", "episodes.csv", "communication.csv", "summary.json", "reward_curve.png",
-        "robot_rewards.png", "bytes.png", "outcomes.png", "evaluation.json",
-        "eval_train_4x4.png", "eval_eval_real_4x3.png",
-    ):  # fmt: skip
+    assert missing_run_files(run_dir, 2, graph=False) == []
+    for name in ("evaluation.json", "eval_train_4x4.png", "eval_eval_real_4x3.png"):
         assert (run_dir / name).is_file(), name
-    assert list((run_dir / "robot_0" / "tensorboard").glob("events.out.tfevents.*"))
-    assert (tmp_path / "cli" / "robot_1" / "checkpoints" / "latest").is_file()
     compare = launcher.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
-    assert compare == 0 and (tmp_path / "cmp" / "table.md").is_file()
+    assert compare == 0
+    for name in ("table.md", "reward_curves.png", "bytes.png", "evaluation.png"):
+        assert (tmp_path / "cmp" / name).is_file(), name
 
 
 def _processes_mentioning(text: str) -> list[int]:
@@ -279,3 +287,64 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
     # keeps the domain busy.
     assert _processes_mentioning(str(run.run_dir)) == []
     assert _our_children_named("lib/fl_swarm_sim/sim_node") == []
+
+
+def test_ctrl_c_on_fl_swarm_train_stops_every_process_and_exits_130(tmp_path):
+    import subprocess
+
+    from fl_swarm_msgs_py.executables import find_node_executable
+
+    # Prepare: `fl-swarm train` through the graph, far longer than the test waits, in a
+    # process group of its own as a terminal's foreground job is.
+    argv = train_argv(tmp_path, "ctrl_c", 2, 500, 30)
+    run_dir = tmp_path / "ctrl_c"
+    with open(tmp_path / "fl-swarm.err", "wb") as err:
+        process = subprocess.Popen(
+            [str(find_node_executable("fl_swarm_sim", "fl-swarm")), *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            start_new_session=True,
+        )
+        try:
+            # Wait until the robots are learning; note the launcher's children.
+            deadline = time.monotonic() + 120
+            while sum(episodes_done(run_dir).values()) < 1:
+                assert process.poll() is None, (tmp_path / "fl-swarm.err").read_text()
+                assert time.monotonic() < deadline, "no episode finished"
+                time.sleep(0.2)
+            children = _children_of(process.pid)
+            assert len(children) == 4, children  # sim, aggregator, 2 agents
+            # Execute: Ctrl-C, i.e. SIGINT to the foreground process group.
+            os.killpg(process.pid, signal.SIGINT)
+            code = process.wait(timeout=60)
+        finally:
+            if process.poll() is None:
+                process.kill()
+    # Assert: exit code 130, no child left, every child's log kept.
+    assert code == 130, (tmp_path / "fl-swarm.err").read_text()
+    assert "interrupted; every process was stopped" in (tmp_path / "fl-swarm.err").read_text()
+    assert [pid for pid in children if _alive(pid)] == []
+    assert _processes_mentioning(str(run_dir)) == []
+    for name in ("sim_node", "aggregator_node", "agent_node_0", "agent_node_1"):
+        log = run_dir / "logs" / f"{name}.log"
+        assert log.is_file() and log.stat().st_size > 0, name
+
+
+def _children_of(parent: int) -> list[int]:
+    children = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and int((entry / "stat").read_text().split()[3]) == parent:
+                children.append(int(entry.name))
+        except OSError:
+            continue
+    return children
+
+
+def _alive(pid: int) -> bool:
+    """Running and not a zombie (a zombie has exited; only its exit code is left)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
