@@ -18,6 +18,8 @@
   <exec_depend>fl_swarm_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
+  <!-- torch.utils.tensorboard (run_artifacts.py) needs the tensorboard distribution. -->
+  <exec_depend>python3-tensorboard</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import ast
 import configparser
+import importlib.metadata
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -17,6 +19,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = [
@@ -42,8 +45,8 @@ IMPORT_TO_DEPENDENCY = {
     "torch": "python3-torch",
     "yaml": "python3-yaml",
     "cv2": "python3-opencv",
-    "pybullet": "python3-pybullet",
-    "pybullet_data": "python3-pybullet",
+    "pybullet": "python3-pybullet-pip",
+    "pybullet_data": "python3-pybullet-pip",
     "safetensors": "python3-safetensors",
     "matplotlib": "python3-matplotlib",
     "imageio": "python3-imageio",
@@ -51,6 +54,28 @@ IMPORT_TO_DEPENDENCY = {
     "tensorboard": "python3-tensorboard",
     "setuptools": "python3-setuptools",
     **{name: name for name in PACKAGES},
+}
+# rosdep keys of ros/rosdistro's rosdep/python.yaml that resolve on Ubuntu 24.04 (noble), checked
+# there by hand: apt packages, and pybullet through pip.
+ROSDISTRO_KEYS = {
+    "python3-numpy",
+    "python3-yaml",
+    "python3-opencv",
+    "python3-matplotlib",
+    "python3-imageio",
+    "python3-pil",
+    "python3-setuptools",
+    "python3-pytest",
+    "python3-hypothesis",
+    "python3-pybullet-pip",
+}
+# Keys with no rule that resolves on noble: the README's rosdep command skips them and pip
+# installs the pinned distributions instead. (python3-pytorch-pip is end-of-life in rosdistro
+# and installs torchvision too; there is no safetensors or tensorboard key.)
+NO_ROSDEP_RULE = {
+    "python3-torch": "torch",
+    "python3-safetensors": "safetensors",
+    "python3-tensorboard": "tensorboard",
 }
 
 
@@ -69,15 +94,71 @@ def console_scripts(package: str) -> dict[str, str]:
     return {}
 
 
-def imported_top_level_names(package: str) -> set[str]:
+def imported_modules(package: str) -> set[str]:
+    """Dotted names of the modules the package's code imports (``from a import b``: a, a.b)."""
     names: set[str] = set()
     for source in (ROOT / package / package).rglob("*.py"):
         for node in ast.walk(ast.parse(source.read_text())):
             if isinstance(node, ast.Import):
-                names.update(alias.name.split(".")[0] for alias in node.names)
+                names.update(alias.name for alias in node.names)
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
-    return names - set(sys.stdlib_module_names) - {"__future__"}
+                names.add(node.module)
+                names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return {name for name in names if name.split(".")[0] not in sys.stdlib_module_names}
+
+
+def imported_top_level_names(package: str) -> set[str]:
+    return {name.split(".")[0] for name in imported_modules(package)} - {"__future__"}
+
+
+def declared_keys(package: str) -> set[str]:
+    root = manifest(package)
+    return {e.text or "" for tag in ("exec_depend", "test_depend") for e in root.iter(tag)}
+
+
+# Imports each module in turn (``a.b`` only if it is a module, not a name in ``a``) and reports
+# the distributions each one newly loaded, with every distribution's requirement closure.
+PROBE = r"""
+import importlib, importlib.metadata as md, importlib.util, json, sys
+from packaging.markers import default_environment
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
+owners = {
+    top: [canonicalize_name(d) for d in dists] for top, dists in md.packages_distributions().items()
+}
+def loaded():
+    return {d for top in {n.split(".")[0] for n in list(sys.modules)} for d in owners.get(top, ())}
+def closure(dist, seen):
+    if dist in seen:
+        return seen
+    seen.add(dist)
+    try:
+        requires = md.requires(dist) or []
+    except md.PackageNotFoundError:
+        return seen
+    for text in requires:
+        req = Requirement(text)
+        if req.marker is None or req.marker.evaluate({**default_environment(), "extra": ""}):
+            closure(canonicalize_name(req.name), seen)
+    return seen
+report = {}
+for module in json.loads(sys.argv[1]):
+    parent, _, _ = module.rpartition(".")
+    if parent:
+        importlib.import_module(parent)
+        if not hasattr(sys.modules[parent], "__path__") or importlib.util.find_spec(module) is None:
+            continue  # a name defined in the parent, not a module
+    before = loaded()
+    importlib.import_module(module)
+    new = sorted(loaded() - before)
+    report[module] = {
+        "owner": owners[module.split(".")[0]],
+        "new": {d: sorted(closure(d, set())) for d in new},
+    }
+owned = {o for r in report.values() for o in r["owner"]}
+report["_closures"] = {d: sorted(closure(d, set())) for d in owned}
+print(json.dumps(report))
+"""
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -98,6 +179,60 @@ def test_manifest_exec_depends_on_everything_the_code_imports(package):
     assert not unknown, f"{package} imports {unknown}: map them in IMPORT_TO_DEPENDENCY"
     missing = sorted({IMPORT_TO_DEPENDENCY[name] for name in imported} - declared)
     assert not missing, f"{package}/package.xml lacks <exec_depend> for {missing}"
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_submodules_that_need_another_distribution_are_declared(package):
+    # torch.utils.tensorboard needs the tensorboard distribution, which torch does not require:
+    # importing each module shows every distribution it pulls in beyond its owner's requirements.
+    ros = {name for name, key in IMPORT_TO_DEPENDENCY.items() if not key.startswith("python3-")}
+    modules = sorted(m for m in imported_modules(package) if m.split(".")[0] not in ros)
+    result = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(modules)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    closures = report.pop("_closures")
+    key_of_dist = {
+        canonicalize_name(dist): key
+        for name, key in IMPORT_TO_DEPENDENCY.items()
+        for dist in importlib.metadata.packages_distributions().get(name, ())
+    }
+    declared = declared_keys(package)
+    undeclared = {}
+    for module, found in report.items():
+        allowed = {d for owner in found["owner"] for d in closures[owner]}
+        extra = {d for d in found["new"] if d not in allowed}
+        # Only the roots need a key: what they require comes with them.
+        roots = {d for d in extra if not any(e != d and d in found["new"][e] for e in extra)}
+        needs = {key_of_dist.get(d, f"<no key for {d}>") for d in roots}
+        if needs - declared:
+            undeclared[module] = sorted(needs - declared)
+    assert not undeclared, f"{package} imports modules needing undeclared keys: {undeclared}"
+
+
+def test_every_rosdep_key_resolves_on_noble_or_is_skipped_as_the_readme_says():
+    keys = set().union(*(declared_keys(package) for package in PACKAGES))
+    system_keys = {key for key in keys if key.startswith("python3-")}
+    assert system_keys <= ROSDISTRO_KEYS | NO_ROSDEP_RULE.keys(), system_keys - ROSDISTRO_KEYS
+    readme = (ROOT / "README.md").read_text()
+    skipped = {
+        key
+        for match in re.finditer(r'--skip-keys "([^"]*)"', readme)
+        for key in match.group(1).split()
+    }
+    assert skipped == system_keys & NO_ROSDEP_RULE.keys()
+    pins = dict(
+        line.split("#")[0].strip().split("==")
+        for line in (ROOT / "requirements.txt").read_text().splitlines()
+        if "==" in line.split("#")[0]
+    )
+    for key in skipped:
+        pinned = f"{NO_ROSDEP_RULE[key]}=={pins[NO_ROSDEP_RULE[key]]}"
+        assert pinned in readme, f"README does not pip install {pinned}"
 
 
 @pytest.mark.parametrize("package", PACKAGES)
