@@ -83,9 +83,13 @@ def load_run_config(path: Path | None) -> tuple[AgentConfig, dict[str, Any]]:
         raise LaunchError(f"{path}: {error}") from error
 
 
-def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """Config file, then the command-line shortcuts, then ``--set`` overrides, validated."""
-    learning, sim_values = load_run_config(args.config)
+def resolve_config(
+    args: argparse.Namespace, base: tuple[AgentConfig, dict[str, Any]] | None = None
+) -> RunConfig:
+    """Config file (or ``base``: a learning tree and sim values), then the command-line
+    shortcuts, then ``--set`` overrides, validated."""
+    learning, sim_values = base if base is not None else load_run_config(args.config)
+    sim_values = dict(sim_values)
     shortcuts = {
         "federated.strategy": args.strategy,
         "training.num_robots": args.robots,
@@ -130,6 +134,58 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         f"{datetime.now():%Y%m%d-%H%M%S}-{learning.federated.strategy}-s{learning.seed}"
     )
     return RunConfig(learning=learning, sim=sim, run_dir=Path(args.runs_dir) / name)
+
+
+def config_differences(saved: RunConfig, new: RunConfig) -> list[str]:
+    """``key: saved -> new`` for every learning or sim setting in which ``new`` differs."""
+    before, after = _flat(yaml.safe_load(saved.to_yaml())), _flat(yaml.safe_load(new.to_yaml()))
+    return [
+        f"{key}: {before.get(key, '(unset)')!r} -> {after.get(key, '(unset)')!r}"
+        for key in sorted(before.keys() | after.keys())
+        if before.get(key) != after.get(key)
+    ]
+
+
+def _flat(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def resolve_resumed_config(args: argparse.Namespace) -> RunConfig:
+    """The configuration of ``--resume --name NAME``: the run's saved ``config.yaml``.
+
+    Options given with ``--resume`` apply on top of it (or ``--config`` replaces it) but must
+    not change anything: the checkpoints were learnt with the saved settings, and resuming them
+    under others would mix two experiments in one run directory. A LaunchError names every
+    setting that differs.
+    """
+    if not args.name:
+        raise LaunchError("--resume continues the run named by --name; give its --name")
+    run_dir = Path(args.runs_dir) / args.name
+    saved_path = run_dir / CONFIG_YAML
+    if not saved_path.is_file():
+        raise LaunchError(f"--resume: {saved_path} not found; is {run_dir} a run directory?")
+    learning, sim_values = load_run_config(saved_path)
+    try:
+        saved_sim = SimNodeConfig.from_values(sim_values)
+    except (SimConfigError, TypeError) as error:
+        raise LaunchError(f"{saved_path}: sim: {error}") from error
+    saved = RunConfig(learning=learning, sim=saved_sim, run_dir=run_dir)
+    run = resolve_config(args, base=None if args.config else (learning, sim_values))
+    differences = config_differences(saved, run)
+    if differences:
+        raise LaunchError(
+            f"--resume: the options differ from the run's saved {saved_path}:\n  "
+            + "\n  ".join(differences)
+            + "\na resumed run keeps the configuration it was trained with; drop these options "
+            "or start a new run (another --name)"
+        )
+    return run
 
 
 # ------------------------------------------------------------------------------ progress
@@ -222,10 +278,13 @@ class LiveMetrics:
 
 # ------------------------------------------------------------------------------ train
 def prepare_run_dir(run: RunConfig, *, resume: bool) -> None:
+    """Create the run directory and write its ``config.yaml``; a resumed run keeps its own
+    (:func:`resolve_resumed_config` made sure ``run`` equals it)."""
     if run.run_dir.exists() and not resume and any(run.run_dir.iterdir()):
         raise LaunchError(f"{run.run_dir} exists and is not empty: pick --name or use --resume")
     run.run_dir.mkdir(parents=True, exist_ok=True)
-    (run.run_dir / CONFIG_YAML).write_text(run.to_yaml())
+    if not (resume and (run.run_dir / CONFIG_YAML).is_file()):
+        (run.run_dir / CONFIG_YAML).write_text(run.to_yaml())
 
 
 def _swarm_key(path: str) -> bytes | None:
@@ -572,7 +631,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--set", action="append", metavar="KEY=VALUE", help="any config key")
     train.add_argument("--name", help="run directory name (default: time-strategy-seed)")
     train.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR))
-    train.add_argument("--resume", action="store_true", help="continue a run from checkpoints")
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run --name from its checkpoints, with its saved config.yaml",
+    )
     train.add_argument(
         "--domain-id", type=int, help="ROS domain for the graph (default: a free one)"
     )
@@ -669,7 +732,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "payloads; an in-process run hands them over in memory and has no transport "
                     "(drop --in-process or --transport)"
                 )
-            run = resolve_config(args)
+            run = resolve_resumed_config(args) if args.resume else resolve_config(args)
             prepare_run_dir(run, resume=args.resume)
             how = "in-process" if args.in_process else "ROS graph"
             print(
