@@ -16,7 +16,7 @@ from std_msgs.msg import UInt8MultiArray
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
+from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 
 pytestmark = pytest.mark.ros
@@ -146,3 +146,30 @@ def test_bad_parameters_are_refused_with_their_name(rclpy_context):
         agent(rclpy_context, mode="eval")
     with pytest.raises(ParameterError, match="no_such_key"):
         agent(rclpy_context, overrides=["ddpg.no_such_key=1"])
+
+
+def test_the_agent_leaves_the_robot_stopped_when_it_shuts_down(rclpy_context, make_node):
+    # Prepare: an agent driving the robot (its last command so far is not a stop).
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    node = agent(rclpy_context)
+    executor.add_node(node)
+    feeder = Feeder(make_node, executor)
+    wait_for_subscribers(feeder.scan_pub)
+    deadline = time.monotonic() + 10
+    while not feeder.commands or feeder.commands[-1][1:] == (0.0, 0.0):
+        assert time.monotonic() < deadline, "the agent never commanded the robot"
+        feeder.run(0.1)  # scans every 50 ms: never stale, so no stop for old sensors
+    received = len(feeder.commands)
+    # Execute: the node shuts down (as run_node does after Ctrl-C or SIGTERM).
+    executor.remove_node(node)
+    node.destroy_node()
+    # Assert: a zero Twist arrives after the last driving command, and nothing after it.
+    wait_until(
+        lambda: feeder.commands[-1][1:] == (0.0, 0.0),
+        timeout_s=5,
+        what="a zero Twist after shutdown",
+        spin_once=lambda t: executor.spin_once(timeout_sec=t),
+    )
+    assert len(feeder.commands) > received
+    feeder.run(0.5, publish=False)
+    assert feeder.commands[-1][1:] == (0.0, 0.0)
