@@ -24,14 +24,14 @@ Experience per sync is what the robot gathered since its last sync, p × T trans
 a run is M × T transitions whatever p is, so only the model part of a cycle shrinks with p.
 
 How the paper's 0.55 MB per transfer relates to ours: actor (277,506 parameters) + critic
-(278,017) = 555,523 parameters (+ 6 action-scaling buffer values that travel with the actor).
-As float32 that is 2.22 MB (our FLOAT32 ModelUpload: at most 2,223,546 B), as float16 1.11 MB,
-as int8 0.558 MB (our INT8 ModelUpload: at most 558,112 B incl. per-tensor scales and header).
+(278,017) = 555,523 parameters (the action bounds are configuration and do not travel).
+As float32 that is 2.22 MB (our FLOAT32 ModelUpload: at most 2,223,309 B), as float16 1.11 MB,
+as int8 0.558 MB (our INT8 ModelUpload: at most 557,649 B incl. per-tensor scales and header).
 The paper's 0.55 MB is therefore one byte per parameter: the parameter count in millions read
 as megabytes (or an 8-bit transfer); a float32 transfer of these networks is 4x larger.
 Consequences under 132 MB per robot: float32 FLDDPG syncs every 5 episodes (106.7 MB), not every
 episode; even int8 needs 133.9 MB for 120 full cycles, 1.4 % over, so p = 2. SNDDPG's experience
-upload of one episode (1024 transitions) is 0.227 MB as float32 (224 B per transition +
+upload of one episode (1024 transitions) is 0.227 MB as float32 (221 B per transition +
 header); the paper's 2.4 MB per sync is ~10.7k float32 transitions or ~5.4k float64 ones, so its
 exact meaning is not recoverable from the text.
 """

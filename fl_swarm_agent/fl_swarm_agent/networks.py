@@ -2,8 +2,10 @@
 
 Actor: obs → 512 → 512 → action_dim, ReLU between layers; each output is squashed by sigmoid or
 tanh and scaled to its bounds. The paper's navigation head is sigmoid for v and tanh for ω, scaled
-to v ∈ (0, 0.25) m/s and ω ∈ (-π/2, π/2) rad/s. The bounds and the head kind are registered
-buffers, so they travel with the state_dict (and with every federated upload).
+to v ∈ (0, 0.25) m/s and ω ∈ (-π/2, π/2) rad/s. The bounds and the head kind are settings, not
+weights: non-persistent buffers set from the configuration, so they are not in the state_dict
+and are never sent, averaged or quantised; a checkpoint saves the network configuration and
+refuses to load into an agent whose configuration differs.
 
 Critic: obs → 512, ReLU; the action is concatenated after this first layer → 512, ReLU → 1.
 """

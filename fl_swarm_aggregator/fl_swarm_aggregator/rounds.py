@@ -3,9 +3,11 @@
 The collector never reads a clock: every call that depends on time takes ``now`` (seconds, any
 monotonic origin), so the ROS node passes its clock and tests pass numbers.
 
-A round opens with its first accepted upload and closes when ``min_count`` robots have uploaded
-or ``timeout_s`` has passed since it opened (with at least one upload). Uploads are checked, and
-a bad one is counted under a reason and dropped, never raised:
+A round opens with its first accepted upload and closes as soon as every expected robot has
+uploaded (reason ``quorum``), or, once ``timeout_s`` has passed since it opened, as soon as at
+least ``min_count`` robots (capped at the number expected) have (reason ``timeout``); short of
+``min_count`` at the timeout it stays open. Uploads are checked, and a bad one is counted under
+a reason and dropped, never raised:
 
 - ``unknown_robot``: the robot id is not in the expected set;
 - ``late``: the upload is for a round already closed;
