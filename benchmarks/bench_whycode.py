@@ -5,9 +5,11 @@
    frames per second sustained over ``--track-frames`` frames, and per-frame p50/p95/max.
 2. Re-acquisition: a frame processed with no tracks (full-frame search + refinement of all).
 3. For comparison, OpenCV's ArUco detector on the same frame.
-4. Node latency: ``localiser_node`` as its own process on an isolated ROS domain; this process
-   publishes 1080p ``sensor_msgs/Image`` frames at 30 Hz (stamped with the wall clock) and
-   measures the stamp → ``/robot_0/pose`` receipt latency.
+4. Node latency: ``localiser_node`` as its own process on an isolated ROS domain; a camera
+   process publishes 1080p ``sensor_msgs/Image`` frames at 30 Hz (best effort, as camera
+   drivers do; stamped with the wall clock) and measures the stamp → ``/robot_0/pose`` receipt
+   latency and how many frames gave a pose; once with Fast DDS's defaults and once with both
+   processes on ``whycode_localiser.frame_transport.frames_environment()``.
 5. Accuracy over ``--accuracy`` rendered markers (tilt ≤ 30°, blur, noise, gradient, lens
    distortion): centre error, yaw (tilt ≤ 20°), ambiguity with the arena's plane normal (0.5°
    off) and without any prior; arena x-y error of floor and 0.4 m markers over several arenas,
@@ -49,6 +51,7 @@ for _pkg in ("whycode_localiser", "fl_swarm_msgs_py"):  # the source tree, with 
 from fl_swarm_msgs_py.isolation import isolate_ros_environment  # noqa: E402
 from whycode_localiser import marker_format as mf  # noqa: E402
 from whycode_localiser.detector import DetectorConfig, MarkerDetector  # noqa: E402
+from whycode_localiser.frame_transport import frames_environment  # noqa: E402
 from whycode_localiser.localiser import ArenaConfig, Localiser  # noqa: E402
 from whycode_localiser.render import (  # noqa: E402
     MarkerSpec,
@@ -166,7 +169,27 @@ def bench_speed(track_frames: int, rng: np.random.Generator) -> dict[str, Any]:
     }
 
 
-def bench_node_latency(seconds: float, rng: np.random.Generator) -> dict[str, Any]:
+NODE_TRANSPORTS = ("default", "frames_profile")
+
+
+def bench_node_latency(seconds: float, transport: str) -> dict[str, Any]:
+    """One node-latency run in a fresh process: Fast DDS reads its XML profile once per process."""
+    env = dict(os.environ)
+    if transport == "frames_profile":
+        env.update(frames_environment())
+    out = subprocess.run(
+        [sys.executable, __file__, "--node-child", transport, "--latency-seconds", str(seconds)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=seconds + 180,
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"node latency run ({transport}) failed:\n{out.stderr[-3000:]}")
+    return {"transport": transport, **json.loads(out.stdout.strip().splitlines()[-1])}
+
+
+def _node_latency_run(seconds: float, rng: np.random.Generator) -> dict[str, Any]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -280,10 +303,16 @@ def bench_node_latency(seconds: float, rng: np.random.Generator) -> dict[str, An
     lat = _stats_ms(latencies) if latencies else {}
     own = {
         k: float(node_diag[k])
-        for k in ("fps", "processing_ms_p50", "processing_ms_p95")
+        for k in ("fps", "frames", "processing_ms_p50", "processing_ms_p95", "stamp_latency_ms_p95")
         if k in node_diag
     }
-    return {"frames_sent": n_sent, "poses_received": len(latencies), **lat, "node_reported": own}
+    return {
+        "frames_sent": n_sent,
+        "poses_received": len(latencies),
+        "load_end": _load(),
+        **lat,
+        "node_reported": own,
+    }
 
 
 def bench_accuracy(n: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -404,15 +433,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--only-node",
         action="store_true",
-        help="only the node latency run (printed, results file untouched)",
+        help="only the node latency runs (printed, results file untouched)",
     )
+    ap.add_argument("--node-child", choices=NODE_TRANSPORTS, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.quick:
         args.soak, args.accuracy, args.track_frames, args.latency_seconds = 300, 300, 200, 5.0
-    claim = isolate_ros_environment()
     rng = np.random.default_rng(2024)
+    if args.node_child:  # the parent claimed the domain and set the transport environment
+        print(json.dumps(_node_latency_run(args.latency_seconds, rng)))
+        return 0
+    claim = isolate_ros_environment()
     if args.only_node:
-        print(json.dumps(bench_node_latency(args.latency_seconds, rng), indent=2))
+        for transport in NODE_TRANSPORTS:
+            print(json.dumps(bench_node_latency(args.latency_seconds, transport), indent=2))
         return 0
     load_start = _load()
     results: dict[str, Any] = {
@@ -427,7 +461,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     results["speed"] = bench_speed(args.track_frames, rng)
     if not args.skip_node:
-        results["node_latency"] = bench_node_latency(args.latency_seconds, rng)
+        results["node_latency"] = {
+            t: {"load_start": _load(), **bench_node_latency(args.latency_seconds, t)}
+            for t in NODE_TRANSPORTS
+        }
     results["accuracy"] = bench_accuracy(args.accuracy, rng)
     results["arena"] = bench_arena(3 if args.quick else 9, rng)
     results["soak"] = bench_soak(args.soak, rng)
@@ -436,7 +473,8 @@ def main(argv: list[str] | None = None) -> int:
     claim.release()
 
     sp, acc, ar, so = results["speed"], results["accuracy"], results["arena"], results["soak"]
-    node = results.get("node_latency", {})
+    node = results.get("node_latency", {}).get("frames_profile", {})
+    node0 = results.get("node_latency", {}).get("default", {})
     rows = [
         (
             "tracking fps (6 markers, 1080p)",
@@ -464,10 +502,30 @@ def main(argv: list[str] | None = None) -> int:
             None,
         ),
         (
-            "node latency p50 / p95 [ms]",
+            "node latency, Fast DDS defaults p50 / p95 [ms]",
+            "skipped"
+            if not node0.get("p95_ms")
+            else f"{node0['p50_ms']:.1f} / {node0['p95_ms']:.1f}",
+            "",
+            None,
+        ),
+        (
+            "  poses / frames sent",
+            "skipped" if not node0 else f"{node0['poses_received']} / {node0['frames_sent']}",
+            "",
+            None,
+        ),
+        (
+            "node latency, frames profile p50 / p95 [ms]",
             "skipped" if not node.get("p95_ms") else f"{node['p50_ms']:.1f} / {node['p95_ms']:.1f}",
             "≤ 50",
             None if not node.get("p95_ms") else node["p95_ms"] <= 50,
+        ),
+        (
+            "  poses / frames sent",
+            "skipped" if not node else f"{node['poses_received']} / {node['frames_sent']}",
+            "",
+            None,
         ),
         (
             "centre error mean / p95 [px]",

@@ -13,6 +13,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <!-- Only with publish_tf:=true (imported then); every ROS install has it, the PyPI wheels do not. -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>fl_swarm_msgs_py</exec_depend>

@@ -11,11 +11,15 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
     # Data the code reads at run time travels inside the Python package.
-    package_data={package_name: ["*.yaml", "config/*.yaml", "layouts/*.yaml"]},
+    package_data={package_name: ["*.yaml", "*.xml", "config/*.yaml", "layouts/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        # The Fast DDS camera-frame profile is package data too (frame_transport finds it).
+        (
+            "share/" + package_name + "/config",
+            [*glob("config/*.yaml"), *glob(package_name + "/*.xml")],
+        ),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools"],

@@ -36,6 +36,31 @@ CAMERA_FRAME_QOS = QoSProfile(
 whole if one is, which on a loaded host was most frames; a reliable writer repairs them, keeps
 only the latest, and still matches best-effort readers (a camera driver's usual QoS)."""
 
+LATEST_FRAME_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=SENSOR_QOS.reliability,
+    durability=SENSOR_QOS.durability,
+)
+"""A best-effort camera reader with a queue of one: a frame arriving while the previous one is
+processed replaces the waiting one, so only the latest frame is ever processed."""
+
+DIAGNOSTICS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""/diagnostics, as diagnostic_updater publishes it (reliable, keep last 10)."""
+
+TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""/tf, as tf2_ros's TransformBroadcaster publishes it (reliable, keep last 100)."""
+
 COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,

@@ -124,7 +124,10 @@ def test_mirrored_prints_never_read_as_their_own_id(correct: bool) -> None:
         # …and decodes exactly as that other code would (the format cannot tell them apart).
         assert d.marker_id == det.table.decode(mf.mirror_code(code, 12)).marker_id
         rejected += d.marker_id == 0
-    assert rejected >= (8 if correct else 10)
+    # Exactly the IDs without a mirror twin in the table are rejected (4 pairs with
+    # correction, 2 without: see test_marker_format's mirror tests).
+    assert rejected == TABLE.num_ids - len(mf.mirror_reads(det.table))
+    assert rejected == (8 if correct else 12)
 
 
 def test_negative_markers_are_rejected() -> None:

@@ -11,7 +11,7 @@ import pytest
 
 from whycode_localiser import marker_format as mf
 from whycode_localiser.detector import DetectorConfig
-from whycode_localiser.localiser import ArenaConfig, Localiser
+from whycode_localiser.localiser import ArenaConfig, Localiser, robot_transforms
 from whycode_localiser.render import (
     CameraPose,
     MarkerSpec,
@@ -171,6 +171,7 @@ def test_soak_no_wrong_id_is_ever_published() -> None:
         {"robots": {5: 0, 6: 0}},
         {"calibration_frames": 0},
         {"heights": {5: float("nan")}},
+        {"mirror_pairs": "ignore"},
     ],
 )
 def test_bad_arena_config_rejected(kwargs: dict[str, object]) -> None:
@@ -181,3 +182,38 @@ def test_bad_arena_config_rejected(kwargs: dict[str, object]) -> None:
 def test_ids_outside_the_table_rejected() -> None:
     with pytest.raises(ValueError, match="do not exist"):
         Localiser(DetectorConfig(bits=8, hamming=3), TrackerConfig(), ArenaConfig())
+
+
+@pytest.mark.parametrize("policy", ["warn", "reject", "allow"])
+def test_mirror_twins_in_use_are_flagged_or_refused(policy: str) -> None:
+    # Prepare: corners 1-4 with robots wearing 9 (corner 2's mirror) and 14 (corner 4's, one
+    # bit off: only a twin while errors are corrected).
+    robots = {5: 0, 9: 1, 14: 2}
+    for correct, twins in ((True, [(2, 9), (4, 14)]), (False, [(2, 9)])):
+        detector = DetectorConfig(correct_errors=correct)
+        arena = ArenaConfig(robots=robots, mirror_pairs=policy)
+        # Execute / Assert
+        if policy == "reject":
+            with pytest.raises(ValueError, match="2↔9") as err:
+                Localiser(detector, TrackerConfig(), arena)
+            assert ("4↔14" in str(err.value)) == correct
+        else:
+            assert Localiser(detector, TrackerConfig(), arena).mirror_conflicts == twins
+    # The default IDs of four robots (5-8) have no twin among themselves or the corners.
+    safe = ArenaConfig(robots={5: 0, 6: 1, 7: 2, 8: 3}, mirror_pairs="reject")
+    assert Localiser(DetectorConfig(), TrackerConfig(), safe).mirror_conflicts == []
+
+
+def test_robot_transforms_from_poses() -> None:
+    poses = {3: (1.0, 2.0, 0.4, math.pi / 2), 0: (0.5, 0.25, 0.0, -math.pi)}
+    tfs = robot_transforms(poses)
+    assert [t.child for t in tfs] == ["robot_0/whycode_marker", "robot_3/whycode_marker"]
+    assert all(t.parent == "arena" for t in tfs)
+    assert tfs[1].translation == (1.0, 2.0, 0.4)
+    for t, (_, _, _, yaw) in zip(tfs, (poses[0], poses[3]), strict=True):
+        x, y, z, w = t.rotation
+        assert x == y == 0.0 and math.isclose(z * z + w * w, 1.0)
+        # The quaternion turns the arena's x axis to the pose's heading.
+        heading = math.atan2(2 * w * z, 1 - 2 * z * z)
+        assert math.isclose(math.cos(heading - yaw), 1.0, abs_tol=1e-12)
+    assert robot_transforms({}) == []

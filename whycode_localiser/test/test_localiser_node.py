@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import subprocess
 
 import numpy as np
 import pytest
@@ -15,8 +17,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.executables import find_node_executable
 from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
-from fl_swarm_msgs_py.qos import SENSOR_QOS
+from fl_swarm_msgs_py.qos import DIAGNOSTICS_QOS, SENSOR_QOS
 from whycode_localiser import marker_format as mf
 from whycode_localiser.render import RenderOptions, default_camera
 from whycode_localiser.scenarios import arena_scene
@@ -102,7 +105,7 @@ def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> Non
     debug: list[Image] = []
     peer.create_subscription(Image, "/whycode_localiser/debug_image", debug.append, SENSOR_QOS)
     diags: list[DiagnosticArray] = []
-    peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, DIAGNOSTICS_QOS)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     executor.add_node(peer)
@@ -248,6 +251,8 @@ def test_bad_frames_are_reported_not_fatal(make_node, rclpy_context, scene) -> N
         ({"marker_diameter": -0.1}, "marker_diameter"),
         ({"heights_marker_ids": [5], "heights_m": [0.1, 0.2]}, "heights"),
         ({"robot_marker_ids": [5, 99]}, "do not exist"),
+        ({"robot_marker_ids": [5, 9], "mirror_pairs": "reject"}, "2↔9 are mirror images"),
+        ({"mirror_pairs": "sometimes"}, "mirror_pairs must be one of"),
     ],
 )
 def test_bad_parameters_rejected_clearly(rclpy_context, scene, extra, message) -> None:  # type: ignore[no-untyped-def]
@@ -302,3 +307,95 @@ def test_video_file_source(make_node, rclpy_context, scene, tmp_path) -> None:  
 def test_video_source_needs_intrinsics(rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError, match="camera_matrix"):
         _node(rclpy_context, scene, video_source="/nonexistent.avi")
+
+
+def test_mirror_twins_are_warned_about_by_default(rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    node = _node(rclpy_context, scene, robot_marker_ids=[5, 9])
+    try:
+        assert node.localiser.mirror_conflicts == [(2, 9)]
+    finally:
+        node.destroy_node()
+
+
+TF2_MSGS = importlib.util.find_spec("tf2_msgs") is not None
+
+
+@pytest.mark.parametrize(
+    ("argument", "message"),
+    [
+        ("marker_diameter:=1", "parameter 'marker_diameter' must be a number with a decimal point"),
+        ("arena_size:=[4,3]", "parameter 'arena_size' must be a list of numbers with decimal"),
+        ("bits:=twelve", "parameter 'bits' must be an integer"),
+        pytest.param(
+            "publish_tf:=true",
+            "publish_tf:=true needs tf2_msgs",
+            marks=pytest.mark.skipif(TF2_MSGS, reason="tf2_msgs is importable here"),
+        ),
+    ],
+)
+def test_bad_parameter_values_exit_with_one_line(argument: str, message: str) -> None:
+    # Execute: the installed executable, as `ros2 run` starts it.
+    exe = find_node_executable("whycode_localiser", "localiser_node")
+    result = subprocess.run(
+        [str(exe), "--ros-args", "-p", argument], capture_output=True, text=True, timeout=60
+    )
+    # Assert: exit code 2 and the reason on one FATAL line, no traceback.
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert "Traceback" not in out
+    fatal = [line for line in out.splitlines() if "FATAL" in line]
+    assert len(fatal) == 1 and message in fatal[0], out
+
+
+@pytest.mark.skipif(TF2_MSGS, reason="tf2_msgs is importable here")
+def test_publish_tf_without_tf2_msgs_is_refused(rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match="publish_tf:=true needs tf2_msgs"):
+        _node(rclpy_context, scene, publish_tf=True)
+
+
+def test_a_frame_without_markers_still_gets_a_summary(make_node, rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
+    from rclpy.executors import SingleThreadedExecutor
+
+    # Prepare: the scene's camera looking at a bare, noisy floor.
+    sc, img = scene
+    rng = np.random.default_rng(5)
+    floor = np.clip(rng.normal(150, 4, img.shape), 0, 255).astype(np.uint8)
+    node = _node(rclpy_context, scene)
+    peer = make_node("camera_on_empty_floor")
+    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
+    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+    summaries: list[dict] = []
+    peer.create_subscription(
+        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
+    )
+    poses: list[PoseStamped] = []
+    peer.create_subscription(
+        PoseStamped, topics.robot_topic(0, topics.POSE), poses.append, SENSOR_QOS
+    )
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    sent = [0]
+
+    def step(timeout: float) -> None:
+        sent[0] += 1
+        if sent[0] % 3 == 1:
+            info_pub.publish(_info(sc.camera))
+            img_pub.publish(_image(floor, 10**9 * 7 + sent[0]))
+        executor.spin_once(timeout_sec=timeout)
+
+    try:
+        wait_for_subscribers(img_pub)
+        # Execute
+        wait_until(
+            lambda: len(summaries) >= 3, timeout_s=60, what="three summaries", spin_once=step
+        )
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    # Assert: one normal summary per processed frame, stamped with it, listing nothing.
+    for s in summaries:
+        assert "error" not in s, s
+        assert s["markers"] == [] and s["calibrated"] is False
+        assert 7.0 < s["stamp"] < 7.000001  # an image's stamp: 7 s + a few ns
+    assert poses == []

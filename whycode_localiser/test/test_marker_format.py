@@ -114,3 +114,39 @@ def test_bad_table_parameters_are_rejected(kwargs: dict[str, int]) -> None:
 def test_unknown_id_is_rejected() -> None:
     with pytest.raises(ValueError, match=r"not in 1\.\.16"):
         mf.CodeTable().code_for_id(17)
+
+
+def _mirror_twins_by_brute_force(table: mf.CodeTable) -> dict[int, int]:
+    """Independently of the decoder: the one ID within correctable_bits of a mirrored code."""
+    twins = {}
+    for a in range(1, table.num_ids + 1):
+        m = mf.mirror_code(table.code_for_id(a), table.bits)
+        near = {
+            b
+            for b in range(1, table.num_ids + 1)
+            for s in range(table.bits)
+            if bin(m ^ mf.rotate_left(table.code_for_id(b), s, table.bits)).count("1")
+            <= table.correctable_bits
+        }
+        if len(near) == 1 and near != {a}:
+            twins[a] = near.pop()
+    return twins
+
+
+@pytest.mark.parametrize("correct", [True, False])
+def test_mirror_twins_of_the_default_table(correct: bool) -> None:
+    table = mf.CodeTable(correct=correct)
+    reads = mf.mirror_reads(table)
+    assert reads == _mirror_twins_by_brute_force(table)
+    assert all(reads[b] == a for a, b in reads.items())  # symmetric
+    # What the README lists: exact mirrors 2↔9 and 3↔13; one bit off 4↔14 and 11↔12.
+    pairs = {(a, b) for a, b in reads.items() if a < b}
+    assert pairs == ({(2, 9), (3, 13), (4, 14), (11, 12)} if correct else {(2, 9), (3, 13)})
+
+
+def test_mirror_conflicts_only_for_pairs_both_in_use() -> None:
+    table = mf.CodeTable()
+    assert mf.mirror_conflicts(table, [1, 2, 3, 4, 5, 6, 7, 8]) == []
+    assert mf.mirror_conflicts(table, [1, 2, 3, 4, 9, 14]) == [(2, 9), (4, 14)]
+    assert mf.mirror_conflicts(table, [9, 99]) == []  # 99 is no ID of this table
+    assert mf.mirror_conflicts(mf.CodeTable(correct=False), [4, 14, 3, 13]) == [(3, 13)]

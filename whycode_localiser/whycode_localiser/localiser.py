@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py.planar import yaw_to_quaternion
+from whycode_localiser import marker_format as mf
 from whycode_localiser.detector import DetectorConfig, MarkerDetector, UInt8Array
 from whycode_localiser.geometry import CameraModel, FloatArray, pole_direction, ray_plane
 from whycode_localiser.tracker import MarkerTracker, Track, TrackerConfig
@@ -29,6 +32,7 @@ DEFAULT_CORNER_IDS = (1, 2, 3, 4)
 """Marker IDs at the arena corners (0,0), (W,0), (W,H), (0,H)."""
 DEFAULT_ROBOT_MARKER_IDS = (5, 6, 7, 8, 9, 10)
 """Marker ID carried by robot 0, 1, …: the localiser node's default mapping (and the sim's)."""
+MIRROR_PAIR_POLICIES = ("warn", "reject", "allow")
 
 
 @dataclass(frozen=True)
@@ -51,9 +55,17 @@ class ArenaConfig:
     """Frames of corner centres averaged for one calibration."""
     max_residual_px: float = 1.5
     """Corner reprojection RMS above which the calibration is reported as suspect [px]."""
+    mirror_pairs: str = "warn"
+    """Corner/robot IDs of which one's mirrored print reads as the other (see
+    :func:`~whycode_localiser.marker_format.mirror_conflicts`): ``"warn"`` (listed in
+    :attr:`Localiser.mirror_conflicts`), ``"reject"`` (``ValueError``) or ``"allow"``."""
 
     def __post_init__(self) -> None:
         problems = []
+        if self.mirror_pairs not in MIRROR_PAIR_POLICIES:
+            problems.append(
+                f"mirror_pairs must be one of {MIRROR_PAIR_POLICIES}, got {self.mirror_pairs!r}"
+            )
         if len(self.size) != 2 or not all(s > 0 and math.isfinite(s) for s in self.size):
             problems.append(f"arena size must be two positive lengths [m], got {self.size}")
         if len(self.corner_ids) != 4 or len(set(self.corner_ids)) != 4:
@@ -214,6 +226,43 @@ class FrameResult:
         )
 
 
+def _pairs_text(pairs: Sequence[tuple[int, int]]) -> str:
+    return ", ".join(f"{a}↔{b}" for a, b in pairs)
+
+
+@dataclass(frozen=True)
+class FrameTransform:
+    """One parent → child transform (framework-free ``geometry_msgs/TransformStamped``)."""
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    """Child origin in the parent frame [m]."""
+    rotation: tuple[float, float, float, float]
+    """Unit quaternion (x, y, z, w) of the child's axes in the parent frame."""
+
+
+def robot_transforms(
+    robot_poses: Mapping[int, tuple[float, float, float, float]],
+) -> list[FrameTransform]:
+    """Arena → ``robot_<i>/whycode_marker`` for each ``robot: (x, y, z, yaw)`` pose, robot order.
+
+    The child is the marker (at its height ``z``), yawed about the arena's z axis; a robot's
+    ``base_link`` sits below it by a mounting offset only its description knows."""
+    out = []
+    for robot in sorted(robot_poses):
+        x, y, z, yaw = robot_poses[robot]
+        out.append(
+            FrameTransform(
+                parent=topics.ARENA_FRAME,
+                child=f"{topics.ROBOT_NAMESPACE_PREFIX}{robot}/{topics.MARKER_FRAME}",
+                translation=(float(x), float(y), float(z)),
+                rotation=yaw_to_quaternion(yaw),
+            )
+        )
+    return out
+
+
 class Localiser:
     """Detector + tracker + arena calibration: frames in, robot poses out."""
 
@@ -231,6 +280,17 @@ class Localiser:
             raise ValueError(
                 f"marker IDs {bad} do not exist: {self.detector.config.bits} bits with hamming "
                 f"{self.detector.config.hamming} give IDs 1..{n_ids}"
+            )
+        self.mirror_conflicts = mf.mirror_conflicts(
+            self.detector.table, (*self.arena.corner_ids, *self.arena.robots)
+        )
+        """Pairs of configured IDs that a mirrored print of one would make read as the other."""
+        if self.mirror_conflicts and self.arena.mirror_pairs == "reject":
+            raise ValueError(
+                f"marker IDs {_pairs_text(self.mirror_conflicts)} are mirror images of each other"
+                f" ({self.detector.config.bits} bits, hamming {self.detector.config.hamming}, "
+                f"correction {'on' if self.detector.config.correct_errors else 'off'}): a "
+                "mirrored print of one reads as the other; use other IDs"
             )
         self.tracker = MarkerTracker(self.detector, tracker_config)
         self.calibration: ArenaCalibration | None = None

@@ -11,12 +11,17 @@ OpenCV when ``video_source`` is set. Publishes
 - ``~/debug_image`` (sensor_msgs/Image bgr8, throttled, only while someone subscribes);
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz: fps, latency, lost tracks, ...);
 
+- ``/tf`` (tf2_msgs/TFMessage, ``arena`` → ``robot_<i>/whycode_marker``) with ``publish_tf``;
+  tf2_msgs is a normal ROS package but not among the PyPI wheels this project runs on, so
+  ``publish_tf:=true`` without it refuses to start;
+
 and offers ``~/recalibrate`` (std_srvs/Trigger) to re-fix the arena from the corner markers.
-No TF is broadcast: tf2 is not part of the PyPI ROS wheels this project uses.
+Names and QoS come from :mod:`fl_swarm_msgs_py.topics` and :mod:`fl_swarm_msgs_py.qos`.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 import time
@@ -26,10 +31,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -37,30 +42,27 @@ from std_srvs.srv import Trigger
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
-from fl_swarm_msgs_py.qos import CAMERA_FRAME_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import (
+    CAMERA_FRAME_QOS,
+    DIAGNOSTICS_QOS,
+    LATEST_FRAME_QOS,
+    SENSOR_QOS,
+    TF_QOS,
+)
 from whycode_localiser.detector import DetectorConfig, image_to_gray
 from whycode_localiser.geometry import CameraModel
 from whycode_localiser.localiser import (
     DEFAULT_CORNER_IDS,
     DEFAULT_ROBOT_MARKER_IDS,
+    MIRROR_PAIR_POLICIES,
     ArenaConfig,
     FrameResult,
     Localiser,
+    robot_transforms,
 )
 from whycode_localiser.tracker import TrackerConfig
 
-DIAGNOSTICS = "/diagnostics"
-DEBUG_IMAGE = "~/debug_image"
-RECALIBRATE = "~/recalibrate"
 _THROTTLE_S = 5.0
-
-LATEST_FRAME_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=SENSOR_QOS.reliability,
-    durability=SENSOR_QOS.durability,
-)
-"""Sensor QoS with a queue of one: a frame arriving during processing replaces the waiting one."""
 
 
 @dataclass(frozen=True)
@@ -106,11 +108,33 @@ _PARAMS: dict[str, tuple[object, str]] = {
         False,
         "subscribe to the camera reliably (a publisher offering reliable, e.g. the sim node)",
     ),
+    "mirror_pairs": (
+        "warn",
+        f"corner/robot IDs whose mirrored prints read as each other: {MIRROR_PAIR_POLICIES}",
+    ),
+    "publish_tf": (False, "also publish arena -> robot_<i>/whycode_marker on /tf (tf2_msgs)"),
     "video_source": ("", "'' = subscribe to the camera topics; else a device index or file"),
     "video_fps": (30.0, "frame rate at which video_source is read"),
     "camera_matrix": ([0.0], "row-major 3x3 K for video_source (unused with camera_info)"),
     "dist_coeffs": ([0.0], "OpenCV distortion coefficients for video_source"),
 }
+
+
+def _type_hint(default: object) -> str:
+    """What a value for a parameter whose default is ``default`` must look like on the CLI."""
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, float):
+        return f"a number with a decimal point, e.g. {default!r}"
+    if isinstance(default, int):
+        return f"an integer, e.g. {default}"
+    if isinstance(default, str):
+        return "a string"
+    if isinstance(default, list) and default and isinstance(default[0], float):
+        return f"a list of numbers with decimal points, e.g. {default}"
+    if isinstance(default, list):
+        return f"a list of integers, e.g. {default}"
+    return type(default).__name__
 
 
 def _pairs(keys: list[int], values: list[float], what: str) -> dict[int, float]:
@@ -130,9 +154,31 @@ class LocaliserNode(Node):
     def __init__(self, **kwargs: object) -> None:
         super().__init__("whycode_localiser", **kwargs)  # type: ignore[arg-type]
         for name, (default, text) in _PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=text))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(description=text))
+            except ParameterException as e:  # a wrong-typed override: run_node exits cleanly
+                raise ValueError(f"parameter '{name}' must be {_type_hint(default)} ({e})") from e
         self.config = self._read_config()
         self.localiser = Localiser(self.config.detector, self.config.tracker, self.config.arena)
+        if self.localiser.mirror_conflicts:
+            self.get_logger().warning(
+                "marker IDs "
+                + ", ".join(f"{a} and {b}" for a, b in self.localiser.mirror_conflicts)
+                + " are mirror images: a mirrored print of one reads as the other "
+                "(mirror_pairs:=reject refuses such a configuration)"
+            )
+        self._tf_pub = None
+        self._tf_message: type | None = None
+        if self.get_parameter("publish_tf").value:
+            try:
+                # Imported by name: optional, and absent from the PyPI ROS wheels.
+                self._tf_message = importlib.import_module("tf2_msgs.msg").TFMessage
+            except ImportError as e:
+                raise ValueError(
+                    "publish_tf:=true needs tf2_msgs (apt: ros-jazzy-tf2-msgs), which cannot be "
+                    f"imported here ({e}); leave publish_tf false or install it"
+                ) from e
+            self._tf_pub = self.create_publisher(self._tf_message, topics.TF, TF_QOS)
         self._camera: CameraModel | None = None
         self._camera_key: tuple[object, ...] | None = None
         self._pose_pubs = {
@@ -142,9 +188,9 @@ class LocaliserNode(Node):
             for robot in self.config.arena.robots.values()
         }
         self._summary_pub = self.create_publisher(String, topics.MARKER_DETECTIONS, SENSOR_QOS)
-        self._debug_pub = self.create_publisher(Image, DEBUG_IMAGE, SENSOR_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
-        self.create_service(Trigger, RECALIBRATE, self._on_recalibrate)
+        self._debug_pub = self.create_publisher(Image, topics.LOCALISER_DEBUG_IMAGE, SENSOR_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.create_service(Trigger, topics.LOCALISER_RECALIBRATE, self._on_recalibrate)
         self._proc_ms: deque[float] = deque(maxlen=300)
         self._latency_ms: deque[float] = deque(maxlen=300)
         self._frame_times: deque[float] = deque(maxlen=300)
@@ -201,6 +247,7 @@ class LocaliserNode(Node):
             ),
             calibration_frames=int(p["calibration_frames"]),
             max_residual_px=float(p["max_residual_px"]),
+            mirror_pairs=str(p["mirror_pairs"]),
         )
         detector = DetectorConfig(
             bits=int(p["bits"]),
@@ -352,6 +399,8 @@ class LocaliserNode(Node):
             o.x, o.y, o.z, o.w = qx, qy, qz, qw
             self._pose_pubs[robot].publish(msg)
         self._summary_pub.publish(String(data=result.to_json()))
+        if self._tf_pub is not None and self._tf_message is not None and result.robot_poses:
+            self._tf_pub.publish(self._tf_message(transforms=self._transforms(result, stamp)))
         now = time.perf_counter()
         self._proc_ms.append(1000 * (now - t_in))
         clock_now = self.get_clock().now().nanoseconds * 1e-9
@@ -371,6 +420,19 @@ class LocaliserNode(Node):
                 throttle_duration_sec=_THROTTLE_S,
             )
         self._maybe_debug_image(gray, result, stamp)
+
+    @staticmethod
+    def _transforms(result: FrameResult, stamp: object) -> list[TransformStamped]:
+        out = []
+        for tf in robot_transforms(result.robot_poses):
+            msg = TransformStamped()
+            msg.header.stamp = stamp  # type: ignore[assignment]
+            msg.header.frame_id, msg.child_frame_id = tf.parent, tf.child
+            t, q = msg.transform.translation, msg.transform.rotation
+            t.x, t.y, t.z = tf.translation
+            q.x, q.y, q.z, q.w = tf.rotation
+            out.append(msg)
+        return out
 
     def _maybe_debug_image(self, gray: np.ndarray, result: FrameResult, stamp: object) -> None:
         period = self.config.debug_image_period

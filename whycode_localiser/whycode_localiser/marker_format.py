@@ -17,6 +17,7 @@ otherwise. IDs start at 1; 0 means undecodable.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -208,3 +209,27 @@ class CodeTable:
         if marker_id == 0:
             return Decoded(0, 0, 0)
         return Decoded(marker_id, int(self._lookup_shift[reading]), int(self._lookup_dist[reading]))
+
+
+def mirror_reads(table: CodeTable) -> dict[int, int]:
+    """``{id: other}`` for every ID whose mirrored print decodes as a *different* valid ID.
+
+    Read with the table's own decoder, so with error correction on, a mirror one bit away from
+    another ID's code counts too. Mirroring preserves Hamming distances and maps rotations to
+    rotations, so the relation is symmetric: ``mirror_reads(t)[a] == b`` iff ``[b] == a``.
+    A WhyCode-compatible table cannot avoid such pairs; only using both IDs at once is unsafe.
+    """
+    reads = {}
+    for marker_id in range(1, table.num_ids + 1):
+        other = table.decode(mirror_code(table.code_for_id(marker_id), table.bits)).marker_id
+        if other not in (0, marker_id):
+            reads[marker_id] = other
+    return reads
+
+
+def mirror_conflicts(table: CodeTable, ids: Iterable[int]) -> list[tuple[int, int]]:
+    """Pairs ``(a, b)``, ``a < b``, of IDs both in ``ids`` where a mirrored print of one reads as
+    the other (IDs outside the table are ignored)."""
+    in_use = set(ids)
+    reads = mirror_reads(table)
+    return sorted({(min(a, b), max(a, b)) for a, b in reads.items() if a in in_use and b in in_use})
