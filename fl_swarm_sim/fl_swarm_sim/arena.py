@@ -59,6 +59,10 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
 
+_CONTACT_SLACK_M = 0.01
+"""Extra distance [m] below which a robot's contacts are queried (Bullet's distances are exact
+to far less; this only has to be safe)."""
+
 
 @dataclass(frozen=True)
 class ArenaConfig:
@@ -188,6 +192,7 @@ class Arena:
             ]
         )
         self.lidar = Lidar(cfg.lidar, self._ray_world)
+        self._build_solid_table()
         self._client = pybullet.connect(pybullet.DIRECT)
         self._build_contact_world()
         self._poses = np.full((n, 3), np.nan)  # arena frame; NaN = not placed yet
@@ -234,6 +239,22 @@ class Arena:
             for i in range(self.config.num_robots)
         ]
         self._robot_body_index = {body: i for i, body in enumerate(self._robot_bodies)}
+
+    def _build_solid_table(self) -> None:
+        """Per robot, the solids of its arena as (N, S) arrays for :meth:`_may_touch` (padded
+        with boxes far away where an arena has fewer solids than the fullest one)."""
+        per_arena = [spec.solids for spec in self.layout.arenas]
+        width = max(len(solids) for solids in per_arena)
+        n = self.num_robots
+        self._solid_center = np.full((n, width, 2), 1e9)
+        self._solid_half = np.zeros((n, width, 2))
+        self._solid_cos = np.ones((n, width))
+        self._solid_sin = np.zeros((n, width))
+        for i, k in enumerate(self.arena_index):
+            for j, box in enumerate(per_arena[k]):
+                self._solid_center[i, j] = box.center
+                self._solid_half[i, j] = (box.size[0] / 2.0, box.size[1] / 2.0)
+                self._solid_cos[i, j], self._solid_sin[i, j] = math.cos(box.yaw), math.sin(box.yaw)
 
     def _seed_generators(self, seed: int) -> None:
         children = np.random.SeedSequence(seed).spawn(self.config.num_robots + 1)
@@ -314,11 +335,21 @@ class Arena:
         target = clamp_commands(cmd, cfg.limits)
         dt = 1.0 / cfg.physics_rate_hz
         goal_r2 = cfg.goal_radius**2
+        # No robot travels more than `reach` in this step, so one far from every solid, robot
+        # and its goal cannot touch anything or arrive: skip its per-sub-step contact queries
+        # (most of the physics time) and goal tests. This only saves work; results are the same.
+        reach = cfg.limits.max_linear * cfg.control_period
+        check = self._may_touch(reach)
+        gap = self._poses[:, :2] - self._goals
+        may_arrive = bool((gap[:, 0] ** 2 + gap[:, 1] ** 2 <= (cfg.goal_radius + reach) ** 2).any())
+        moved = np.zeros(self.num_robots, dtype=bool)
         for _ in range(cfg.substeps):
             moving = ~self._frozen()
             if not moving.any():
                 break
-            previous = self._poses.copy()
+            moved |= moving
+            checked = moving & check
+            previous = self._poses.copy() if checked.any() else self._poses
             if moving.all():
                 self._velocity = accelerate(self._velocity, target, cfg.limits, dt)
                 self._poses = integrate_unicycle(self._poses, self._velocity, dt)
@@ -330,16 +361,18 @@ class Arena:
                 self._poses[moving] = integrate_unicycle(
                     self._poses[moving], self._velocity[moving], dt
                 )
-            hit = self._contacts(moving)
+            hit = self._contacts(checked) if checked.any() else checked
             if hit.any():
                 # Blocked: the robot stays where it was before the sub-step that touched.
                 self._poses[hit] = previous[hit]
                 self._velocity[hit] = 0.0
                 self._sync_bodies(hit)
                 self._collided |= hit
-            gap = self._poses[:, :2] - self._goals
-            near_goal = (gap[:, 0] ** 2 + gap[:, 1] ** 2) <= goal_r2
-            self._reached |= moving & ~hit & near_goal
+            if may_arrive:
+                gap = self._poses[:, :2] - self._goals
+                near_goal = (gap[:, 0] ** 2 + gap[:, 1] ** 2) <= goal_r2
+                self._reached |= moving & ~hit & near_goal
+        self._sync_bodies(moved & ~check)  # the contact world follows the unchecked robots too
         counting = ~(self._collided | self._reached | self._timed_out)
         if cfg.freeze_done_robots:
             self._velocity[~counting] = 0.0
@@ -420,6 +453,23 @@ class Arena:
                 [0.0, 0.0, math.sin(half), math.cos(half)],
                 physicsClientId=cid,
             )
+
+    def _may_touch(self, reach: float) -> BoolArray:
+        """(N,) robots that could touch a solid or another robot within ``reach`` [m] of
+        travel each (exact footprint distances, with :data:`_CONTACT_SLACK_M` to spare)."""
+        cfg = self.config
+        rel = self._poses[:, None, :2] - self._solid_center  # (N, S, 2) in each solid's arena
+        along = np.abs(rel[..., 0] * self._solid_cos + rel[..., 1] * self._solid_sin)
+        across = np.abs(rel[..., 1] * self._solid_cos - rel[..., 0] * self._solid_sin)
+        outside_x = np.maximum(along - self._solid_half[..., 0], 0.0)
+        outside_y = np.maximum(across - self._solid_half[..., 1], 0.0)
+        to_solid = np.sqrt((outside_x**2 + outside_y**2).min(axis=1)) - cfg.robot_radius
+        near = to_solid <= reach + _CONTACT_SLACK_M
+        if self._visible.any():
+            d = self._poses[:, None, :2] - self._poses[None, :, :2]
+            to_robot = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2) - 2.0 * cfg.robot_radius
+            near |= ((to_robot <= 2.0 * reach + _CONTACT_SLACK_M) & self._visible).any(axis=1)
+        return np.asarray(near)
 
     def _contacts(self, moved: BoolArray) -> BoolArray:
         """(N,) robots touching anything (distance ≤ 0), after syncing the ``moved`` ones.

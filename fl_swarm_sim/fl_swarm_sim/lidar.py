@@ -180,6 +180,15 @@ class Lidar:
         self.world = world
         angles = config.beam_angles()
         self._cos, self._sin = np.cos(angles), np.sin(angles)
+        self._rays = np.empty((2, 0, config.num_beams, 3))
+
+    def _ray_buffer(self, num_robots: int) -> FloatArray:
+        """(2, N, B, 3) ray starts and ends, reused from scan to scan (allocating and filling
+        the constant z column cost as much as the arithmetic)."""
+        if self._rays.shape[1] != num_robots:
+            self._rays = np.empty((2, num_robots, self.config.num_beams, 3))
+            self._rays[..., 2] = self.config.offset[2]
+        return self._rays
 
     def sensor_origins(self, poses: FloatArray) -> FloatArray:
         """(N, 3) sensor positions [m] of robots at world ``poses`` (N, 3) ``[x, y, yaw]``."""
@@ -205,8 +214,9 @@ class Lidar:
         n, cfg = len(poses), self.config
         origins = self.sensor_origins(poses)
         c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        rays = np.empty((2, n, cfg.num_beams, 3))  # starts, ends
-        rays[:, :, :, :] = origins[None, :, None, :]
+        rays = self._ray_buffer(n)  # starts, ends; z is the sensor height throughout
+        rays[0, :, :, 0] = origins[:, 0:1]
+        rays[0, :, :, 1] = origins[:, 1:2]
         directions = rays[1, :, :, :2]  # filled with cos/sin(yaw + angle), then scaled in place
         np.subtract(c * self._cos, s * self._sin, out=directions[:, :, 0])
         np.add(s * self._cos, c * self._sin, out=directions[:, :, 1])
