@@ -747,7 +747,7 @@ def _blob_extent(blob: bytes) -> int | None:
             RejectReason.TRUNCATED,
             f"tensor data declares {end} bytes, {len(blob) - 8 - table_length} follow",
         )
-    return _BLOB_PREFIX.size + table_length + end
+    return int(_BLOB_PREFIX.size + table_length + end)
 
 
 def _damage_error(blob: bytes) -> WireFormatError:
