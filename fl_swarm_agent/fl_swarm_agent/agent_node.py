@@ -186,6 +186,7 @@ class AgentNode(Node):
                     self,
                     topics.robot_download_topic(self.params.robot_id, name),
                     partial(self._on_download, name),
+                    receiver=transfer.Receiver(max_bytes=self.params.max_payload_bytes),
                 )
                 for name in _DOWNLOAD_TOPICS
             ]
@@ -472,6 +473,7 @@ class AgentNode(Node):
                 expected_tensors=self._expected_model if topic == topics.GLOBAL_MODEL else None,
                 expected_kind=wire.KIND_BY_TOPIC[topic],
                 auth_key=self._auth_key,
+                max_bytes=self.params.max_payload_bytes,
             )
         except wire.WireFormatError as error:
             self._reject(topic, error.reason.value, str(error))

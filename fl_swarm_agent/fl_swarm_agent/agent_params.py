@@ -16,6 +16,7 @@ from typing import Any
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
 from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
 from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, transport_parameter_problem
+from fl_swarm_msgs_py.wire import DEFAULT_MAX_BYTES
 
 MODES = ("train", "eval")
 
@@ -46,6 +47,7 @@ class AgentNodeConfig:
     swarm_key_file: str = ""
     transport: str = DDS
     transfer_deadline_s: float = DEFAULT_TRANSFER_DEADLINE_S
+    max_payload_bytes: int = DEFAULT_MAX_BYTES
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> AgentNodeConfig:
@@ -92,6 +94,10 @@ class AgentNodeConfig:
         problem = transport_parameter_problem(self.transport, self.transfer_deadline_s)
         if problem is not None:
             raise ParameterError(problem)
+        if self.max_payload_bytes < 1:
+            raise ParameterError(
+                f"parameter 'max_payload_bytes' must be >= 1, got {self.max_payload_bytes}"
+            )
         self.swarm_key()
 
     def swarm_key(self) -> SwarmKey | None:
@@ -143,6 +149,8 @@ PARAMETER_DESCRIPTIONS: dict[str, str] = {
     "transfer_deadline_s": "With transport 'chunked': seconds an upload may take before it is "
     "reported failed (counted and logged; the robot then waits for the round's close as when "
     "an upload is lost) [s].",
+    "max_payload_bytes": "Largest federated payload this robot decodes or reassembles from "
+    "chunks; a larger one is rejected (oversize) before it is parsed [B].",
 }
 
 

@@ -15,9 +15,10 @@ from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
-from fl_swarm_msgs_py import topics
+from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.ros_bridge import to_ros
 
 pytestmark = pytest.mark.ros
 
@@ -139,6 +140,23 @@ def test_a_garbage_global_model_is_counted_and_learning_goes_on(graph):
     assert node.controller.agent.steps > before
 
 
+def test_a_global_model_above_max_payload_bytes_is_refused_as_oversize(graph):
+    # Prepare: the robot's own weights as a valid global model, larger than the cap.
+    node, feeder = graph(max_payload_bytes=1000)
+    weights = node.controller.agent.get_weights()
+    payload = wire.encode(
+        wire.GlobalModel(round=1, strategy="flddpg", tensors=weights, contributors=(0,))
+    )
+
+    # Execute
+    feeder.model_pub.publish(to_ros(payload))
+    feeder.run(0.8)
+
+    # Assert
+    assert len(payload) > 1000 and node.params.max_payload_bytes == 1000
+    assert dict(node.rejected) == {"oversize": 1}
+
+
 def test_bad_parameters_are_refused_with_their_name(rclpy_context):
     with pytest.raises(ParameterError, match="mode"):
         agent(rclpy_context, mode="fly")
@@ -146,6 +164,8 @@ def test_bad_parameters_are_refused_with_their_name(rclpy_context):
         agent(rclpy_context, mode="eval")
     with pytest.raises(ParameterError, match="no_such_key"):
         agent(rclpy_context, overrides=["ddpg.no_such_key=1"])
+    with pytest.raises(ParameterError, match="'max_payload_bytes' must be >= 1"):
+        agent(rclpy_context, max_payload_bytes=0)
 
 
 def test_the_agent_leaves_the_robot_stopped_when_it_shuts_down(rclpy_context, make_node):

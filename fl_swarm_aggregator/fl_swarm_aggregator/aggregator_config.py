@@ -19,6 +19,7 @@ import yaml
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
 from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
 from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, transport_parameter_problem
+from fl_swarm_msgs_py.wire import DEFAULT_MAX_BYTES
 
 
 class AggregatorConfigError(ValueError):
@@ -47,6 +48,8 @@ class AggregatorParams:
     """How federated payloads travel: 'dds' or 'chunked' (see :mod:`fl_swarm_msgs_py.transport`)."""
     transfer_deadline_s: float = DEFAULT_TRANSFER_DEADLINE_S
     """With 'chunked': seconds a download to one robot may take before it counts as failed."""
+    max_payload_bytes: int = DEFAULT_MAX_BYTES
+    """Largest upload decoded or reassembled from chunks; a larger one is ``wire_oversize``."""
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> AggregatorParams:
@@ -86,6 +89,10 @@ class AggregatorParams:
         problem = transport_parameter_problem(self.transport, self.transfer_deadline_s)
         if problem is not None:
             raise AggregatorConfigError(problem)
+        if self.max_payload_bytes < 1:
+            raise AggregatorConfigError(
+                f"parameter 'max_payload_bytes' must be >= 1, got {self.max_payload_bytes}"
+            )
         self.swarm_key()
 
     def swarm_key(self) -> SwarmKey | None:
@@ -141,6 +148,10 @@ PARAMETER_DESCRIPTIONS = {
     "transfer_deadline_s": (
         "With transport 'chunked': seconds a download to one robot may take before it is "
         "reported failed (counted, logged, in the status line) [s]."
+    ),
+    "max_payload_bytes": (
+        "Largest upload decoded or reassembled from chunks; a larger one is rejected "
+        "(wire_oversize) before it is parsed [B]."
     ),
 }
 """What ``ros2 param describe aggregator <name>`` shows."""

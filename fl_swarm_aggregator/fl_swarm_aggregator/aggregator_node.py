@@ -229,7 +229,12 @@ class AggregatorNode(Node):
                 for robot in self.strategy.robot_ids
             }
             self._upload_receivers = [
-                ReliableReceiver(self, topic, partial(self._on_upload_payload, topic))
+                ReliableReceiver(
+                    self,
+                    topic,
+                    partial(self._on_upload_payload, topic),
+                    receiver=transfer.Receiver(max_bytes=self.params.max_payload_bytes),
+                )
                 for topic in UPLOAD_TOPICS
             ]
         else:
@@ -393,7 +398,10 @@ class AggregatorNode(Node):
     def _process_upload(self, topic: str, payload: bytes, now: float) -> None:
         try:
             message = wire.decode(
-                payload, expected_kind=wire.KIND_BY_TOPIC[topic], auth_key=self.auth_key
+                payload,
+                expected_kind=wire.KIND_BY_TOPIC[topic],
+                auth_key=self.auth_key,
+                max_bytes=self.params.max_payload_bytes,
             )
         except wire.WireFormatError as exc:
             self._reject(

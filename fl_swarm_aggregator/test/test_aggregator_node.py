@@ -7,6 +7,7 @@ executor; the parameter test starts it as its own process. Every wait is on a co
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -268,6 +269,27 @@ def test_bad_input_is_counted_and_the_next_rounds_still_aggregate(robots: Robots
     assert np.all(first.tensors[name] == 0.5) and np.all(second.tensors[name] == 2.0)
     assert node.strategy.collector.current_round == 3
     assert "rejected 6 (bad_tensors=1, late=1, unknown_robot=1" in node.status_line()
+
+
+def test_uploads_above_max_payload_bytes_are_refused_as_oversize(robots: Robots) -> None:
+    # Prepare: a cap of exactly the size of robot 0's upload; robot 1's is one byte longer.
+    config = small_config(TWO_ROBOTS)
+    small = encode(model_upload(config, 0, 1, 0.0))
+    large = encode(dataclasses.replace(model_upload(config, 1, 1, 1.0), num_samples=100))
+    assert len(large) == len(small) + 1  # "num_samples":100 instead of 10
+    node = robots.start(overrides=TWO_ROBOTS, max_payload_bytes=len(small))
+
+    # Execute
+    robots.send(large)
+    robots.send(small)
+    robots.spin_until(lambda: node.rejected().get("wire_oversize") == 1, "the oversize upload")
+    robots.spin_until(
+        lambda: node.strategy.collector.payloads.keys() == {0}, "robot 0's upload accepted"
+    )
+
+    # Assert
+    assert node.params.max_payload_bytes == len(small)
+    assert node.rejected() == {"wire_oversize": 1}
 
 
 def test_round_closes_by_timeout_with_the_robots_that_reported(robots: Robots) -> None:

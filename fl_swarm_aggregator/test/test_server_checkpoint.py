@@ -391,6 +391,7 @@ def test_parameters_build_the_learning_config(tmp_path: Path) -> None:
         ({"overrides": ["federated.strategy"]}, "must look like 'section.key=value'"),
         ({"overrides": "federated.strategy=flddpg"}, "must be a list of strings"),
         ({"verbose": True}, "unknown parameter"),
+        ({"max_payload_bytes": 0}, "parameter 'max_payload_bytes' must be >= 1"),
     ],
 )
 def test_bad_parameters_are_named(values: dict[str, object], message: str) -> None:
