@@ -69,7 +69,7 @@ class ResponderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(ResponderNode, name="responder", args=args)
+    return run_node(ResponderNode, name="responder", args=args, events_executor=True)
 
 
 if __name__ == "__main__":

@@ -443,7 +443,9 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(SimNode, name="sim_node", startup_errors=(ConfigError,), args=args)
+    return run_node(
+        SimNode, name="sim_node", startup_errors=(ConfigError,), args=args, events_executor=True
+    )
 
 
 if __name__ == "__main__":

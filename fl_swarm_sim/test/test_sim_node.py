@@ -228,6 +228,61 @@ def test_lockstep_is_deterministic_with_a_reset(
     assert jump > 0.05  # teleported to a new start between steps 15 and 16
 
 
+def test_lockstep_publishes_clock_first_on_every_step_with_its_stamp(
+    start_sim: Any, make_node: Any, rclpy_context: Any
+) -> None:
+    from geometry_msgs.msg import PoseStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+
+    from fl_swarm_msgs_py import topics
+    from fl_swarm_msgs_py.qos import CLOCK_QOS, SENSOR_QOS
+
+    # Prepare: two robots; record each message's stamp and when its writer sent it.
+    start_sim(num_robots=2, layout="train_4x4", step_timeout_s=5.0, start_timeout_s=20.0)
+    agents = Agents(make_node, rclpy_context, 2)
+    sent: dict[str, list[tuple[int, int]]] = {"clock": []}
+
+    def record(key: str, stamp: Any) -> Any:
+        sent.setdefault(key, [])
+        return lambda msg, info: sent[key].append((stamp_ns(stamp(msg)), info["source_timestamp"]))
+
+    agents.node.create_subscription(
+        Clock, topics.CLOCK, record("clock", lambda m: m.clock), CLOCK_QOS
+    )
+    for i in range(2):
+        for name, kind in ((topics.SCAN, LaserScan), (topics.POSE, PoseStamped)):
+            agents.node.create_subscription(
+                kind,
+                topics.robot_topic(i, name),
+                record(f"{name}{i}", lambda m: m.header.stamp),
+                SENSOR_QOS,
+            )
+    steps = 8
+
+    # Execute: answer each step only once its clock is in, so the clock cannot run ahead.
+    for k in range(1, steps + 1):
+        for robot in range(2):
+            agents.wait_for_scan(robot, k)
+        agents.spin_until(lambda k=k: len(sent["clock"]) >= k, 10.0, f"clock {k}")
+        assert [c[0] for c in sent["clock"]] == [n * 100_000_000 for n in range(1, k + 1)]
+        for robot in range(2):
+            agents.answer(robot, agents.scans[robot][k - 1].header.stamp, 0.1)
+    agents.spin_until(
+        lambda: all(len(sent[f"{n}{i}"]) >= steps for n in ("scan", "pose") for i in range(2)),
+        10.0,
+        "the recorded scans and poses",
+    )
+
+    # Assert: one clock per step, stamped like that step's scans and poses, and sent before them.
+    for k in range(steps):
+        clock_stamp, clock_sent = sent["clock"][k]
+        for key in ("scan0", "scan1", "pose0", "pose1"):
+            stamp, when = sent[key][k]
+            assert stamp == clock_stamp == (k + 1) * 100_000_000
+            assert clock_sent <= when, f"step {k + 1}: {key} was sent before /clock"
+
+
 def test_free_run_steps_in_real_time_on_plain_cmd_vel(
     start_sim: Any, make_node: Any, rclpy_context: Any
 ) -> None:
