@@ -217,7 +217,7 @@ def codec_error(run_dir: Path, config: AgentConfig) -> dict[str, Any]:
     with torch.no_grad():
         reference = agent.actor(observations).numpy()
     copy = DDPGAgent(config, robot_id=0)
-    # Learnt actor tensors only; the action bounds are buffers that travel with them.
+    # Learnt actor tensors only (the action bounds are settings, not in the weights).
     parameters = [f"actor.{name}" for name, _ in agent.actor.named_parameters()]
     out: dict[str, Any] = {
         "checkpoint": f"{run_dir.name}/{checkpoint.parent.parent.name}/{checkpoint.name}",
