@@ -5,6 +5,8 @@ own arena. In a layout they would have to share (the unseen 4 × 3 m evaluation 
 paper's real-robot test with one robot) each robot's policy runs alone, so one robot's mistakes
 do not count against another. The paper's metrics: success rate ρ_s (goal reached without
 collision within the time limit) and completion time t_comp (mean time of the successes).
+On request (``fl-swarm evaluate RUN --animate``) each layout's first evaluation episode is also
+drawn as a GIF: every robot's first episode when they run together, robot 0's when alone.
 """
 
 from __future__ import annotations
@@ -18,10 +20,37 @@ from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.metrics import EvaluationEpisode, completion_time, success_rate
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.in_process import InProcessSwarm
 from fl_swarm_sim.layouts import load_layout
 from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.plots import plot_trajectories
+from fl_swarm_sim.render import EpisodeRecorder
+
+MAX_ANIMATION_FRAMES = 100
+"""An animation shows every k-th step so that it has at most this many frames (~5 s of drawing
+and ~1-2 MB per 100 frames)."""
+
+
+class FirstEpisodeAnimation:
+    """Records every robot's first episode; a robot whose first episode is over stands where it
+    ended until the others' are over too."""
+
+    def __init__(self, arena: Arena) -> None:
+        self.recorder = EpisodeRecorder.for_arena(arena)
+        self.finished = False
+
+    def __call__(self, obs: Observation) -> None:
+        if self.finished:
+            return
+        later = obs.episode_ids > 0
+        self.finished = bool(later.all())
+        if not self.finished:
+            self.recorder.record(obs, hold=later)
+
+    def save(self, path: Path) -> Path:
+        every = math.ceil(len(self.recorder.poses) / MAX_ANIMATION_FRAMES)
+        return self.recorder.save_gif(path, every=every)
 
 
 def final_policies(run_dir: Path, num_robots: int) -> list[Path]:
@@ -55,8 +84,10 @@ def evaluate_policies(
     *,
     layouts: list[str],
     episodes: int,
+    animate: bool = False,
 ) -> dict[str, Any]:
-    """Run ``episodes`` evaluation episodes per robot and layout; write pictures and CSVs."""
+    """Run ``episodes`` evaluation episodes per robot and layout; write pictures and CSVs, and
+    with ``animate`` a GIF of each layout's first episode (``eval_<layout>.gif``)."""
     num_robots = learning.training.num_robots
     policies = final_policies(run_dir, num_robots)
     out: dict[str, Any] = {"episodes_per_robot": episodes, "layouts": {}}
@@ -66,6 +97,7 @@ def evaluate_policies(
         groups = [list(range(num_robots))] if together else [[robot] for robot in range(num_robots)]
         records: list[EpisodeRecord] = []
         trajectories: dict[int, list[list[tuple[float, float]]]] = {}
+        animation: FirstEpisodeAnimation | None = None
         for group in groups:
             config = apply_overrides(
                 learning,
@@ -87,6 +119,8 @@ def evaluate_policies(
                 policies=[policies[robot] for robot in group],
                 record_trajectories=True,
             )
+            if animate and animation is None:
+                animation = swarm.on_observation = FirstEpisodeAnimation(swarm.arena)
             result = swarm.run()
             for local, robot in enumerate(group):
                 mine = [r for r in result.episodes if r.robot_id == local]
@@ -117,6 +151,9 @@ def evaluate_policies(
             "robots_together": together,
             "picture": picture.name,
         }
+        if animation is not None:
+            gif = animation.save(run_dir / f"eval_{layout.name}.gif")
+            out["layouts"][layout.name]["animation"] = gif.name
         if math.isnan(rate):
             raise RuntimeError(f"no evaluation episode finished in {layout.name}")
     return out

@@ -32,10 +32,11 @@ from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py.planar import transmitted_yaw
 from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
-from fl_swarm_sim.arena import Arena, ArenaConfig
+from fl_swarm_sim.arena import Arena, ArenaConfig, Observation
 from fl_swarm_sim.lidar import LidarConfig
 
 EpisodeCallback = Callable[[EpisodeRecord], None]
+ObservationCallback = Callable[[Observation], None]
 
 
 def _as_float32(value: float) -> float:
@@ -84,12 +85,15 @@ class InProcessSwarm:
         policies: Sequence[Path] | None = None,
         record_trajectories: bool = False,
         auth_key: bytes | None = None,
+        on_observation: ObservationCallback | None = None,
     ) -> None:
         """``policies``: one checkpoint per robot whose actor and critic it starts from (how
         evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
         ``record_trajectories``: keep every robot's (x, y) per step, per episode.
         ``auth_key``: the swarm key, as the nodes' ``swarm_key_file`` gives it: messages are
-        tagged and verified with it and charged with their tag, so bytes match the graph's."""
+        tagged and verified with it and charged with their tag, so bytes match the graph's.
+        ``on_observation``: called with every observation the robots get (after the reset, then
+        after each step and its resets), e.g. to record an animation."""
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
                 f"arena has {arena_config.num_robots} robots, the learning config "
@@ -117,6 +121,7 @@ class InProcessSwarm:
         self.geometry = transmitted_scan_geometry(arena_config.lidar)
         self.period = arena_config.control_period
         self.on_episode = on_episode
+        self.on_observation = on_observation
         if policies is not None:
             if len(policies) != len(self.controllers):
                 raise ValueError(f"{len(policies)} policies for {len(self.controllers)} robots")
@@ -138,6 +143,8 @@ class InProcessSwarm:
     def run(self, max_steps: int | None = None) -> RunResult:
         """Step until every robot is finished (or ``max_steps`` world steps)."""
         observation = self.arena.reset()
+        if self.on_observation:
+            self.on_observation(observation)
         step = 0
         try:
             while not all(c.phase is Phase.FINISHED for c in self.controllers):
@@ -164,6 +171,8 @@ class InProcessSwarm:
                 observation = self.arena.step(commands)
                 if resets:
                     observation = self.arena.reset_robots(resets)
+                if self.on_observation:
+                    self.on_observation(observation)
         finally:
             self.close()
         self.result.steps = step

@@ -589,7 +589,11 @@ def finish_run(run: RunConfig, wall_time_s: float, how: str, **extra: Any) -> di
 
 # ------------------------------------------------------------------------------ evaluate
 def evaluate_run(
-    run_dir: Path, *, episodes: int = 20, layouts: Sequence[str] | None = None
+    run_dir: Path,
+    *,
+    episodes: int = 20,
+    layouts: Sequence[str] | None = None,
+    animate: bool = False,
 ) -> dict[str, Any]:
     """Evaluation episodes of every robot's final policy; success rate and completion time."""
     from fl_swarm_sim.evaluation import evaluate_policies
@@ -598,7 +602,9 @@ def evaluate_run(
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     train_layout = sim_values.get("layout", SimNodeConfig().layout)
     layouts = list(layouts or [train_layout, UNSEEN_LAYOUT])
-    results = evaluate_policies(run_dir, learning, sim_values, layouts=layouts, episodes=episodes)
+    results = evaluate_policies(
+        run_dir, learning, sim_values, layouts=layouts, episodes=episodes, animate=animate
+    )
     (run_dir / "evaluation.json").write_text(json.dumps(results, indent=2))
     return results
 
@@ -688,6 +694,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("run", type=Path)
     evaluate.add_argument("--episodes", type=int, default=20, help="per robot and layout")
     evaluate.add_argument("--layouts", nargs="+", help="default: training layout + eval_real_4x3")
+    evaluate.add_argument(
+        "--animate", action="store_true", help="also a GIF of one episode per layout (eval_*.gif)"
+    )
 
     compare = commands.add_parser("compare", help="put runs side by side")
     compare.add_argument("runs", type=Path, nargs="+")
@@ -761,7 +770,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _print_evaluation(run.run_dir, evaluate_run(run.run_dir, episodes=args.evaluate))
         elif args.command == "evaluate":
             _print_evaluation(
-                args.run, evaluate_run(args.run, episodes=args.episodes, layouts=args.layouts)
+                args.run,
+                evaluate_run(
+                    args.run, episodes=args.episodes, layouts=args.layouts, animate=args.animate
+                ),
             )
         elif args.command == "experiment":
             from fl_swarm_sim.experiment import ExperimentError, experiment_main

@@ -71,12 +71,28 @@ class EpisodeRecorder:
             lidar_offset=(cfg.lidar.offset[0], cfg.lidar.offset[1]),
         )
 
-    def record(self, obs: Observation) -> None:
-        """Append one observation (poses, goals, scans, episode ids)."""
-        self.poses.append(obs.poses.copy())
-        self.goals.append(obs.goals.copy())
-        self.ranges.append(obs.ranges.copy())
-        self.episode_ids.append(obs.episode_ids.copy())
+    def record(self, obs: Observation, *, hold: npt.NDArray[np.bool_] | None = None) -> None:
+        """Append one observation (poses, goals, scans, episode ids). Robots in the (N,) mask
+        ``hold`` repeat their previous frame instead (one whose shown episode is over)."""
+        frame: tuple[npt.NDArray[Any], ...] = (
+            obs.poses.copy(),
+            obs.goals.copy(),
+            obs.ranges.copy(),
+            obs.episode_ids.copy(),
+        )
+        if hold is not None and self.poses:
+            previous: tuple[npt.NDArray[Any], ...] = (
+                self.poses[-1],
+                self.goals[-1],
+                self.ranges[-1],
+                self.episode_ids[-1],
+            )
+            for now, before in zip(frame, previous, strict=True):
+                now[hold] = before[hold]
+        self.poses.append(frame[0])
+        self.goals.append(frame[1])
+        self.ranges.append(frame[2])
+        self.episode_ids.append(frame[3])
 
     def save_png(self, path: str | Path, *, scans: bool = True, dpi: int = 110) -> Path:
         """Draw the whole recording (all trajectories, last poses) to a PNG."""
