@@ -10,7 +10,13 @@ with 4 trivial responder processes ≥ 300 world steps/s. The machine is shared 
 engineers: the load average is recorded with every figure, and figures under load are
 pessimistic.
 
-Run: ``.venv/bin/python benchmarks/bench_sim.py [--quick]``; writes benchmarks/results/sim.json.
+The node benchmark also reports each process's CPU per world step (user + system, all threads,
+from /proc), which varies less with the load than the rate does: the sim node's CPU minus the
+in-process step is what ROS costs it. ``--repeats N`` measures each configuration N times and
+records the spread.
+
+Run: ``.venv/bin/python benchmarks/bench_sim.py [--quick] [--repeats N]``; writes
+benchmarks/results/sim.json.
 """
 
 from __future__ import annotations
@@ -51,6 +57,12 @@ def responder_args(robot_id: int) -> list[str]:
 
 def load() -> float:
     return os.getloadavg()[0]
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] of process ``pid``, all its threads."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def bench_in_process(num_beams: int, seconds: float) -> dict[str, Any]:
@@ -127,7 +139,9 @@ def bench_node(seconds: float, log_dir: Path) -> dict[str, Any]:
                 raise RuntimeError(f"sim node did not start stepping; see {sim_log}")
             time.sleep(0.1)  # polling a log file, not waiting for ROS discovery
         load_before = load()
+        cpu_before = [cpu_seconds(p.pid) for p in [sim, *responders]]
         time.sleep(seconds)  # the measurement window itself
+        cpu_after = [cpu_seconds(p.pid) for p in [sim, *responders]]
         sim.send_signal(signal.SIGINT)
         sim.wait(timeout=30)
     finally:
@@ -145,31 +159,65 @@ def bench_node(seconds: float, log_dir: Path) -> dict[str, Any]:
         raise RuntimeError(f"no summary line in {sim_log}")
     missed = sum(int(m) for m in re.findall(r"(\d+) missed", text.split("stopped after")[-1]))
     rate = float(match.group(2))
+    steps = rate * seconds  # the node's own rate, over the window
+    cpu_ms = [
+        1e3 * (after - before) / steps for before, after in zip(cpu_before, cpu_after, strict=True)
+    ]
     return {
         "world_steps": int(match.group(1)),
         "world_steps_per_s": rate,
         "robot_steps_per_s": rate * NUM_ROBOTS,
         "missed_answers": missed,
+        "sim_node_cpu_ms_per_step": round(cpu_ms[0], 3),
+        "responder_cpu_ms_per_step": [round(c, 3) for c in cpu_ms[1:]],
         "load_avg_1min": round((load_before + load()) / 2, 2),
     }
+
+
+def spread(runs: list[dict[str, Any]], key: str) -> dict[str, float]:
+    values = sorted(r[key] for r in runs)
+    return {"min": values[0], "median": float(np.median(values)), "max": values[-1]}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short windows (smoke test)")
+    parser.add_argument("--repeats", type=int, default=1, help="measure each configuration N times")
     args = parser.parse_args()
     seconds = 1.5 if args.quick else 5.0
     claim = isolate_ros_environment()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-    in_process = [bench_in_process(b, seconds) for b in (24, 360, 720)]
-    node = bench_node(4.0 if args.quick else 15.0, Path(tempfile.gettempdir()) / "fl_swarm_bench")
+    log_dir = Path(tempfile.gettempdir()) / "fl_swarm_bench"
+    in_process_runs: list[dict[str, Any]] = []
+    node_runs: list[dict[str, Any]] = []
+    for _ in range(max(1, args.repeats)):  # interleaved, so a load change hits both alike
+        in_process_runs += [bench_in_process(b, seconds) for b in (24, 360, 720)]
+        node_runs.append(bench_node(4.0 if args.quick else 15.0, log_dir))
+    # The median run of each configuration stands for it; all runs are kept.
+    in_process = []
+    for beams in (24, 360, 720):
+        runs = sorted(
+            (r for r in in_process_runs if r["beams"] == beams),
+            key=lambda r: r["world_steps_per_s"],
+        )
+        in_process.append({**runs[(len(runs) - 1) // 2], "runs": len(runs)})
+        if len(runs) > 1:
+            in_process[-1]["spread_world_steps_per_s"] = spread(runs, "world_steps_per_s")
+    node_runs.sort(key=lambda r: r["world_steps_per_s"])
+    node = {**node_runs[(len(node_runs) - 1) // 2], "runs": len(node_runs)}
+    if len(node_runs) > 1:
+        node["spread_world_steps_per_s"] = spread(node_runs, "world_steps_per_s")
+        node["all_runs"] = node_runs
     ref = next(r for r in in_process if r["beams"] == 360)
     node["ratio_to_in_process_360"] = node["world_steps_per_s"] / ref["world_steps_per_s"]
     paper_world_steps = PAPER_ROBOT_STEPS / NUM_ROBOTS
     result = {
         "definition": "world step = one 0.1 s control step of all 4 robots; robot step = 1/4",
         "machine": {"cpus": os.cpu_count(), "note": "shared by several engineers"},
+        "command": "benchmarks/bench_sim.py"
+        + (f" --repeats {args.repeats}" if args.repeats > 1 else ""),
+        "executor": "sim node and responders: rclpy EventsExecutor (events_executor=True)",
         "in_process": in_process,
         "sim_node_lockstep_4_responders": node,
         "targets": {"in_process_world_steps_per_s": 500, "node_world_steps_per_s": 300},
@@ -192,6 +240,17 @@ def main() -> int:
         f"{node['robot_steps_per_s']:>11.0f}{1e3 / node['world_steps_per_s']:>9.2f}"
         f"{node['load_avg_1min']:>6.1f}"
     )
+    print(
+        f"CPU per world step: sim node {node['sim_node_cpu_ms_per_step']:.2f} ms, responders "
+        + " ".join(f"{c:.2f}" for c in node["responder_cpu_ms_per_step"])
+        + " ms"
+    )
+    for r in in_process:
+        if "spread_world_steps_per_s" in r:
+            sp = r["spread_world_steps_per_s"]
+            print(f"in-process {r['beams']} beams over {r['runs']} runs: {sp}")
+    if "spread_world_steps_per_s" in node:
+        print(f"sim node over {node['runs']} runs: {node['spread_world_steps_per_s']}")
     print(
         f"node / in-process (360 beams): {node['ratio_to_in_process_360']:.2f}; "
         f"paper experiment ({PAPER_ROBOT_STEPS} robot steps): "
