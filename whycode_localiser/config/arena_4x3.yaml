@@ -22,8 +22,10 @@
     corner_height: 0.0
     # One marker per robot, flat, centred over the robot's axis (on a plate above the RPLidar),
     # the sheet's 3 o'clock direction (where bit 0 starts: the yaw the localiser publishes)
-    # towards the robot's front. Not 9 or 13: a mirrored print of corner 2 or 3 reads as those.
+    # towards the robot's front. Not 9, 13 or 14: a mirrored print of corner 2, 3 or 4 reads as
+    # those (14 through one-bit correction); nor 11 with 12. mirror_pairs: reject refuses them.
     robot_ids: [0, 1, 2, 3]
     robot_marker_ids: [5, 6, 7, 8]
+    mirror_pairs: reject
     default_height: 0.5         # height of the robot markers above the floor [m]: measure yours
     expected_markers: -1        # corners + robots
