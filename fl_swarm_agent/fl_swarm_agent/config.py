@@ -85,6 +85,8 @@ class DDPGConfig:
     """Weight of the online network in a Polyak target update (only with target_update=polyak)."""
     learning_starts: int = 512
     """No training before the replay buffer holds this many transitions."""
+    actor_preactivation_penalty: float = 0.0
+    """c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live."""
 
 
 @dataclass
@@ -278,6 +280,8 @@ def validate(config: AgentConfig) -> None:
         "ddpg.learning_starts": config.ddpg.learning_starts,
         "ddpg.actor_lr": config.ddpg.actor_lr,
         "ddpg.critic_lr": config.ddpg.critic_lr,
+        "ddpg.actor_preactivation_penalty": config.ddpg.actor_preactivation_penalty,
+        "reward.approach_scale": config.reward.approach_scale,
         "exploration.sigma": config.exploration.sigma,
         "federated.sync_period": config.federated.sync_period,
         "federated.budget_bytes": config.federated.budget_bytes,

@@ -93,6 +93,15 @@ def td_target(
     return reward + gamma * (1.0 - done) * next_q
 
 
+def saturation_penalty(pre: torch.Tensor, weight: float) -> torch.Tensor:
+    """weight · mean(pre²) over the last two dims of the actor's pre-squash outputs.
+
+    Without it the sigmoid v head can drift to pre ≈ -50, where its gradient is ~e^-50: the
+    robot stands still for good whatever the critic learns (measured: README, "Beyond the
+    paper")."""
+    return weight * (pre**2).mean(dim=(-2, -1))
+
+
 class DDPGAgent:
     """Actor, critic, their targets, Adam optimisers, a local replay buffer and exploration."""
 
@@ -221,7 +230,12 @@ class DDPGAgent:
         # third of the critic's backward pass; the critic step zeroes them anyway).
         self.critic.requires_grad_(False)
         try:
-            actor_loss = -self.critic(obs, self.actor(obs)).mean()
+            pre = self.actor.pre_activation(obs)
+            actor_loss = -self.critic(obs, self.actor.squash(pre)).mean()
+            if self.config.ddpg.actor_preactivation_penalty > 0.0:
+                actor_loss = actor_loss + saturation_penalty(
+                    pre, self.config.ddpg.actor_preactivation_penalty
+                )
             self.actor_optimizer.zero_grad(set_to_none=True)
             torch.autograd.backward(actor_loss)
         finally:

@@ -73,11 +73,17 @@ class Actor(nn.Module):
         )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.squash(self.pre_activation(obs))
+
+    def pre_activation(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output layer before the sigmoid/tanh heads (what saturates)."""
         x = torch.relu(self.fc1(obs))
         x = torch.relu(self.fc2(x))
-        return squash_to_bounds(
-            self.fc_out(x), self.sigmoid_mask, self.action_low, self.action_high
-        )
+        pre: torch.Tensor = self.fc_out(x)
+        return pre
+
+    def squash(self, pre: torch.Tensor) -> torch.Tensor:
+        return squash_to_bounds(pre, self.sigmoid_mask, self.action_low, self.action_high)
 
 
 def squash_to_bounds(

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fl_swarm_agent.ddpg import DDPGAgent, td_target
+from fl_swarm_agent.ddpg import DDPGAgent, saturation_penalty, td_target
 from fl_swarm_agent.networks import squash_to_bounds
 
 _LAYERS = ("fc1", "fc2", "fc_out")
@@ -120,10 +120,14 @@ class SwarmLearner:
     # -- batched networks ----------------------------------------------------------------------
 
     def actor_forward(self, params: Sequence[torch.Tensor], obs: torch.Tensor) -> torch.Tensor:
+        return squash_to_bounds(self.actor_pre_activation(params, obs), *self.bounds)
+
+    @staticmethod
+    def actor_pre_activation(params: Sequence[torch.Tensor], obs: torch.Tensor) -> torch.Tensor:
         w1, b1, w2, b2, w3, b3 = params
         x = torch.relu(_linear(obs, w1, b1))
         x = torch.relu(_linear(x, w2, b2))
-        return squash_to_bounds(_linear(x, w3, b3), *self.bounds)
+        return _linear(x, w3, b3)
 
     @staticmethod
     def critic_forward(
@@ -210,9 +214,12 @@ class SwarmLearner:
         )
 
         frozen = [p.detach() for p in self.critic]
-        actor_losses = -self.critic_forward(frozen, obs, self.actor_forward(self.actor, obs)).mean(
+        pre = self.actor_pre_activation(self.actor, obs)
+        actor_losses = -self.critic_forward(frozen, obs, squash_to_bounds(pre, *self.bounds)).mean(
             dim=(1, 2)
         )
+        if ddpg.actor_preactivation_penalty > 0.0:
+            actor_losses = actor_losses + saturation_penalty(pre, ddpg.actor_preactivation_penalty)
         actor_grads = torch.autograd.grad((actor_losses * mask).sum(), self.actor)
         self._adam(self.actor, actor_grads, self.actor_state, self.actor_steps, due, ddpg.actor_lr)
 

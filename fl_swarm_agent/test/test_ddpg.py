@@ -257,3 +257,37 @@ def test_a_checkpoint_that_still_holds_the_action_bounds_loads(
     # Assert: the weights came back; the bounds are the config's, not the file's.
     assert _weights_equal(agent, loaded)
     assert loaded.actor.action_high.tolist() == pytest.approx(make_config().network.action_high)
+
+
+@pytest.mark.parametrize("penalty", [0.0, 0.01])
+def test_the_preactivation_penalty_revives_a_saturated_speed_head(
+    make_config: MakeConfig, drive: Drive, penalty: float
+) -> None:
+    # Prepare: a replay buffer of steps, then the v head pushed to pre ≈ -30 (v ≡ 0, gradient
+    # ~e^-30), the critic frozen so only the actor moves.
+    config = make_config(
+        ddpg={"critic_lr": 0.0, "actor_lr": 1e-2, "actor_preactivation_penalty": penalty}
+    )
+    agent = DDPGAgent(config)
+    drive(agent, 64, np.random.default_rng(0))
+    with torch.no_grad():
+        agent.actor.fc_out.bias[0] -= 30.0
+    batch = agent.replay.sample(64, np.random.default_rng(1))
+    obs = torch.from_numpy(batch.obs)
+    with torch.no_grad():
+        before = agent.actor.pre_activation(obs)[:, 0].mean().item()
+
+    # Execute
+    for _ in range(50):
+        agent.train_on_batch(batch)
+
+    # Assert: only the penalty brings the head back to its live range (v > 0 again); without
+    # it the shared layers drift (the ω head trains them) but v stays stuck at 0.
+    with torch.no_grad():
+        after = agent.actor.pre_activation(obs)[:, 0].mean().item()
+    print(f"v pre-activation {before:.1f} -> {after:.1f}")
+    assert before < -25.0
+    if penalty:
+        assert after > -5.0
+    else:
+        assert after < -15.0

@@ -24,13 +24,21 @@ def _step_all(agents: list[DDPGAgent], streams: list[np.random.Generator]) -> No
         agent.observe(Transition(obs, action, float(next_obs[0] - action[0]), next_obs, terminated))
 
 
-@pytest.mark.parametrize("target_update", ["hard", "polyak"])
+@pytest.mark.parametrize(
+    ("target_update", "penalty"), [("hard", 0.0), ("polyak", 0.0), ("hard", 0.01)]
+)
 def test_batched_updates_equal_independent_learners(
-    make_config: MakeConfig, target_update: str
+    make_config: MakeConfig, target_update: str, penalty: float
 ) -> None:
     # Prepare
     torch.set_num_threads(1)
-    config = make_config(ddpg={"train_every": 2, "target_update": target_update})
+    config = make_config(
+        ddpg={
+            "train_every": 2,
+            "target_update": target_update,
+            "actor_preactivation_penalty": penalty,
+        }
+    )
     independent = [DDPGAgent(config, robot_id=i) for i in range(3)]
     together = [DDPGAgent(config, robot_id=i) for i in range(3)]
     swarm = SwarmLearner(together)

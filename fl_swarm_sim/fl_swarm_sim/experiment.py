@@ -156,6 +156,14 @@ SCALES: dict[str, Scale] = {
 }
 
 
+RECIPES: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "improved": (),
+}
+"""Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
+are overrides whose effect is measured by ablation (README, "Beyond the paper")."""
+
+
 @dataclasses.dataclass(frozen=True)
 class PlannedRun:
     """One training run of the experiment and its evaluation."""
@@ -180,21 +188,25 @@ class ExperimentPlan:
     seeds: int
     evaluation_episodes: int
     runs: tuple[PlannedRun, ...]
+    recipe: str = "paper"
 
     @property
     def is_paper_scale(self) -> bool:
+        """The paper's run lengths and seeds (a recipe changes the method, not the scale)."""
         default = AgentConfig().training
+        recipe = RECIPES.get(self.recipe, ())
         return (self.robots, self.episodes, self.steps, self.seeds) == (
             default.num_robots,
             default.episodes,
             default.steps_per_episode,
             PAPER_SEEDS,
-        ) and all(o.startswith(_LENGTH_KEYS) for o in self.overrides)
+        ) and all(o.startswith(_LENGTH_KEYS) or o in recipe for o in self.overrides)
 
     def describe(self) -> str:
         return (
             f"{self.robots} robots × {self.episodes} episodes ≤ {self.steps} steps, "
-            f"{self.seeds} seed{'s' if self.seeds != 1 else ''} ({self.scale} scale"
+            f"{self.seeds} seed{'s' if self.seeds != 1 else ''} ({self.scale} scale, "
+            f"{self.recipe} recipe"
             + (f", overrides {', '.join(self.overrides)}" if self.overrides else "")
             + ")"
         )
@@ -229,19 +241,24 @@ def plan_experiment(
     steps: int | None = None,
     only: Iterable[str] | None = None,
     config_dir: Path | None = None,
+    recipe: str = "paper",
+    extra_overrides: Sequence[str] = (),
 ) -> ExperimentPlan:
     """The paper's experiment at ``scale``: every configuration × ``seeds`` seeds.
 
     ``episodes`` / ``steps`` shorten (or lengthen) every run; ``only`` keeps the named
     configurations (keys of :data:`CONFIGURATIONS`). ``config_dir`` holds the scale's config
-    file (default: the installed ``share/fl_swarm_sim/config``).
+    file (default: the installed ``share/fl_swarm_sim/config``). ``recipe`` (a key of
+    :data:`RECIPES`) and then ``extra_overrides`` (``--set``) change every run's learning.
     """
     if scale not in SCALES:
         raise ExperimentError(f"unknown scale {scale!r}; choose one of {sorted(SCALES)}")
+    if recipe not in RECIPES:
+        raise ExperimentError(f"unknown recipe {recipe!r}; choose one of {sorted(RECIPES)}")
     if seeds < 1:
         raise ExperimentError(f"--seeds must be >= 1, got {seeds}")
     preset = SCALES[scale]
-    overrides = list(preset.overrides)
+    overrides = [*preset.overrides, *RECIPES[recipe], *extra_overrides]
     for key, value in (("training.episodes", episodes), ("training.steps_per_episode", steps)):
         if value is not None:
             if value < 1:
@@ -279,6 +296,7 @@ def plan_experiment(
         seeds=seeds,
         evaluation_episodes=preset.evaluation_episodes,
         runs=runs,
+        recipe=recipe,
     )
 
 
@@ -342,12 +360,13 @@ def check_plan(out: Path, plan: ExperimentPlan) -> None:
     """Refuse to mix scales in one folder; write ``plan.json`` for a new one."""
     path = out / PLAN_JSON
     if path.is_file():
-        existing = json.loads(path.read_text())
+        existing = {"recipe": "paper", **json.loads(path.read_text())}  # before recipes: paper
         if {k: existing.get(k) for k in plan.scale_dict()} != plan.scale_dict():
             raise ExperimentError(
                 f"{out} holds an experiment at another scale ({existing.get('scale')}, "
                 f"{existing.get('episodes')} episodes ≤ {existing.get('steps')} steps, "
-                f"overrides {existing.get('overrides')}): pick another --out"
+                f"{existing['recipe']} recipe, overrides {existing.get('overrides')}): "
+                "pick another --out"
             )
         planned = {r["name"] for r in existing.get("runs", [])}
         if planned >= {r.name for r in plan.runs}:
@@ -709,6 +728,14 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
     lines.append(f"Runs finished: {done} of {done + len(results['missing'])}.")
     if results["missing"]:
         lines.append(f"Not finished (not in any number below): {', '.join(results['missing'])}.")
+    recipe = plan.get("recipe", "paper")
+    if recipe != "paper":
+        lines += [
+            "",
+            f"Recipe: **{recipe}** — the paper's method with "
+            + ", ".join(f"`{o}`" for o in RECIPES.get(recipe, ()))
+            + ' (why, with ablations: README, "Beyond the paper").',
+        ]
     if command:
         lines += ["", f"Command: `{command}`"]
     lines += [
@@ -916,7 +943,13 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
     out = Path(args.out) if args.out else DEFAULT_OUT
     if not args.report_only:
         plan = plan_experiment(
-            args.scale, seeds=args.seeds, episodes=args.episodes, steps=args.steps, only=args.only
+            args.scale,
+            seeds=args.seeds,
+            episodes=args.episodes,
+            steps=args.steps,
+            only=args.only,
+            recipe=args.recipe,
+            extra_overrides=args.set or (),
         )
         print(f"experiment: {len(plan.runs)} runs, {plan.describe()} → {out}", file=sys.stderr)
         statuses = run_experiment(plan, out, jobs=args.jobs, graph=args.graph)

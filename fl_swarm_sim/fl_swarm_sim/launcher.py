@@ -715,6 +715,12 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (paper: 3)")
     experiment.add_argument("--only", nargs="+", metavar="CONFIG", help="e.g. iddpg flddpg_hard")
     experiment.add_argument(
+        "--recipe", default="paper", help="paper (default: the paper's method) or improved"
+    )
+    experiment.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="any config key, for every run"
+    )
+    experiment.add_argument(
         "--report-only", action="store_true", help="rebuild the report from the finished runs"
     )
     return parser

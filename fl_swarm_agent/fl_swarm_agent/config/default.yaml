@@ -42,6 +42,8 @@ ddpg:
   polyak_tau: 0.005
   # No training before the replay buffer holds this many transitions.
   learning_starts: 512
+  # c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live.
+  actor_preactivation_penalty: 0.0
 
 # Local replay memory.
 replay:

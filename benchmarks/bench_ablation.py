@@ -1,0 +1,204 @@
+"""Ablations of the learning recipe: FLDDPG at `make run`'s scale, one change at a time.
+
+Every variant is ``fl-swarm train --in-process`` with ``make_run.yaml`` (4 robots, FLDDPG τ = 0.5,
+50 episodes ≤ 250 steps, the sync period from the 132 MB budget) plus the variant's overrides,
+then ``--evaluate 20`` (20 episodes per robot in the training arenas and in the unseen
+``eval_real_4x3``). Runs go ``--jobs`` at a time with one torch thread each; a variant whose
+``evaluation.json`` exists is not trained again, so the script resumes. Writes
+``benchmarks/results/ablation.json`` (per variant: overrides, evaluation success / collision /
+timeout rates, the last 10 training episodes' outcomes and mean reward, wall time) and
+``ablation.png`` (success bars and training reward curves).
+
+    python benchmarks/bench_ablation.py [--jobs 2] [--seeds 1] [--only NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+CONFIG = ROOT / "fl_swarm_sim" / "config" / "make_run.yaml"
+
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "longer_100_episodes": ("training.episodes=100", "exploration.random_action_decay=0.99984"),
+    "polyak_targets": ("ddpg.target_update=polyak",),
+    "approach_x0.1": ("reward.approach_scale=0.1",),
+    "approach_x0": ("reward.approach_scale=0",),
+    "progress_x5": ("reward.progress_factor=20",),
+    "approach_x0.1_progress_x5": ("reward.approach_scale=0.1", "reward.progress_factor=20"),
+    "preactivation_penalty": ("ddpg.actor_preactivation_penalty=0.01",),
+    "approach_x0.1_preactivation_penalty": (
+        "reward.approach_scale=0.1",
+        "ddpg.actor_preactivation_penalty=0.01",
+    ),
+}
+"""Variant name → overrides on top of make_run.yaml ("paper" = the paper's method)."""
+
+
+def run_dir(runs: Path, name: str, seed: int) -> Path:
+    return runs / f"{name}-s{seed}"
+
+
+def train_argv(fl: Path, runs: Path, name: str, seed: int) -> list[str]:
+    argv = [str(fl), "train", "--in-process", "--config", str(CONFIG), "--seed", str(seed)]
+    argv += ["--runs-dir", str(runs), "--name", run_dir(runs, name, seed).name, "--evaluate", "20"]
+    for override in VARIANTS[name]:
+        argv += ["--set", override]
+    return argv
+
+
+def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
+    with open(path / "episodes.csv", newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    episodes = max(int(r["episode"]) for r in rows) + 1
+    tail = [r for r in rows if int(r["episode"]) >= episodes - last]
+    curve = [
+        float(np.mean([float(r["reward"]) for r in rows if int(r["episode"]) == e]))
+        for e in range(episodes)
+    ]
+    return {
+        "episodes": episodes,
+        "last_episodes_outcomes": dict(Counter(r["outcome"] for r in tail)),
+        "last_episodes_mean_reward": float(np.mean([float(r["reward"]) for r in tail])),
+        "reward_curve": curve,
+    }
+
+
+def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
+    evaluation = json.loads((path / "evaluation.json").read_text())["layouts"]
+    summary = json.loads((path / "summary.json").read_text())
+    return {
+        "variant": name,
+        "seed": seed,
+        "overrides": list(VARIANTS[name]),
+        "evaluation": {
+            layout: {k: v[k] for k in ("success_rate", "collision_rate", "timeout_rate")}
+            | {"completion_time_s": v["completion_time_s"]}
+            for layout, v in evaluation.items()
+        },
+        "training": training_tail(path),
+        "training_wall_time_s": summary.get("wall_time_s"),
+    }
+
+
+def plot(results: list[dict[str, Any]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (bars, curves) = plt.subplots(1, 2, figsize=(14, 5))
+    names = [f"{r['variant']} s{r['seed']}" for r in results]
+    x = np.arange(len(results))
+    for offset, layout, label in (
+        (-0.2, "train_4x4", "training arenas"),
+        (0.2, "eval_real_4x3", "unseen arena"),
+    ):
+        bars.bar(
+            x + offset,
+            [100 * r["evaluation"][layout]["success_rate"] for r in results],
+            width=0.4,
+            label=label,
+        )
+    bars.set_xticks(x, names, rotation=30, ha="right")
+    bars.set_ylabel("evaluation success [%]")
+    bars.axhline(26, color="grey", linestyle=":", label="paper's FLDDPG (26 %)")
+    bars.legend()
+    for r in results:
+        curve = np.asarray(r["training"]["reward_curve"])
+        smooth = np.convolve(curve, np.ones(5) / 5, mode="valid")
+        curves.plot(np.arange(len(smooth)) + 4, smooth, label=f"{r['variant']} s{r['seed']}")
+    curves.set_xlabel("episode")
+    curves.set_ylabel("average reward over robots (5-episode mean)")
+    curves.legend(fontsize=8)
+    fig.suptitle("FLDDPG at make_run scale: one change at a time")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS))
+    parser.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "ablation")
+    args = parser.parse_args()
+    fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
+    names = args.only or list(VARIANTS)
+    todo = [
+        (name, seed)
+        for name in names
+        for seed in range(args.seeds)
+        if not (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
+    ]
+    args.runs_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    running: dict[tuple[str, int], subprocess.Popen[bytes]] = {}
+    started = time.monotonic()
+    failed = []
+    while todo or running:
+        while todo and len(running) < args.jobs:
+            name, seed = todo.pop(0)
+            path = run_dir(args.runs_dir, name, seed)
+            if path.exists():  # an unfinished run: in-process training cannot resume
+                subprocess.run(["rm", "-rf", str(path)], check=True)
+            log = open(args.runs_dir / f"{path.name}.log", "wb")  # noqa: SIM115
+            running[(name, seed)] = subprocess.Popen(
+                train_argv(fl, args.runs_dir, name, seed), stdout=log, stderr=log, env=env
+            )
+            print(f"[{time.monotonic() - started:7.0f} s] started {path.name}", flush=True)
+        time.sleep(5)
+        for key, process in list(running.items()):
+            if process.poll() is not None:
+                del running[key]
+                verdict = "done" if process.returncode == 0 else f"FAILED ({process.returncode})"
+                if process.returncode != 0:
+                    failed.append(key)
+                print(f"[{time.monotonic() - started:7.0f} s] {verdict} {key[0]}-s{key[1]}")
+    results = [
+        result_of(run_dir(args.runs_dir, name, seed), name, seed)
+        for name in VARIANTS
+        for seed in range(args.seeds)
+        if (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
+    ]
+    print(f"\n{'variant':<30} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8}  last 10")
+    for r in results:
+        train, unseen = r["evaluation"]["train_4x4"], r["evaluation"]["eval_real_4x3"]
+        print(
+            f"{r['variant'] + ' s' + str(r['seed']):<30} {100 * train['success_rate']:5.0f}% "
+            f"{100 * unseen['success_rate']:6.0f}% {100 * train['collision_rate']:5.0f}% "
+            f"{100 * train['timeout_rate']:7.0f}%  {r['training']['last_episodes_outcomes']}"
+        )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "ablation.json").write_text(
+        json.dumps(
+            {
+                "command": "python benchmarks/bench_ablation.py " + " ".join(sys.argv[1:]),
+                "machine": f"{platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()}",
+                "results": results,
+            },
+            indent=1,
+        )
+    )
+    plot(results, RESULTS / "ablation.png")
+    print(f"results: {RESULTS / 'ablation.json'}, {RESULTS / 'ablation.png'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
