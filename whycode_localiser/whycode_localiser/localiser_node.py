@@ -2,7 +2,9 @@
 
 Subscribes ``/overhead_camera/image_raw`` + ``/overhead_camera/camera_info`` (sensor QoS,
 depth 1: only the latest frame is processed), or reads a camera device / video file through
-OpenCV when ``video_source`` is set. Publishes
+OpenCV when ``video_source`` is set. With Fast DDS's defaults about half of 30 Hz 1080p frames
+are lost before they reach any reader: start the camera publisher (and this node) with
+:func:`whycode_localiser.frame_transport.frames_environment`. Publishes
 
 - ``/robot_<i>/pose`` (geometry_msgs/PoseStamped, frame ``arena``, image stamp, yaw quaternion)
   for every configured robot whose marker is confirmed in the frame;
