@@ -343,8 +343,8 @@ class Arena:
         gap = self._poses[:, :2] - self._goals
         may_arrive = bool((gap[:, 0] ** 2 + gap[:, 1] ** 2 <= (cfg.goal_radius + reach) ** 2).any())
         moved = np.zeros(self.num_robots, dtype=bool)
+        moving = ~self._frozen()  # changes only when a robot collides or arrives
         for _ in range(cfg.substeps):
-            moving = ~self._frozen()
             if not moving.any():
                 break
             moved |= moving
@@ -368,10 +368,12 @@ class Arena:
                 self._velocity[hit] = 0.0
                 self._sync_bodies(hit)
                 self._collided |= hit
+                moving = ~self._frozen()
             if may_arrive:
                 gap = self._poses[:, :2] - self._goals
                 near_goal = (gap[:, 0] ** 2 + gap[:, 1] ** 2) <= goal_r2
                 self._reached |= moving & ~hit & near_goal
+                moving = ~self._frozen()
         self._sync_bodies(moved & ~check)  # the contact world follows the unchecked robots too
         counting = ~(self._collided | self._reached | self._timed_out)
         if cfg.freeze_done_robots:

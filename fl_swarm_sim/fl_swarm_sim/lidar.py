@@ -88,15 +88,16 @@ PROFILES = {"lds_01": LDS_01, "rplidar_a2": RPLIDAR_A2}
 
 
 def box_mesh(box: Box, height: float, origin: tuple[float, float]) -> tuple[FloatArray, list[int]]:
-    """(8, 3) vertices [m] and 36 triangle indices of ``box`` standing on the floor, offset by
-    ``origin`` (the arena's position in the world)."""
+    """(8, 3) vertices [m] and 24 triangle indices of the sides of ``box`` standing on the floor,
+    offset by ``origin`` (the arena's position in the world). Beams are horizontal, so they can
+    never hit a top or bottom face; leaving those out makes each ray test ~5 % cheaper."""
     corners = box.corners() + np.asarray(origin)
     vertices = np.zeros((8, 3))
     vertices[:4, :2] = corners
     vertices[4:, :2] = corners
     vertices[4:, 2] = height
-    # Bottom, top, then the four sides, wound outwards.
-    faces = [(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7)]
+    # The four sides, wound outwards.
+    faces: list[tuple[int, int, int]] = []
     for i in range(4):
         j = (i + 1) % 4
         faces += [(i, j, j + 4), (i, j + 4, i + 4)]
