@@ -37,6 +37,7 @@ from fl_swarm_sim.camera import ROBOT_MARKER_HEIGHT_M, pose_errors
 from fl_swarm_sim.layouts import load_layout
 from fl_swarm_sim.reports import load_episodes
 from fl_swarm_sim.supervisor import ProcessSpec, Supervisor
+from whycode_localiser.frame_transport import frames_environment
 from whycode_localiser.localiser import DEFAULT_ROBOT_MARKER_IDS
 
 LAYOUT = "eval_real_4x3"
@@ -44,39 +45,6 @@ ROBOT = 0
 LOCALISED_POSE = "localised_pose"
 """Where the localiser's pose goes in a ``truth`` run (the agent drives on the true one)."""
 _ENV = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-_BIG_SHM_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>shm_frames</transport_id>
-      <type>SHM</type>
-      <segment_size>16777216</segment_size>
-    </transport_descriptor>
-    <transport_descriptor>
-      <transport_id>udp</transport_id>
-      <type>UDPv4</type>
-      <sendBufferSize>4194304</sendBufferSize>
-      <receiveBufferSize>4194304</receiveBufferSize>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="camera_frames" is_default_profile="true">
-    <rtps>
-      <userTransports>
-        <transport_id>shm_frames</transport_id>
-        <transport_id>udp</transport_id>
-      </userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-      <sendSocketBufferSize>4194304</sendSocketBufferSize>
-      <listenSocketBufferSize>4194304</listenSocketBufferSize>
-    </rtps>
-  </participant>
-</profiles>
-"""
-"""Fast DDS's default shared-memory segment (512 kB) cannot hold a 2 MB frame, which then goes
-as ~32 UDP fragments; a best-effort frame with one fragment lost is lost. This profile (16 MB
-segment, 4 MB socket buffers) was meant to carry frames whole, but on this loaded machine a bare
-subscriber still got only 20 of 120 frames in 25 s (13-15 reached the localiser, with or without
-it): the chain runs on ~1.4 localised poses/s, not 5. ``big_shm=False`` runs with the defaults."""
 
 
 def _pose(msg: PoseStamped) -> tuple[int, tuple[float, float, float]]:
@@ -192,9 +160,8 @@ def chain_specs(
     logs = out_dir / "logs"
     env = dict(_ENV)
     if big_shm:
-        profile = out_dir / "fastdds_camera_frames.xml"
-        profile.write_text(_BIG_SHM_PROFILE)
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+        # The camera publisher's 512 kB SHM segment drops 2 MB frames (frame_transport).
+        env.update(frames_environment())
     size = load_layout(LAYOUT).arenas[0].size
     sim = {
         "num_robots": 1,
