@@ -66,6 +66,7 @@ and a robot can drive away again. Parameters: see :mod:`fl_swarm_sim.node_config
 from __future__ import annotations
 
 import array
+import gc
 import math
 import sys
 import time
@@ -222,6 +223,11 @@ class SimNode(Node):
             )
             + ("" if cfg.publish_ground_truth_pose else ", no ground-truth pose")
         )
+        # A scan makes ~4,000 tuples (rayTestBatch's results), which set off a cyclic-GC pass
+        # almost every step, walking the whole start-up heap: ~0.4 ms of CPU per step. Freeze
+        # what start-up made and collect the young generation every 20,000 allocations, not 700.
+        gc.freeze()
+        gc.set_threshold(20_000, 10, 10)
 
     # ------------------------------------------------------------------ parameters
     def _read_parameters(self) -> SimNodeConfig:
