@@ -565,12 +565,17 @@ def _pose_fault(pose: PoseStamped) -> str | None:
     return None
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(args: list[str] | None = None) -> int:
-    return run_node(AgentNode, name="agent", startup_errors=(ParameterError, ValueError), args=args)
+    # EventsExecutor: in a lockstep run (3 wake-ups a step: scan, pose, /clock) the
+    # SingleThreadedExecutor took ~17 % of an agent's CPU (py-spy), this ~7 %. No gc.freeze()
+    # as in the sim node: an agent made 2-4 GC passes (< 1 ms) in 1,500 steps.
+    return run_node(
+        AgentNode,
+        name="agent",
+        startup_errors=(ParameterError, ValueError),
+        args=args,
+        events_executor=True,
+    )
 
 
 if __name__ == "__main__":

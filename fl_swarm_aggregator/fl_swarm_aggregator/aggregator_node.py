@@ -723,6 +723,7 @@ def main(args: list[str] | None = None) -> int:
         name=NODE_NAME,
         startup_errors=(AggregatorConfigError, CheckpointError),
         args=args,
+        events_executor=True,  # its 10 Hz poll timer and the uploads: cheaper wake-ups
     )
 
 
