@@ -40,6 +40,19 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "approach_x0": ("reward.approach_scale=0",),
     "progress_x5": ("reward.progress_factor=20",),
     "approach_x0.1_progress_x5": ("reward.approach_scale=0.1", "reward.progress_factor=20"),
+    "update_every_step_batch_64": ("ddpg.train_every=1", "ddpg.batch_size=64"),
+    "approach_x0.1_update_every_step_batch_64": (
+        "reward.approach_scale=0.1",
+        "ddpg.train_every=1",
+        "ddpg.batch_size=64",
+    ),
+    "approach_x0.1_update_every_step_batch_64_100_episodes": (
+        "reward.approach_scale=0.1",
+        "ddpg.train_every=1",
+        "ddpg.batch_size=64",
+        "training.episodes=100",
+        "exploration.random_action_decay=0.99984",
+    ),
     "preactivation_penalty": ("ddpg.actor_preactivation_penalty=0.01",),
     "approach_x0.1_preactivation_penalty": (
         "reward.approach_scale=0.1",
@@ -78,6 +91,34 @@ def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
     }
 
 
+def saturation(path: Path) -> dict[str, float]:
+    """Share of the actor's decisions on its own latest 2000 observations where a head is
+    saturated (sigmoid v: |pre| > 6, slope < 0.25 %; tanh ω: |pre| > 3, slope < 1 %), mean over
+    robots; and the mean commanded speed [m/s]."""
+    import torch
+
+    from fl_swarm_agent.ddpg import DDPGAgent
+    from fl_swarm_sim.evaluation import final_policies
+    from fl_swarm_sim.launcher import load_run_config
+
+    learning, _ = load_run_config(path / "config.yaml")
+    v_sat, w_sat, speed = [], [], []
+    for checkpoint in final_policies(path, learning.training.num_robots):
+        agent = DDPGAgent(learning)
+        agent.load(str(checkpoint), restore_global_rng=False)
+        obs = torch.from_numpy(agent.replay.latest(2000)["obs"])
+        with torch.no_grad():
+            pre = agent.actor.pre_activation(obs)
+            speed.append(float(agent.actor.squash(pre)[:, 0].mean()))
+        v_sat.append(float((pre[:, 0].abs() > 6.0).float().mean()))
+        w_sat.append(float((pre[:, 1].abs() > 3.0).float().mean()))
+    return {
+        "v_saturated": float(np.mean(v_sat)),
+        "omega_saturated": float(np.mean(w_sat)),
+        "mean_speed_mps": float(np.mean(speed)),
+    }
+
+
 def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
     evaluation = json.loads((path / "evaluation.json").read_text())["layouts"]
     summary = json.loads((path / "summary.json").read_text())
@@ -91,6 +132,7 @@ def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
             for layout, v in evaluation.items()
         },
         "training": training_tail(path),
+        "actor_saturation": saturation(path),
         "training_wall_time_s": summary.get("wall_time_s"),
     }
 
@@ -176,13 +218,18 @@ def main() -> int:
         for seed in range(args.seeds)
         if (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
     ]
-    print(f"\n{'variant':<30} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8}  last 10")
+    print(
+        f"\n{'variant':<40} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8} "
+        f"{'v sat.':>7} {'ω sat.':>7}  last 10"
+    )
     for r in results:
         train, unseen = r["evaluation"]["train_4x4"], r["evaluation"]["eval_real_4x3"]
+        sat = r["actor_saturation"]
         print(
-            f"{r['variant'] + ' s' + str(r['seed']):<30} {100 * train['success_rate']:5.0f}% "
+            f"{r['variant'] + ' s' + str(r['seed']):<40} {100 * train['success_rate']:5.0f}% "
             f"{100 * unseen['success_rate']:6.0f}% {100 * train['collision_rate']:5.0f}% "
-            f"{100 * train['timeout_rate']:7.0f}%  {r['training']['last_episodes_outcomes']}"
+            f"{100 * train['timeout_rate']:7.0f}% {100 * sat['v_saturated']:6.0f}% "
+            f"{100 * sat['omega_saturated']:6.0f}%  {r['training']['last_episodes_outcomes']}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "ablation.json").write_text(

@@ -158,7 +158,10 @@ SCALES: dict[str, Scale] = {
 
 RECIPES: dict[str, tuple[str, ...]] = {
     "paper": (),
-    "improved": (),
+    # r_a x 0.1: with γ = 0.99 the paper's r_a (-1..-2 per step near anything) makes living on
+    # near an obstacle worth as little as a collision (-100); a gradient step every control step
+    # on batches of 64 (same FLOPs as every 5 on 320) instead of every 5 on the paper's batch.
+    "improved": ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64"),
 }
 """Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
 are overrides whose effect is measured by ablation (README, "Beyond the paper")."""

@@ -245,3 +245,34 @@ def test_report_only_lists_the_runs_that_did_not_finish(smoke_experiment, tmp_pa
     assert "Runs finished: 2 of 3." in markdown
     assert "Not finished (not in any number below): seddpg-s0." in markdown
     assert "## SEDDPG\n\nNo finished run." in markdown
+
+
+def test_a_recipe_changes_every_runs_learning_but_not_the_scale(tmp_path):
+    # Execute
+    improved = plan_experiment("paper", recipe="improved")
+    tuned = plan_experiment("paper", recipe="improved", extra_overrides=["ddpg.gamma=0.98"])
+
+    # Assert: the paper's lengths and seeds, the recipe's overrides on every run's command line.
+    assert improved.is_paper_scale and improved.recipe == "improved"
+    assert improved.overrides == experiment.RECIPES["improved"] != ()
+    argv = experiment.train_argv(improved, improved.runs[0], tmp_path, graph=False)
+    for override in experiment.RECIPES["improved"]:
+        assert argv[argv.index(override) - 1] == "--set"
+    assert not tuned.is_paper_scale and tuned.overrides[-1] == "ddpg.gamma=0.98"
+    assert "improved recipe" in improved.describe()
+
+
+def test_a_folder_of_another_recipe_is_refused_and_old_folders_are_the_papers(tmp_path):
+    # Prepare: a plan.json from before recipes existed.
+    check_plan(tmp_path, plan_experiment("smoke", seeds=1))
+    plan_json = tmp_path / "plan.json"
+    data = json.loads(plan_json.read_text())
+    del data["recipe"]
+    plan_json.write_text(json.dumps(data))
+
+    # Execute / Assert
+    check_plan(tmp_path, plan_experiment("smoke", seeds=1))
+    with pytest.raises(ExperimentError, match="another scale"):
+        check_plan(tmp_path, plan_experiment("smoke", seeds=1, recipe="improved"))
+    with pytest.raises(ExperimentError, match="recipe"):
+        plan_experiment("smoke", recipe="magic")
