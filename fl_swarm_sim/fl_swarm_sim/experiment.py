@@ -160,7 +160,8 @@ RECIPES: dict[str, tuple[str, ...]] = {
     "paper": (),
     # r_a x 0.1: with γ = 0.99 the paper's r_a (-1..-2 per step near anything) makes living on
     # near an obstacle worth as little as a collision (-100); a gradient step every control step
-    # on batches of 64 (same FLOPs as every 5 on 320) instead of every 5 on the paper's batch.
+    # on 64 samples (64 samples per step; the paper's 512 every 5 steps is 102) instead of one
+    # every 5 steps: 5x the updates, the first thing 50 short episodes lack.
     "improved": ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64"),
 }
 """Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
