@@ -83,11 +83,16 @@ def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
         float(np.mean([float(r["reward"]) for r in rows if int(r["episode"]) == e]))
         for e in range(episodes)
     ]
+    goals = [
+        float(np.mean([r["outcome"] == "goal" for r in rows if int(r["episode"]) == e]))
+        for e in range(episodes)
+    ]
     return {
         "episodes": episodes,
         "last_episodes_outcomes": dict(Counter(r["outcome"] for r in tail)),
         "last_episodes_mean_reward": float(np.mean([float(r["reward"]) for r in tail])),
         "reward_curve": curve,
+        "goal_share_curve": goals,
     }
 
 
@@ -143,7 +148,8 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (bars, curves) = plt.subplots(1, 2, figsize=(14, 5))
+    fig, (bars, curves) = plt.subplots(1, 2, figsize=(15, 6))
+    colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(results), 2)))
     names = [f"{r['variant']} s{r['seed']}" for r in results]
     x = np.arange(len(results))
     for offset, layout, label in (
@@ -160,14 +166,17 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
     bars.set_ylabel("evaluation success [%]")
     bars.axhline(26, color="grey", linestyle=":", label="paper's FLDDPG (26 %)")
     bars.legend()
-    for r in results:
-        curve = np.asarray(r["training"]["reward_curve"])
-        smooth = np.convolve(curve, np.ones(5) / 5, mode="valid")
-        curves.plot(np.arange(len(smooth)) + 4, smooth, label=f"{r['variant']} s{r['seed']}")
-    curves.set_xlabel("episode")
-    curves.set_ylabel("average reward over robots (5-episode mean)")
-    curves.legend(fontsize=8)
-    fig.suptitle("FLDDPG at make_run scale: one change at a time")
+    # Success, not reward: the reward variants put rewards on different scales.
+    for r, colour in zip(results, colours, strict=False):
+        curve = 100 * np.asarray(r["training"]["goal_share_curve"])
+        smooth = np.convolve(curve, np.ones(10) / 10, mode="valid")
+        curves.plot(
+            np.arange(len(smooth)) + 9, smooth, color=colour, label=f"{r['variant']} s{r['seed']}"
+        )
+    curves.set_xlabel("training episode")
+    curves.set_ylabel("training episodes at the goal [%], 10-episode mean")
+    curves.legend(fontsize=7)
+    fig.suptitle("FLDDPG, 4 robots, make_run scale (50 episodes ≤ 250 steps): one change at a time")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
