@@ -84,6 +84,18 @@ def _node(rclpy_context, scene, **extra):  # type: ignore[no-untyped-def]
     )
 
 
+def _camera_peer(make_node, name):  # type: ignore[no-untyped-def]
+    """A peer node with the camera's two publishers and a list filling with detection summaries."""
+    peer = make_node(name)
+    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
+    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
+    summaries: list[dict] = []
+    peer.create_subscription(
+        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
+    )
+    return peer, img_pub, info_pub, summaries
+
+
 def test_poses_summaries_and_diagnostics(make_node, rclpy_context, scene) -> None:  # type: ignore[no-untyped-def]
     from rclpy.executors import SingleThreadedExecutor
 
@@ -159,13 +171,7 @@ def test_bad_frames_are_reported_not_fatal(make_node, rclpy_context, scene) -> N
 
     sc, img = scene
     node = _node(rclpy_context, scene)
-    peer = make_node("bad_camera")
-    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
-    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
-    summaries: list[dict] = []
-    peer.create_subscription(
-        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
-    )
+    peer, img_pub, info_pub, summaries = _camera_peer(make_node, "bad_camera")
     client = peer.create_client(Trigger, "/whycode_localiser/recalibrate")
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
@@ -361,13 +367,7 @@ def test_a_frame_without_markers_still_gets_a_summary(make_node, rclpy_context, 
     rng = np.random.default_rng(5)
     floor = np.clip(rng.normal(150, 4, img.shape), 0, 255).astype(np.uint8)
     node = _node(rclpy_context, scene)
-    peer = make_node("camera_on_empty_floor")
-    img_pub = peer.create_publisher(Image, topics.CAMERA_IMAGE, SENSOR_QOS)
-    info_pub = peer.create_publisher(CameraInfo, topics.CAMERA_INFO, SENSOR_QOS)
-    summaries: list[dict] = []
-    peer.create_subscription(
-        String, topics.MARKER_DETECTIONS, lambda m: summaries.append(json.loads(m.data)), SENSOR_QOS
-    )
+    peer, img_pub, info_pub, summaries = _camera_peer(make_node, "camera_on_empty_floor")
     poses: list[PoseStamped] = []
     peer.create_subscription(
         PoseStamped, topics.robot_topic(0, topics.POSE), poses.append, SENSOR_QOS
