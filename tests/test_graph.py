@@ -115,11 +115,20 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
     assert not failure, failure
     # Assert: every robot uploaded once per round; after the last (hard) round each robot holds
     # exactly the average of that round's uploads.
-    uploads = [wire.decode(p) for p in recorder.payloads[topics.MODEL_UPLOAD]]
-    assert sorted((u.round, u.robot_id) for u in uploads) == [
+    # The robots' own logs hold every upload; the recorder, a late joiner on a loaded machine,
+    # may miss a round-1 upload sent before it matched that robot's writer (seen once in CI),
+    # so it must hold only the last round's four, whose weights the final models must average.
+    transfers = load_transfers(run.run_dir)
+    assert sorted((t.round, t.robot_id) for t in transfers if t.direction == "up") == [
         (r, i) for r in (1, 2) for i in range(4)
     ]
-    last = [u for u in uploads if u.round == 2]
+    uploads = {
+        (u.round, u.robot_id): (u, len(p))
+        for p in recorder.payloads[topics.MODEL_UPLOAD]
+        for u in [wire.decode(p)]
+    }
+    assert set(uploads) <= {(r, i) for r in (1, 2) for i in range(4)}
+    last = [uploads[(2, i)][0] for i in range(4)]
     average = {
         name: np.mean([u.tensors[name].astype(np.float64) for u in last], axis=0)
         for name in last[0].tensors
@@ -131,9 +140,8 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
     # The robots did train apart between the rounds: the uploads differ.
     assert any(not np.array_equal(last[0].tensors[name], last[1].tensors[name]) for name in average)
     # Bytes in the run's logs are the exact sizes of what went over the wire.
-    transfers = load_transfers(run.run_dir)
-    ups = sorted(t.bytes for t in transfers if t.direction == "up")
-    assert ups == sorted(len(p) for p in recorder.payloads[topics.MODEL_UPLOAD])
+    ups = {(t.round, t.robot_id): t.bytes for t in transfers if t.direction == "up"}
+    assert all(ups[key] == size for key, (_, size) in uploads.items())
     globals_by_round = {
         wire.decode(p).round: len(p) for p in recorder.payloads[topics.GLOBAL_MODEL]
     }
