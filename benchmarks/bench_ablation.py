@@ -53,6 +53,12 @@ VARIANTS: dict[str, tuple[str, ...]] = {
         "training.episodes=100",
         "exploration.random_action_decay=0.99984",
     ),
+    "approach_x0.1_update_every_step_batch_64_preactivation_penalty": (
+        "reward.approach_scale=0.1",
+        "ddpg.train_every=1",
+        "ddpg.batch_size=64",
+        "ddpg.actor_preactivation_penalty=0.01",
+    ),
     "preactivation_penalty": ("ddpg.actor_preactivation_penalty=0.01",),
     "approach_x0.1_preactivation_penalty": (
         "reward.approach_scale=0.1",
@@ -191,10 +197,10 @@ def main() -> int:
     args = parser.parse_args()
     fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
     names = args.only or list(VARIANTS)
-    todo = [
+    todo = [  # seed-major, so the first results compare variants on the same seed
         (name, seed)
-        for name in names
         for seed in range(args.seeds)
+        for name in names
         if not (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
     ]
     args.runs_dir.mkdir(parents=True, exist_ok=True)

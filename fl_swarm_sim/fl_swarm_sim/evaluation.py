@@ -7,6 +7,9 @@ do not count against another. The paper's metrics: success rate ρ_s (goal reach
 collision within the time limit) and completion time t_comp (mean time of the successes).
 On request (``fl-swarm evaluate RUN --animate``) each layout's first evaluation episode is also
 drawn as a GIF: every robot's first episode when they run together, robot 0's when alone.
+``--steps N`` evaluates with a time limit other than the training episodes' (e.g. the paper's
+1024 steps for a run trained on shorter episodes); its files carry a ``-steps<N>`` suffix so the
+run's own ``evaluation.json`` is never replaced.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.metrics import EvaluationEpisode, completion_time, success_rate
 from fl_swarm_agent.run_artifacts import RobotRunFiles
-from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_agent.run_log import CsvLog, EpisodeRecord
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.in_process import InProcessSwarm
 from fl_swarm_sim.layouts import load_layout
@@ -65,6 +68,13 @@ def final_policies(run_dir: Path, num_robots: int) -> list[Path]:
     return policies
 
 
+def evaluation_suffix(learning: AgentConfig, max_steps: int | None) -> str:
+    """File-name suffix of an evaluation with another time limit than training's ('' if none)."""
+    if max_steps is None or max_steps == learning.training.steps_per_episode:
+        return ""
+    return f"-steps{max_steps}"
+
+
 def evaluation_episodes(records: list[EpisodeRecord]) -> list[EvaluationEpisode]:
     return [
         EvaluationEpisode(
@@ -85,12 +95,24 @@ def evaluate_policies(
     layouts: list[str],
     episodes: int,
     animate: bool = False,
+    max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` evaluation episodes per robot and layout; write pictures and CSVs, and
-    with ``animate`` a GIF of each layout's first episode (``eval_<layout>.gif``)."""
+    """Run ``episodes`` evaluation episodes per robot and layout; write each layout's trajectory
+    picture and episodes (``eval_<layout>.png`` / ``.csv``), and
+    with ``animate`` a GIF of each layout's first episode (``eval_<layout>.gif``). Episodes end
+    after ``max_steps`` control steps (default: the run's training episode length)."""
     num_robots = learning.training.num_robots
     policies = final_policies(run_dir, num_robots)
-    out: dict[str, Any] = {"episodes_per_robot": episodes, "layouts": {}}
+    steps = learning.training.steps_per_episode if max_steps is None else max_steps
+    if steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {steps}")
+    suffix = evaluation_suffix(learning, max_steps)
+    out: dict[str, Any] = {
+        "episodes_per_robot": episodes,
+        "max_steps": steps,
+        "time_limit_s": steps * learning.training.control_period,
+        "layouts": {},
+    }
     for layout_name in layouts:
         layout = load_layout(layout_name)
         together = len(layout.arenas) >= num_robots
@@ -101,7 +123,11 @@ def evaluate_policies(
         for group in groups:
             config = apply_overrides(
                 learning,
-                [f"training.num_robots={len(group)}", f"training.episodes={episodes}"],
+                [
+                    f"training.num_robots={len(group)}",
+                    f"training.episodes={episodes}",
+                    f"training.steps_per_episode={steps}",
+                ],
             )
             sim = SimNodeConfig.from_values(
                 {
@@ -127,12 +153,17 @@ def evaluate_policies(
                 records += [dataclasses.replace(r, robot_id=robot) for r in mine]
                 assert swarm.trajectories is not None
                 trajectories[robot] = [t for t in swarm.trajectories[local] if t]
+        episodes_csv = run_dir / f"eval_{layout.name}{suffix}.csv"
+        episodes_csv.unlink(missing_ok=True)  # a re-evaluation replaces it; CsvLog appends
+        with CsvLog(episodes_csv, EpisodeRecord) as log:  # every episode, for later analysis
+            for record in sorted(records, key=lambda r: (r.robot_id, r.episode)):
+                log.write(record)
         evaluation = evaluation_episodes(records)
         picture = plot_trajectories(
             layout,
             trajectories,
-            run_dir / f"eval_{layout.name}.png",
-            title=f"{run_dir.name}: {layout.name}",
+            run_dir / f"eval_{layout.name}{suffix}.png",
+            title=f"{run_dir.name}: {layout.name}" + (f", {steps} steps" if suffix else ""),
             together=together,
         )
         rate = success_rate(evaluation)
@@ -150,9 +181,10 @@ def evaluate_policies(
             },
             "robots_together": together,
             "picture": picture.name,
+            "episodes_csv": episodes_csv.name,
         }
         if animation is not None:
-            gif = animation.save(run_dir / f"eval_{layout.name}.gif")
+            gif = animation.save(run_dir / f"eval_{layout.name}{suffix}.gif")
             out["layouts"][layout.name]["animation"] = gif.name
         if math.isnan(rate):
             raise RuntimeError(f"no evaluation episode finished in {layout.name}")

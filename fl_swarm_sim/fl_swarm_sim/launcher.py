@@ -594,18 +594,30 @@ def evaluate_run(
     episodes: int = 20,
     layouts: Sequence[str] | None = None,
     animate: bool = False,
+    max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """Evaluation episodes of every robot's final policy; success rate and completion time."""
-    from fl_swarm_sim.evaluation import evaluate_policies
+    """Evaluation episodes of every robot's final policy; success rate and completion time.
+    Written to ``evaluation.json``, or ``evaluation-steps<N>.json`` with another time limit."""
+    from fl_swarm_sim.evaluation import evaluate_policies, evaluation_suffix
     from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
+    if max_steps is not None and max_steps < 1:
+        raise LaunchError(f"--steps must be >= 1, got {max_steps}")
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     train_layout = sim_values.get("layout", SimNodeConfig().layout)
     layouts = list(layouts or [train_layout, UNSEEN_LAYOUT])
     results = evaluate_policies(
-        run_dir, learning, sim_values, layouts=layouts, episodes=episodes, animate=animate
+        run_dir,
+        learning,
+        sim_values,
+        layouts=layouts,
+        episodes=episodes,
+        animate=animate,
+        max_steps=max_steps,
     )
-    (run_dir / "evaluation.json").write_text(json.dumps(results, indent=2))
+    name = f"evaluation{evaluation_suffix(learning, max_steps)}.json"
+    results["file"] = name
+    (run_dir / name).write_text(json.dumps(results, indent=2))
     return results
 
 
@@ -695,6 +707,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--episodes", type=int, default=20, help="per robot and layout")
     evaluate.add_argument("--layouts", nargs="+", help="default: training layout + eval_real_4x3")
     evaluate.add_argument(
+        "--steps",
+        type=int,
+        help="time limit in control steps (default: the training episodes'); "
+        "results go to evaluation-steps<N>.json",
+    )
+    evaluate.add_argument(
         "--animate", action="store_true", help="also a GIF of one episode per layout (eval_*.gif)"
     )
 
@@ -778,7 +796,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             _print_evaluation(
                 args.run,
                 evaluate_run(
-                    args.run, episodes=args.episodes, layouts=args.layouts, animate=args.animate
+                    args.run,
+                    episodes=args.episodes,
+                    layouts=args.layouts,
+                    animate=args.animate,
+                    max_steps=args.steps,
                 ),
             )
         elif args.command == "experiment":
@@ -820,7 +842,8 @@ def _print_evaluation(run_dir: Path, results: dict[str, Any]) -> None:
             f"{result['completion_time_s']:.1f} s, trajectories {result.get('picture', '-')}",
             file=sys.stderr,
         )
-    print(f"fl-swarm: evaluation {run_dir / 'evaluation.json'}", file=sys.stderr)
+    name = results.get("file", "evaluation.json")
+    print(f"fl-swarm: evaluation {run_dir / name}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
-"""``fl-swarm evaluate RUN --animate``: a GIF of one evaluation episode per layout."""
+"""``fl-swarm evaluate RUN``: a GIF of one evaluation episode per layout (``--animate``), and a
+time limit other than training's (``--steps``)."""
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -33,3 +35,42 @@ def test_evaluate_animate_writes_a_gif_of_one_episode_per_layout(tmp_path: Path)
         frames = imageio.mimread(run_dir / f"eval_{layout}.gif")
         assert 2 <= len(frames) <= 101
         assert not np.array_equal(frames[0], frames[-1])
+
+
+@pytest.mark.slow
+def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
+    tmp_path: Path,
+) -> None:
+    # Prepare: a trained two-robot run of 40-step episodes, evaluated as trained.
+    argv = ["train", "--in-process", "--robots", "2", "--episodes", "1", "--steps", "40"]
+    argv += ["--runs-dir", str(tmp_path), "--name", "run"]
+    assert launcher.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
+    run_dir = tmp_path / "run"
+    assert launcher.main(["evaluate", str(run_dir), "--episodes", "2"]) == 0
+    own = (run_dir / "evaluation.json").read_text()
+
+    # Execute: the same policies with a 3-step limit.
+    code = launcher.main(["evaluate", str(run_dir), "--episodes", "2", "--steps", "3"])
+
+    # Assert: separate files; every episode ended within 3 steps, and the run's own evaluation
+    # (40-step limit) is untouched.
+    assert code == 0
+    assert (run_dir / "evaluation.json").read_text() == own
+    short = json.loads((run_dir / "evaluation-steps3.json").read_text())
+    assert short["max_steps"] == 3 and short["time_limit_s"] == pytest.approx(0.3)
+    assert json.loads(own)["max_steps"] == 40
+    for layout in ("train_4x4", "eval_real_4x3"):
+        result = short["layouts"][layout]
+        assert result["picture"] == f"eval_{layout}-steps3.png"
+        assert (run_dir / result["picture"]).is_file()
+        with open(run_dir / result["episodes_csv"], newline="") as stream:
+            rows = list(csv.DictReader(stream))
+        assert len(rows) == result["episodes"] == 4
+        assert max(int(r["steps"]) for r in rows) <= 3
+        assert {r["outcome"] for r in rows} <= {"goal", "collision", "timeout"}
+        timeouts = sum(r["outcome"] == "timeout" for r in rows)
+        assert result["timeout_rate"] == pytest.approx(timeouts / 4)
+
+
+def test_evaluate_refuses_a_time_limit_below_one_step(tmp_path: Path) -> None:
+    assert launcher.main(["evaluate", str(tmp_path), "--steps", "0"]) == 1
