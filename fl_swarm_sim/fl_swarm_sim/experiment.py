@@ -54,6 +54,10 @@ from fl_swarm_sim.plots import (
 from fl_swarm_sim.reports import SUMMARY_JSON, episodes_done, load_episodes
 
 EVALUATION_JSON = "evaluation.json"
+PAPER_LIMIT_STEPS = AgentConfig().training.steps_per_episode
+PAPER_LIMIT_JSON = f"evaluation-steps{PAPER_LIMIT_STEPS}.json"
+"""A shorter-episode run evaluated with the paper's time limit (``fl-swarm evaluate --steps``,
+``benchmarks/bench_time_limit.py``); the report adds its success rates when it exists."""
 PLAN_JSON = "plan.json"
 RESULTS_MD = "results.md"
 RESULTS_JSON = "results.json"
@@ -606,6 +610,14 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("success_unseen", f"success rate, unseen arena ({UNSEEN_LAYOUT})"),
     ("completion_train_s", "completion time, training arenas [s]"),
     ("completion_unseen_s", "completion time, unseen arena [s]"),
+    (
+        "success_train_paper_limit",
+        f"success rate, training arenas, paper's {PAPER_LIMIT_STEPS} steps",
+    ),
+    (
+        "success_unseen_paper_limit",
+        f"success rate, unseen arena, paper's {PAPER_LIMIT_STEPS} steps",
+    ),
     ("megabytes_per_robot", "MB sent + received per robot"),
     ("training_wall_time_s", "training wall time [s]"),
     ("run_wall_time_s", "run wall time, training + evaluation [s]"),
@@ -617,7 +629,12 @@ PAPER_METRIC = {
     "completion_train_s": "completion_time_s",
 }
 """Our metric → the :class:`PaperNumbers` field it is compared with."""
-PERCENT = {"success_train", "success_unseen"}
+PERCENT = {
+    "success_train",
+    "success_unseen",
+    "success_train_paper_limit",
+    "success_unseen_paper_limit",
+}
 
 
 def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
@@ -628,6 +645,7 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
     train = next((name for name in layouts if name != UNSEEN_LAYOUT), layouts[0])
     timing_path = run_dir / RUN_TIMING_JSON
     timing = json.loads(timing_path.read_text()) if timing_path.is_file() else {}
+    paper_limit = paper_limit_evaluation(run_dir, evaluation)
     return {
         "run": row["run"],
         "seed": row["seed"],
@@ -638,11 +656,25 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
         "success_unseen": row.get(f"success_{UNSEEN_LAYOUT}", math.nan),
         "completion_train_s": row[f"completion_s_{train}"],
         "completion_unseen_s": row.get(f"completion_s_{UNSEEN_LAYOUT}", math.nan),
+        "success_train_paper_limit": paper_limit.get(train, math.nan),
+        "success_unseen_paper_limit": paper_limit.get(UNSEEN_LAYOUT, math.nan),
         "megabytes_per_robot": row["bytes_total"] / robots / 1e6,
         "training_wall_time_s": row["wall_time_s"],
         "run_wall_time_s": timing.get("wall_time_s", math.nan),
         "training_layout": train,
     }
+
+
+def paper_limit_evaluation(run_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float]:
+    """Success rate per layout under the paper's time limit: the run's own evaluation if it had
+    that limit, else its ``evaluation-steps1024.json``, else nothing."""
+    if evaluation.get("max_steps") == PAPER_LIMIT_STEPS:
+        source: Mapping[str, Any] = evaluation
+    elif (run_dir / PAPER_LIMIT_JSON).is_file():
+        source = json.loads((run_dir / PAPER_LIMIT_JSON).read_text())
+    else:
+        return {}
+    return {name: float(layout["success_rate"]) for name, layout in source["layouts"].items()}
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
@@ -761,8 +793,16 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
         ("success_unseen", "success (unseen)"),
         ("completion_train_s", "t_comp train [s]"),
         ("completion_unseen_s", "t_comp unseen [s]"),
+        ("success_train_paper_limit", f"success (train, {PAPER_LIMIT_STEPS} steps)"),
+        ("success_unseen_paper_limit", f"success (unseen, {PAPER_LIMIT_STEPS} steps)"),
         ("megabytes_per_robot", "MB / robot"),
         ("training_wall_time_s", "training time"),
+    )
+    overview = tuple(  # the paper-limit columns only where some run was evaluated so
+        (key, header)
+        for key, header in overview
+        if not key.endswith("_paper_limit")
+        or any(c["stats"][key]["n"] for c in results["configurations"].values())
     )
     lines.append("| configuration | seeds | " + " | ".join(h for _, h in overview) + " |")
     lines.append("|---|---|" + "---|" * len(overview))

@@ -247,6 +247,37 @@ def test_report_only_lists_the_runs_that_did_not_finish(smoke_experiment, tmp_pa
     assert "## SEDDPG\n\nNo finished run." in markdown
 
 
+@pytest.mark.slow
+def test_the_report_adds_success_under_the_papers_time_limit_once_a_run_has_it(
+    smoke_experiment, tmp_path
+):
+    # Prepare: the smoke runs (20-step episodes); the report has no paper-limit column yet.
+    out = tmp_path / "experiment"
+    shutil.copytree(smoke_experiment[0], out)
+    assert "success (train, 1024 steps)" not in (out / "results.md").read_text()
+    from fl_swarm_sim import launcher
+
+    flddpg = out / "runs" / "flddpg-s0"
+    steps = str(experiment.PAPER_LIMIT_STEPS)
+    assert launcher.main(["evaluate", str(flddpg), "--episodes", "1", "--steps", steps]) == 0
+
+    # Execute
+    code = launcher.main(["experiment", "paper", "--report-only", "--out", str(out)])
+
+    # Assert: FLDDPG's column holds its long evaluation's rate; IDDPG, never evaluated so, has none.
+    assert code == 0
+    long = json.loads((flddpg / experiment.PAPER_LIMIT_JSON).read_text())["layouts"]
+    results = json.loads((out / "results.json").read_text())["configurations"]
+    ours = results["flddpg"]["stats"]["success_unseen_paper_limit"]
+    assert ours["n"] == 1
+    assert ours["mean"] == pytest.approx(long["eval_real_4x3"]["success_rate"])
+    assert results["iddpg"]["stats"]["success_train_paper_limit"]["n"] == 0
+    header = next(
+        line for line in (out / "results.md").read_text().splitlines() if "configuration" in line
+    )
+    assert f"success (train, {steps} steps)" in header
+
+
 def test_a_recipe_changes_every_runs_learning_but_not_the_scale(tmp_path):
     # Execute
     improved = plan_experiment("paper", recipe="improved")
