@@ -9,7 +9,7 @@ then ``--evaluate 20`` (20 episodes per robot in the training arenas and in the 
 timeout rates, the last 10 training episodes' outcomes and mean reward, wall time) and
 ``ablation.png`` (success bars and training reward curves).
 
-    python benchmarks/bench_ablation.py [--jobs 2] [--seeds 1] [--only NAME ...]
+    python benchmarks/bench_ablation.py [--jobs 2] [--seeds 1] [--only NAME ...] [--report-only]
 """
 
 from __future__ import annotations
@@ -58,6 +58,12 @@ VARIANTS: dict[str, tuple[str, ...]] = {
         "ddpg.train_every=1",
         "ddpg.batch_size=64",
         "ddpg.actor_preactivation_penalty=0.01",
+    ),
+    "approach_x0.1_update_every_step_batch_64_v_floor_0.05": (
+        "reward.approach_scale=0.1",
+        "ddpg.train_every=1",
+        "ddpg.batch_size=64",
+        "network.action_low=[0.05,-1.5707963267948966]",
     ),
     "preactivation_penalty": ("ddpg.actor_preactivation_penalty=0.01",),
     "approach_x0.1_preactivation_penalty": (
@@ -133,6 +139,8 @@ def saturation(path: Path) -> dict[str, float]:
 def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
     evaluation = json.loads((path / "evaluation.json").read_text())["layouts"]
     summary = json.loads((path / "summary.json").read_text())
+    long_path = path / "evaluation-steps1024.json"  # benchmarks/bench_time_limit.py
+    long = json.loads(long_path.read_text())["layouts"] if long_path.is_file() else {}
     return {
         "variant": name,
         "seed": seed,
@@ -142,6 +150,7 @@ def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
             | {"completion_time_s": v["completion_time_s"]}
             for layout, v in evaluation.items()
         },
+        "success_paper_time_limit": {layout: v["success_rate"] for layout, v in long.items()},
         "training": training_tail(path),
         "actor_saturation": saturation(path),
         "training_wall_time_s": summary.get("wall_time_s"),
@@ -194,6 +203,9 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS))
     parser.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "ablation")
+    parser.add_argument(
+        "--report-only", action="store_true", help="train nothing; tabulate the finished runs"
+    )
     args = parser.parse_args()
     fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
     names = args.only or list(VARIANTS)
@@ -202,6 +214,7 @@ def main() -> int:
         for seed in range(args.seeds)
         for name in names
         if not (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
+        and not args.report_only
     ]
     args.runs_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -235,16 +248,21 @@ def main() -> int:
     ]
     print(
         f"\n{'variant':<40} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8} "
-        f"{'v sat.':>7} {'ω sat.':>7}  last 10"
+        f"{'v sat.':>7} {'ω sat.':>7} {'1024 steps':>11}  last 10"
     )
     for r in results:
         train, unseen = r["evaluation"]["train_4x4"], r["evaluation"]["eval_real_4x3"]
         sat = r["actor_saturation"]
+        long = r["success_paper_time_limit"]
+        long_text = (
+            f"{100 * long['train_4x4']:.0f}/{100 * long['eval_real_4x3']:.0f} %" if long else "-"
+        )
         print(
             f"{r['variant'] + ' s' + str(r['seed']):<40} {100 * train['success_rate']:5.0f}% "
             f"{100 * unseen['success_rate']:6.0f}% {100 * train['collision_rate']:5.0f}% "
             f"{100 * train['timeout_rate']:7.0f}% {100 * sat['v_saturated']:6.0f}% "
-            f"{100 * sat['omega_saturated']:6.0f}%  {r['training']['last_episodes_outcomes']}"
+            f"{100 * sat['omega_saturated']:6.0f}% {long_text:>11}  "
+            f"{r['training']['last_episodes_outcomes']}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "ablation.json").write_text(
