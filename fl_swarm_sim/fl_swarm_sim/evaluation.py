@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +109,7 @@ def evaluate_policies(
     if steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {steps}")
     suffix = evaluation_suffix(learning, max_steps)
+    started = time.monotonic()
     out: dict[str, Any] = {
         "episodes_per_robot": episodes,
         "max_steps": steps,
@@ -148,6 +151,13 @@ def evaluate_policies(
             if animate and animation is None:
                 animation = swarm.on_observation = FirstEpisodeAnimation(swarm.arena)
             result = swarm.run()
+            print(  # evaluation runs for minutes with long limits: say how far it is
+                f"fl-swarm: evaluated {layout_name}, robot{'s' * (len(group) > 1)} "
+                f"{' '.join(map(str, group))}: {len(result.episodes)} episodes, "
+                f"{time.monotonic() - started:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
             for local, robot in enumerate(group):
                 mine = [r for r in result.episodes if r.robot_id == local]
                 records += [dataclasses.replace(r, robot_id=robot) for r in mine]
