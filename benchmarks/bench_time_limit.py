@@ -8,7 +8,7 @@ finished run (an ``evaluation.json``) under ``--runs`` this runs
 differs) unless its ``evaluation-steps1024.json`` exists, ``--jobs`` at a time, and writes
 ``benchmarks/results/time_limit.json`` and ``time_limit.png`` (success at both limits per run).
 
-    python benchmarks/bench_time_limit.py [--jobs 2] [--steps 1024] [--runs DIR ...]
+    python benchmarks/bench_time_limit.py [--jobs 2] [--steps 1024] [--runs DIR ...] [--report-only]
 """
 
 from __future__ import annotations
@@ -96,11 +96,14 @@ def main() -> int:
     parser.add_argument("--runs", nargs="+", type=Path, default=list(DEFAULT_RUNS))
     parser.add_argument("--steps", type=int, default=1024, help="the longer time limit")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--report-only", action="store_true", help="evaluate nothing; tabulate what was evaluated"
+    )
     args = parser.parse_args()
     fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
     runs = finished_runs([p for p in args.runs if p.exists()])
     result_name = f"evaluation-steps{args.steps}.json"
-    todo = [run for run in runs if not (run / result_name).is_file()]
+    todo = [run for run in runs if not (run / result_name).is_file() and not args.report_only]
     print(f"{len(runs)} evaluated runs, {len(todo)} to evaluate at {args.steps} steps", flush=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     started = time.monotonic()
