@@ -32,6 +32,10 @@ from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.plots import plot_trajectories
 from fl_swarm_sim.render import EpisodeRecorder
 
+STALL_RADIUS_M = 0.1
+"""A timed-out episode that ended within this distance of its start is a stall: the robot stood
+(or turned on the spot) the whole time limit rather than wandering."""
+
 MAX_ANIMATION_FRAMES = 100
 """An animation shows every k-th step so that it has at most this many frames (~5 s of drawing
 and ~1-2 MB per 100 frames)."""
@@ -75,6 +79,21 @@ def evaluation_suffix(learning: AgentConfig, max_steps: int | None) -> str:
     if max_steps is None or max_steps == learning.training.steps_per_episode:
         return ""
     return f"-steps{max_steps}"
+
+
+def stalled_share(
+    records: list[EpisodeRecord], trajectories: dict[int, list[list[tuple[float, float]]]]
+) -> float:
+    """Share of episodes that timed out within :data:`STALL_RADIUS_M` of their start (a robot's
+    k-th trajectory is its k-th episode)."""
+    stalled = 0
+    for robot, paths in trajectories.items():
+        mine = sorted((r for r in records if r.robot_id == robot), key=lambda r: r.episode)
+        for record, path in zip(mine, paths, strict=False):
+            start, end = path[0], path[-1]
+            if record.outcome == "timeout" and math.dist(start, end) < STALL_RADIUS_M:
+                stalled += 1
+    return stalled / max(1, len(records))
 
 
 def evaluation_episodes(records: list[EpisodeRecord]) -> list[EvaluationEpisode]:
@@ -183,6 +202,7 @@ def evaluate_policies(
             "completion_time_s": completion_time(evaluation),
             "collision_rate": sum(e.collided for e in evaluation) / max(1, len(evaluation)),
             "timeout_rate": sum(e.timed_out for e in evaluation) / max(1, len(evaluation)),
+            "stalled_rate": stalled_share(records, trajectories),
             "per_robot_success": {
                 str(robot): success_rate(
                     evaluation_episodes([r for r in records if r.robot_id == robot])

@@ -70,7 +70,30 @@ def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
         assert {r["outcome"] for r in rows} <= {"goal", "collision", "timeout"}
         timeouts = sum(r["outcome"] == "timeout" for r in rows)
         assert result["timeout_rate"] == pytest.approx(timeouts / 4)
+        assert 0 <= result["stalled_rate"] <= result["timeout_rate"]
 
 
 def test_evaluate_refuses_a_time_limit_below_one_step(tmp_path: Path) -> None:
     assert launcher.main(["evaluate", str(tmp_path), "--steps", "0"]) == 1
+
+
+def test_a_stall_is_a_timeout_that_ended_where_it_started() -> None:
+    from fl_swarm_agent.run_log import EpisodeRecord
+    from fl_swarm_sim.evaluation import STALL_RADIUS_M, stalled_share
+
+    def episode(robot: int, index: int, outcome: str) -> EpisodeRecord:
+        return EpisodeRecord(robot, index, 0.0, 10, outcome, 1.0, 1.0, 0, 0)
+
+    near = STALL_RADIUS_M / 2
+    records = [
+        episode(0, 0, "timeout"),  # stood still: a stall
+        episode(0, 1, "timeout"),  # wandered off: not a stall
+        episode(1, 0, "collision"),  # crashed where it started: not a stall
+        episode(1, 1, "timeout"),  # back at its start: counted too (net displacement)
+    ]
+    trajectories = {
+        0: [[(1.0, 1.0), (1.0 + near, 1.0)], [(1.0, 1.0), (2.0, 1.0)]],
+        1: [[(0.5, 0.5), (0.5, 0.5)], [(3.0, 3.0), (2.0, 2.0), (3.0, 3.0 + near)]],
+    }
+
+    assert stalled_share(records, trajectories) == pytest.approx(2 / 4)
