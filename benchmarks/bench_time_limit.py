@@ -49,11 +49,9 @@ def finished_runs(folders: list[Path]) -> list[Path]:
 
 
 def outcome_rates(evaluation: dict[str, Any]) -> dict[str, dict[str, float]]:
+    keys = ("success_rate", "collision_rate", "timeout_rate", "stalled_rate", "completion_time_s")
     return {
-        layout: {
-            k: evaluation["layouts"][layout][k]
-            for k in ("success_rate", "collision_rate", "timeout_rate", "completion_time_s")
-        }
+        layout: {k: evaluation["layouts"][layout].get(k) for k in keys}
         for layout in LAYOUTS
         if layout in evaluation["layouts"]
     }
