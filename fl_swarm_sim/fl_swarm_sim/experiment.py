@@ -167,6 +167,14 @@ RECIPES: dict[str, tuple[str, ...]] = {
     # on 64 samples (64 samples per step; the paper's 512 every 5 steps is 102) instead of one
     # every 5 steps: 5x the updates, the first thing 50 short episodes lack.
     "improved": ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64"),
+    # and v >= 0.05 m/s: with v free to reach 0, robots started near a wall learn to stand
+    # there for the whole episode (measured as stalls); a robot that must creep turns away.
+    "improved_v_floor": (
+        "reward.approach_scale=0.1",
+        "ddpg.train_every=1",
+        "ddpg.batch_size=64",
+        "network.action_low=[0.05,-1.5707963267948966]",
+    ),
 }
 """Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
 are overrides whose effect is measured by ablation (README, "Beyond the paper")."""

@@ -733,7 +733,9 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (paper: 3)")
     experiment.add_argument("--only", nargs="+", metavar="CONFIG", help="e.g. iddpg flddpg_hard")
     experiment.add_argument(
-        "--recipe", default="paper", help="paper (default: the paper's method) or improved"
+        "--recipe",
+        default="paper",
+        help="paper (default: the paper's method), improved or improved_v_floor",
     )
     experiment.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="any config key, for every run"

@@ -293,6 +293,15 @@ def test_a_recipe_changes_every_runs_learning_but_not_the_scale(tmp_path):
     assert "improved recipe" in improved.describe()
 
 
+def test_the_v_floor_recipe_is_the_improved_one_with_a_minimum_speed():
+    plan = plan_experiment("paper", recipe="improved_v_floor")
+    config = apply_overrides(AgentConfig(), list(plan.overrides))
+
+    assert set(experiment.RECIPES["improved"]) < set(plan.overrides)
+    assert config.network.action_low[0] == pytest.approx(0.05)
+    assert config.network.action_low[1] == AgentConfig().network.action_low[1]
+
+
 def test_a_folder_of_another_recipe_is_refused_and_old_folders_are_the_papers(tmp_path):
     # Prepare: a plan.json from before recipes existed.
     check_plan(tmp_path, plan_experiment("smoke", seeds=1))
