@@ -163,24 +163,28 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (bars, curves) = plt.subplots(1, 2, figsize=(15, 6))
+    fig, (bars, curves) = plt.subplots(
+        2, 1, figsize=(13, 0.3 * len(results) + 8), height_ratios=(max(len(results), 4) / 4, 2)
+    )
     colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(results), 2)))
     names = [f"{r['variant']} s{r['seed']}" for r in results]
-    x = np.arange(len(results))
+    y = np.arange(len(results))
     for offset, layout, label in (
         (-0.2, "train_4x4", "training arenas"),
         (0.2, "eval_real_4x3", "unseen arena"),
     ):
-        bars.bar(
-            x + offset,
+        bars.barh(
+            y + offset,
             [100 * r["evaluation"][layout]["success_rate"] for r in results],
-            width=0.4,
+            height=0.4,
             label=label,
         )
-    bars.set_xticks(x, names, rotation=30, ha="right")
-    bars.set_ylabel("evaluation success [%]")
-    bars.axhline(26, color="grey", linestyle=":", label="paper's FLDDPG (26 %)")
-    bars.legend()
+    bars.set_yticks(y, names, fontsize=8)
+    bars.invert_yaxis()
+    bars.set_xlabel("evaluation success [%] (25 s limit)")
+    bars.set_xlim(0, 100)
+    bars.axvline(26, color="grey", linestyle=":", label="paper's FLDDPG (26 %)")
+    bars.legend(loc="lower right", fontsize=8)
     # Success, not reward: the reward variants put rewards on different scales.
     for r, colour in zip(results, colours, strict=False):
         curve = 100 * np.asarray(r["training"]["goal_share_curve"])
@@ -189,11 +193,11 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
             np.arange(len(smooth)) + 9, smooth, color=colour, label=f"{r['variant']} s{r['seed']}"
         )
     curves.set_xlabel("training episode")
-    curves.set_ylabel("training episodes at the goal [%], 10-episode mean")
-    curves.legend(fontsize=7)
+    curves.set_ylabel("episodes at the goal [%]\n(10-episode mean)")
+    curves.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.suptitle("FLDDPG, 4 robots, make_run scale (50 episodes ≤ 250 steps): one change at a time")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -73,7 +73,7 @@ def plot(rows: list[dict[str, Any]], steps: int, out: Path) -> None:
     for axis, layout, title in zip(axes, LAYOUTS, ("training arenas", "unseen arena"), strict=True):
         own = [100 * r["own_limit"].get(layout, {}).get("success_rate", np.nan) for r in rows]
         long = [100 * r["long_limit"].get(layout, {}).get("success_rate", np.nan) for r in rows]
-        axis.barh(y + 0.2, own, height=0.4, label="training's limit (250 steps, 25 s)")
+        axis.barh(y + 0.2, own, height=0.4, label="the run's own limit (make_run: 250 steps, 25 s)")
         axis.barh(y - 0.2, long, height=0.4, label=f"paper's limit ({steps} steps)")
         axis.axvline(26, color="grey", linestyle=":", label="paper's FLDDPG (26 %)")
         axis.axvline(80 if layout == "train_4x4" else 60, color="red", linestyle="--", label="goal")
@@ -82,9 +82,10 @@ def plot(rows: list[dict[str, Any]], steps: int, out: Path) -> None:
         axis.set_xlim(0, 100)
     axes[0].set_yticks(y, [r["run"] for r in rows], fontsize=8)
     axes[0].invert_yaxis()
-    axes[1].legend(fontsize=8, loc="lower right")
+    handles, labels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9)
     fig.suptitle("The same policies, starts and goals, evaluated with two time limits")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(out, dpi=100)
     plt.close(fig)
 

@@ -169,6 +169,7 @@ RECIPES: dict[str, tuple[str, ...]] = {
     "improved": ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64"),
     # and v >= 0.05 m/s: with v free to reach 0, robots started near a wall learn to stand
     # there for the whole episode (measured as stalls); a robot that must creep turns away.
+    # Not a cure: 1 of 3 seeds learned to creep at the floor instead (README, "Beyond the paper").
     "improved_v_floor": (
         "reward.approach_scale=0.1",
         "ddpg.train_every=1",
