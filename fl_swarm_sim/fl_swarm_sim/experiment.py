@@ -794,7 +794,7 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
         "## Overview",
         "",
     ]
-    overview = (
+    overview: tuple[tuple[str, str], ...] = (
         ("final_average_reward", "final avg reward"),
         ("catastrophic_interference", "N_ci"),
         ("failed_agents", "N_fa"),
