@@ -807,11 +807,14 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
         ("megabytes_per_robot", "MB / robot"),
         ("training_wall_time_s", "training time"),
     )
-    overview = tuple(  # the paper-limit columns only where some run was evaluated so
+    overview = tuple(  # the paper-limit columns only for shorter episodes, evaluated so
         (key, header)
         for key, header in overview
         if not key.endswith("_paper_limit")
-        or any(c["stats"][key]["n"] for c in results["configurations"].values())
+        or (
+            plan["steps"] < PAPER_LIMIT_STEPS
+            and any(c["stats"][key]["n"] for c in results["configurations"].values())
+        )
     )
     lines.append("| configuration | seeds | " + " | ".join(h for _, h in overview) + " |")
     lines.append("|---|---|" + "---|" * len(overview))
