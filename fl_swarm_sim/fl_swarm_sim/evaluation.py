@@ -119,9 +119,9 @@ def evaluate_policies(
     max_steps: int | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes per robot and layout; write each layout's trajectory
-    picture and episodes (``eval_<layout>.png`` / ``.csv``), and
-    with ``animate`` a GIF of each layout's first episode (``eval_<layout>.gif``). Episodes end
-    after ``max_steps`` control steps (default: the run's training episode length)."""
+    picture and episodes (``eval_<layout>.png`` / ``.csv``) and, with ``animate``, a GIF of its
+    first episode (``eval_<layout>.gif``). Episodes end after ``max_steps`` control steps
+    (default: the run's training episode length)."""
     num_robots = learning.training.num_robots
     policies = final_policies(run_dir, num_robots)
     steps = learning.training.steps_per_episode if max_steps is None else max_steps
