@@ -28,6 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from fl_swarm_sim.experiment import RECIPES
+from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 CONFIG = ROOT / "fl_swarm_sim" / "config" / "make_run.yaml"
@@ -41,30 +44,18 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "progress_x5": ("reward.progress_factor=20",),
     "approach_x0.1_progress_x5": ("reward.approach_scale=0.1", "reward.progress_factor=20"),
     "update_every_step_batch_64": ("ddpg.train_every=1", "ddpg.batch_size=64"),
-    "approach_x0.1_update_every_step_batch_64": (
-        "reward.approach_scale=0.1",
-        "ddpg.train_every=1",
-        "ddpg.batch_size=64",
-    ),
+    # The improved recipes (their overrides live in experiment.RECIPES; names are run folders).
+    "approach_x0.1_update_every_step_batch_64": RECIPES["improved"],
     "approach_x0.1_update_every_step_batch_64_100_episodes": (
-        "reward.approach_scale=0.1",
-        "ddpg.train_every=1",
-        "ddpg.batch_size=64",
+        *RECIPES["improved"],
         "training.episodes=100",
         "exploration.random_action_decay=0.99984",
     ),
     "approach_x0.1_update_every_step_batch_64_preactivation_penalty": (
-        "reward.approach_scale=0.1",
-        "ddpg.train_every=1",
-        "ddpg.batch_size=64",
+        *RECIPES["improved"],
         "ddpg.actor_preactivation_penalty=0.01",
     ),
-    "approach_x0.1_update_every_step_batch_64_v_floor_0.05": (
-        "reward.approach_scale=0.1",
-        "ddpg.train_every=1",
-        "ddpg.batch_size=64",
-        "network.action_low=[0.05,-1.5707963267948966]",
-    ),
+    "approach_x0.1_update_every_step_batch_64_v_floor_0.05": RECIPES["improved_v_floor"],
     "preactivation_penalty": ("ddpg.actor_preactivation_penalty=0.01",),
     "approach_x0.1_preactivation_penalty": (
         "reward.approach_scale=0.1",
@@ -137,9 +128,9 @@ def saturation(path: Path) -> dict[str, float]:
 
 
 def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
-    evaluation = json.loads((path / "evaluation.json").read_text())["layouts"]
+    evaluation = json.loads((path / EVALUATION_JSON).read_text())["layouts"]
     summary = json.loads((path / "summary.json").read_text())
-    long_path = path / "evaluation-steps1024.json"  # benchmarks/bench_time_limit.py
+    long_path = path / time_limit_evaluation_json(1024)  # benchmarks/bench_time_limit.py
     long = json.loads(long_path.read_text())["layouts"] if long_path.is_file() else {}
     return {
         "variant": name,
@@ -217,7 +208,7 @@ def main() -> int:
         (name, seed)
         for seed in range(args.seeds)
         for name in names
-        if not (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
+        if not (run_dir(args.runs_dir, name, seed) / EVALUATION_JSON).is_file()
         and not args.report_only
     ]
     args.runs_dir.mkdir(parents=True, exist_ok=True)
@@ -248,7 +239,7 @@ def main() -> int:
         result_of(run_dir(args.runs_dir, name, seed), name, seed)
         for name in VARIANTS
         for seed in range(args.seeds)
-        if (run_dir(args.runs_dir, name, seed) / "evaluation.json").is_file()
+        if (run_dir(args.runs_dir, name, seed) / EVALUATION_JSON).is_file()
     ]
     print(
         f"\n{'variant':<40} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8} "

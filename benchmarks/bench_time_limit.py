@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 DEFAULT_RUNS = (
@@ -39,10 +41,10 @@ def finished_runs(folders: list[Path]) -> list[Path]:
     """Every run directory with an evaluation, in the folders given (or the folders themselves)."""
     runs: list[Path] = []
     for folder in folders:
-        if (folder / "evaluation.json").is_file():
+        if (folder / EVALUATION_JSON).is_file():
             runs.append(folder)
         elif folder.is_dir():
-            runs += sorted(p for p in folder.iterdir() if (p / "evaluation.json").is_file())
+            runs += sorted(p for p in folder.iterdir() if (p / EVALUATION_JSON).is_file())
         else:
             raise SystemExit(f"bench_time_limit: {folder} is not a directory")
     return runs
@@ -101,7 +103,7 @@ def main() -> int:
     args = parser.parse_args()
     fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
     runs = finished_runs([p for p in args.runs if p.exists()])
-    result_name = f"evaluation-steps{args.steps}.json"
+    result_name = time_limit_evaluation_json(args.steps)
     todo = [run for run in runs if not (run / result_name).is_file() and not args.report_only]
     print(f"{len(runs)} evaluated runs, {len(todo)} to evaluate at {args.steps} steps", flush=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -126,7 +128,7 @@ def main() -> int:
     for run in runs:
         if not (run / result_name).is_file():
             continue
-        own = json.loads((run / "evaluation.json").read_text())
+        own = json.loads((run / EVALUATION_JSON).read_text())
         long = json.loads((run / result_name).read_text())
         rows.append(
             {

@@ -27,9 +27,8 @@ from fl_swarm_sim.plots import (
     rewards_by_robot,
     rolling_mean,
 )
-from fl_swarm_sim.reports import SUMMARY_JSON, load_episodes, load_transfers
+from fl_swarm_sim.reports import EVALUATION_JSON, SUMMARY_JSON, load_episodes, load_transfers
 
-EVALUATION_JSON = "evaluation.json"
 REWARD_CURVES_PNG = "reward_curves.png"
 BYTES_PNG = "bytes.png"
 EVALUATION_PNG = "evaluation.png"

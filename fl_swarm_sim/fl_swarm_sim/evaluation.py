@@ -31,6 +31,7 @@ from fl_swarm_sim.layouts import load_layout
 from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.plots import plot_trajectories
 from fl_swarm_sim.render import EpisodeRecorder
+from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json, time_limit_suffix
 
 STALL_RADIUS_M = 0.1
 """A timed-out episode that ended within this distance of its start is a stall: the robot stood
@@ -78,7 +79,15 @@ def evaluation_suffix(learning: AgentConfig, max_steps: int | None) -> str:
     """File-name suffix of an evaluation with another time limit than training's ('' if none)."""
     if max_steps is None or max_steps == learning.training.steps_per_episode:
         return ""
-    return f"-steps{max_steps}"
+    return time_limit_suffix(max_steps)
+
+
+def evaluation_json(learning: AgentConfig, max_steps: int | None) -> str:
+    """Where an evaluation's results go: ``evaluation.json`` under the training episodes' limit,
+    else ``evaluation-steps<N>.json``."""
+    if evaluation_suffix(learning, max_steps) and max_steps is not None:
+        return time_limit_evaluation_json(max_steps)
+    return EVALUATION_JSON
 
 
 def stalled_share(

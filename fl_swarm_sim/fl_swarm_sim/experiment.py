@@ -51,11 +51,16 @@ from fl_swarm_sim.plots import (
     plot_reward_bands,
     rewards_by_robot,
 )
-from fl_swarm_sim.reports import SUMMARY_JSON, episodes_done, load_episodes
+from fl_swarm_sim.reports import (
+    EVALUATION_JSON,
+    SUMMARY_JSON,
+    episodes_done,
+    load_episodes,
+    time_limit_evaluation_json,
+)
 
-EVALUATION_JSON = "evaluation.json"
 PAPER_LIMIT_STEPS = AgentConfig().training.steps_per_episode
-PAPER_LIMIT_JSON = f"evaluation-steps{PAPER_LIMIT_STEPS}.json"
+PAPER_LIMIT_JSON = time_limit_evaluation_json(PAPER_LIMIT_STEPS)
 """A shorter-episode run evaluated with the paper's time limit (``fl-swarm evaluate --steps``,
 ``benchmarks/bench_time_limit.py``); the report adds its success rates when it exists."""
 PLAN_JSON = "plan.json"
@@ -160,22 +165,18 @@ SCALES: dict[str, Scale] = {
 }
 
 
+_IMPROVED = ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64")
 RECIPES: dict[str, tuple[str, ...]] = {
     "paper": (),
     # r_a x 0.1: with γ = 0.99 the paper's r_a (-1..-2 per step near anything) makes living on
     # near an obstacle worth as little as a collision (-100); a gradient step every control step
     # on 64 samples (64 samples per step; the paper's 512 every 5 steps is 102) instead of one
     # every 5 steps: 5x the updates, the first thing 50 short episodes lack.
-    "improved": ("reward.approach_scale=0.1", "ddpg.train_every=1", "ddpg.batch_size=64"),
+    "improved": _IMPROVED,
     # and v >= 0.05 m/s: with v free to reach 0, robots started near a wall learn to stand
     # there for the whole episode (measured as stalls); a robot that must creep turns away.
     # Not a cure: 1 of 3 seeds learned to creep at the floor instead (README, "Beyond the paper").
-    "improved_v_floor": (
-        "reward.approach_scale=0.1",
-        "ddpg.train_every=1",
-        "ddpg.batch_size=64",
-        "network.action_low=[0.05,-1.5707963267948966]",
-    ),
+    "improved_v_floor": (*_IMPROVED, "network.action_low=[0.05,-1.5707963267948966]"),
 }
 """Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
 are overrides whose effect is measured by ablation (README, "Beyond the paper")."""

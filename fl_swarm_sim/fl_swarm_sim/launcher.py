@@ -43,7 +43,7 @@ from fl_swarm_msgs_py.isolation import isolate_ros_environment
 from fl_swarm_msgs_py.transport import DDS, TRANSPORTS, transport_parameter_problem
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
-from fl_swarm_sim.reports import episodes_done, write_report
+from fl_swarm_sim.reports import EVALUATION_JSON, episodes_done, write_report
 from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -598,7 +598,7 @@ def evaluate_run(
 ) -> dict[str, Any]:
     """Evaluation episodes of every robot's final policy; success rate and completion time.
     Written to ``evaluation.json``, or ``evaluation-steps<N>.json`` with another time limit."""
-    from fl_swarm_sim.evaluation import evaluate_policies, evaluation_suffix
+    from fl_swarm_sim.evaluation import evaluate_policies, evaluation_json
     from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
     if max_steps is not None and max_steps < 1:
@@ -615,7 +615,7 @@ def evaluate_run(
         animate=animate,
         max_steps=max_steps,
     )
-    name = f"evaluation{evaluation_suffix(learning, max_steps)}.json"
+    name = evaluation_json(learning, max_steps)
     results["file"] = name
     (run_dir / name).write_text(json.dumps(results, indent=2))
     return results
@@ -844,7 +844,7 @@ def _print_evaluation(run_dir: Path, results: dict[str, Any]) -> None:
             f"{result['completion_time_s']:.1f} s, trajectories {result.get('picture', '-')}",
             file=sys.stderr,
         )
-    name = results.get("file", "evaluation.json")
+    name = results.get("file", EVALUATION_JSON)
     print(f"fl-swarm: evaluation {run_dir / name}", file=sys.stderr)
 
 

@@ -35,6 +35,20 @@ from fl_swarm_sim.plots import (
 )
 
 SUMMARY_JSON = "summary.json"
+EVALUATION_JSON = "evaluation.json"
+"""``fl-swarm evaluate``'s results under the training episodes' time limit."""
+
+
+def time_limit_suffix(steps: int) -> str:
+    """What the files of an evaluation under another time limit carry: ``-steps<N>``."""
+    return f"-steps{steps}"
+
+
+def time_limit_evaluation_json(steps: int) -> str:
+    """``evaluate --steps N``'s results: ``evaluation-steps<N>.json``."""
+    return f"evaluation{time_limit_suffix(steps)}.json"
+
+
 PLOTS = {
     "reward_curve": "reward_curve.png",
     "robot_rewards": "robot_rewards.png",
