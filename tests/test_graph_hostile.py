@@ -6,12 +6,17 @@ junk, truncated, wrong-kind, mis-shaped, future-round, unknown-robot and replaye
 all five federated topics for the whole run, and the run must still produce the clean
 in-process run's per-episode rewards, final weights and robot-side bytes, bit for bit, while
 the aggregator and the agents count what they refused.
+
+The sim node, which drives every step, starts only once the flooder has matched every reader of
+the aggregator and the agents: on a loaded CI machine discovery once took longer than the whole
+8 s run, and the flood reached no node.
 """
 
 from __future__ import annotations
 
 import ast
 import csv
+import dataclasses
 import hashlib
 import re
 import sys
@@ -37,6 +42,7 @@ from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 from fl_swarm_sim import launcher
 from fl_swarm_sim.reports import load_episodes, load_transfers
+from fl_swarm_sim.supervisor import ProcessSpec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -48,6 +54,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
 FLOOD_RATE_HZ = 200.0
 """Hostile messages per second, over all five topics (the node-level flood test's rate)."""
+MATCH_TIMEOUT_S = 60.0
+"""How long the flooder may take to match every reader before the test calls it a setup error."""
 
 
 class Flooder:
@@ -79,6 +87,9 @@ class Flooder:
         }
         self.replays: Counter[str] = Counter()
         """Replays of genuine traffic published, per topic."""
+        self.matched_after_s: dict[str, float] = {}
+        """Per topic, when (seconds into the flood) every graph reader was first matched."""
+        self._started = time.monotonic()
         self._replayed_topics: set[str] = set()
         self._mine: set[bytes] = set()
         self._collecting = 1
@@ -102,6 +113,10 @@ class Flooder:
         for publisher in self.pubs.values():
             wait_for_subscribers(publisher)  # its own reader: the graph's come on top
         self.catalogue = hostile_payloads(config, rng, self.current_round)
+
+    def matched_everywhere(self) -> bool:
+        """Whether every topic has had all of the graph's readers matched."""
+        return len(self.matched_after_s) == len(FEDERATED_TOPICS)
 
     def current_round(self) -> int:
         """The round the aggregator collects, as its genuine statuses say."""
@@ -134,22 +149,39 @@ class Flooder:
         self._mine.add(hashlib.blake2b(data).digest())
         publisher = self.pubs[topic]
         matched = publisher.get_subscription_count() >= 1 + self.readers[topic]
+        if matched and topic not in self.matched_after_s:
+            self.matched_after_s[topic] = time.monotonic() - self._started
         publisher.publish(to_ros(data))
         self.sent[f"{topic} {what}"] += 1
         self.sent_matched[f"{topic} {what}"] += matched
         if what == "replayed_round":
             self.replays[topic] += 1
 
-    def flood_until(self, over: Callable[[], bool], rate_hz: float, timeout_s: float) -> None:
-        """Publish ``rate_hz`` hostile messages per second until ``over()`` (polled at 10 Hz)."""
-        started = time.monotonic()
+    def flood_until(
+        self,
+        over: Callable[[], bool],
+        rate_hz: float,
+        timeout_s: float,
+        on_matched: Callable[[], None],
+    ) -> None:
+        """Publish ``rate_hz`` hostile messages per second until ``over()`` (polled at 10 Hz);
+        call ``on_matched()`` once, when every reader of the graph is matched."""
+        started = self._started = time.monotonic()
         next_poll = started
+        told = False
         while True:
             now = time.monotonic()
             assert now - started < timeout_s, f"the run did not end within {timeout_s:.0f} s"
             if now >= next_poll:
                 if over():
                     return
+                if not told and self.matched_everywhere():
+                    on_matched()
+                    told = True
+                assert told or now - started < MATCH_TIMEOUT_S, (
+                    f"setup: within {MATCH_TIMEOUT_S:.0f} s the flooder matched all readers "
+                    f"only on {self.matched_after_s} (seconds into the flood)"
+                )
                 next_poll = now + 0.1
             while self.sent.total() < (now - started) * rate_hz:
                 self._send_next()
@@ -166,6 +198,18 @@ class Flooder:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
+
+
+def held_until(gate: Path) -> Callable[[ProcessSpec], ProcessSpec]:
+    """A ``train_graph`` placement that starts the sim node only once ``gate`` exists."""
+
+    def place(spec: ProcessSpec) -> ProcessSpec:
+        if spec.name != "sim_node":
+            return spec
+        wait = 'while [ ! -e "$0" ]; do sleep 0.05; done; exec "$@"'
+        return dataclasses.replace(spec, argv=["/bin/sh", "-c", wait, str(gate), *spec.argv])
+
+    return place
 
 
 def budget_overrides() -> list[str]:
@@ -222,22 +266,31 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     flooder = Flooder(context, flooded.learning, np.random.default_rng(7))
     failure: list[BaseException] = []
 
+    gate = tmp_path / "flood_reaches_every_reader"
+
     def train() -> None:
         try:
-            launcher.train_graph(flooded, resume=False, domain_id=ros_domain_id)
+            launcher.train_graph(
+                flooded, resume=False, domain_id=ros_domain_id, place=held_until(gate)
+            )
         except BaseException as error:
             failure.append(error)
 
     thread = threading.Thread(target=train)
-    # Execute: the flood starts before the nodes do and lasts until training is over.
+    # Execute: the flood starts before the nodes do and lasts until training is over; the
+    # first step waits until it reaches every node.
     thread.start()
     try:
         flooder.flood_until(
-            lambda: training_over(flooded) or not thread.is_alive(), FLOOD_RATE_HZ, 80.0
+            lambda: training_over(flooded) or not thread.is_alive(),
+            FLOOD_RATE_HZ,
+            80.0 + MATCH_TIMEOUT_S,
+            on_matched=gate.touch,
         )
         while thread.is_alive():
             flooder.executor.spin_once(timeout_sec=0.05)
     finally:
+        gate.touch()  # after a failure too: a held sim node would keep the run from ending
         thread.join(timeout=30)
         flooder.close()
     launcher.train_in_process(clean)
@@ -250,6 +303,7 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     assert not failure, failure
     # The flood ran the whole time, every kind of bad message on every topic.
     print(f"sent {flooder.sent.total()} hostile messages: {dict(flooder.sent)}")
+    print(f"flooder matched every reader after (s): {flooder.matched_after_s}")
     kinds = {(t, w) for t, w, _ in flooder.catalogue if w != "replayed_round"}
     assert kinds <= {tuple(key.split(" ")) for key in flooder.sent}
     assert {t for t, _ in kinds} == set(FEDERATED_TOPICS)
