@@ -47,7 +47,9 @@ from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 from fl_swarm_sim.plots import (
     BarSeries,
     average_over_agents,
+    outcome_shares,
     plot_bar_panels,
+    plot_outcome_panels,
     plot_reward_bands,
     rewards_by_robot,
 )
@@ -74,6 +76,7 @@ FIGURES = {
     "hard_vs_soft": "hard_vs_soft.png",
     "interference_failed": "interference_failed.png",
     "success_completion": "success_completion.png",
+    "training_outcomes": "training_outcomes.png",
 }
 
 
@@ -628,6 +631,10 @@ METRICS: tuple[tuple[str, str], ...] = (
         "success_unseen_paper_limit",
         f"success rate, unseen arena, paper's {PAPER_LIMIT_STEPS} steps",
     ),
+    ("collision_train", "collisions, training arenas"),
+    ("stalled_train", "stalls (timeouts < 0.1 m from the start), training arenas"),
+    ("training_goal_last", "training: goals in the last 10 % of episodes"),
+    ("training_collision_last", "training: collisions in the last 10 % of episodes"),
     ("megabytes_per_robot", "MB sent + received per robot"),
     ("training_wall_time_s", "training wall time [s]"),
     ("run_wall_time_s", "run wall time, training + evaluation [s]"),
@@ -642,6 +649,10 @@ PAPER_METRIC = {
 PERCENT = {
     "success_train",
     "success_unseen",
+    "collision_train",
+    "stalled_train",
+    "training_goal_last",
+    "training_collision_last",
     "success_train_paper_limit",
     "success_unseen_paper_limit",
 }
@@ -651,6 +662,7 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
     """The report's numbers of one finished run (from summary.json and evaluation.json)."""
     (row,) = comparison_rows([run_dir])
     evaluation = json.loads((run_dir / EVALUATION_JSON).read_text())
+    summary = json.loads((run_dir / SUMMARY_JSON).read_text())
     layouts = list(evaluation["layouts"])
     train = next((name for name in layouts if name != UNSEEN_LAYOUT), layouts[0])
     timing_path = run_dir / RUN_TIMING_JSON
@@ -666,6 +678,11 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
         "success_unseen": row.get(f"success_{UNSEEN_LAYOUT}", math.nan),
         "completion_train_s": row[f"completion_s_{train}"],
         "completion_unseen_s": row.get(f"completion_s_{UNSEEN_LAYOUT}", math.nan),
+        "collision_train": evaluation["layouts"][train].get("collision_rate", math.nan),
+        # Evaluations written before stalls were counted lack the rate.
+        "stalled_train": evaluation["layouts"][train].get("stalled_rate", math.nan),
+        "training_goal_last": summary.get("training_success_rate_last", math.nan),
+        "training_collision_last": summary.get("training_collision_rate_last", math.nan),
         "success_train_paper_limit": paper_limit.get(train, math.nan),
         "success_unseen_paper_limit": paper_limit.get(UNSEEN_LAYOUT, math.nan),
         "megabytes_per_robot": row["bytes_total"] / robots / 1e6,
@@ -862,6 +879,16 @@ def reward_curves(plan: ExperimentPlan, out: Path, key: str) -> list[np.ndarray]
     return curves
 
 
+def training_outcomes(plan: ExperimentPlan, out: Path, key: str) -> list[dict[str, np.ndarray]]:
+    """How the training episodes of every finished seed of one configuration ended, over time."""
+    window = max(3, plan.episodes // 10)
+    return [
+        outcome_shares(load_episodes(runs_dir(out) / run.name), window)
+        for run in plan.runs
+        if run.configuration == key and run_state(runs_dir(out) / run.name) == DONE
+    ]
+
+
 def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -> list[Path]:
     labels = {c.key: c.label for c in CONFIGURATIONS}
     configs = results["configurations"]
@@ -891,6 +918,14 @@ def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -
             title=f"FLDDPG: soft vs hard weight update{suffix}",
         ),
     ]
+
+    paths.append(
+        plot_outcome_panels(
+            {labels[k]: training_outcomes(plan, out, k) for k in present},
+            out / FIGURES["training_outcomes"],
+            title=f"How training episodes ended{suffix}",
+        )
+    )
 
     def ours(key: str) -> BarSeries:
         stats = [configs[k]["stats"][key] for k in present]

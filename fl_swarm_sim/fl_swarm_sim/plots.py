@@ -132,6 +132,64 @@ def plot_outcomes(records: Sequence[EpisodeRecord], path: Path, window: int = 10
     return _save(figure, path)
 
 
+def outcome_shares(
+    records: Sequence[EpisodeRecord], window: int
+) -> dict[str, npt.NDArray[np.float64]]:
+    """Per outcome, the share of robots whose episode ``e`` ended so, as a trailing mean over
+    ``window`` episodes (episode numbers every robot reached; the shares sum to 1)."""
+    by_episode: dict[int, list[str]] = defaultdict(list)
+    for record in records:
+        by_episode[record.episode].append(record.outcome)
+    robots = len({r.robot_id for r in records})
+    common = 0
+    while len(by_episode.get(common, ())) == robots and robots:
+        common += 1
+    return {
+        outcome: rolling_mean(
+            np.array(
+                [by_episode[e].count(outcome) / robots for e in range(common)], dtype=np.float64
+            ),
+            window,
+        )
+        for outcome in OUTCOME_COLOURS
+    }
+
+
+def plot_outcome_panels(
+    shares: Mapping[str, Sequence[Mapping[str, npt.NDArray[np.float64]]]],
+    path: Path,
+    title: str = "",
+) -> Path:
+    """One panel per label: the seeds' mean outcome shares (:func:`outcome_shares`) over
+    training, stacked (a label without seeds is skipped)."""
+    drawn = {label: seeds for label, seeds in shares.items() if seeds}
+    figure, axes_row = plt.subplots(
+        1, max(1, len(drawn)), figsize=(3.6 * max(1, len(drawn)), 3.6), squeeze=False
+    )
+    for axes, (label, seeds) in zip(axes_row[0], drawn.items(), strict=False):
+        common = min(len(seed["goal"]) for seed in seeds)
+        mean = {o: np.mean([seed[o][:common] for seed in seeds], axis=0) for o in OUTCOME_COLOURS}
+        axes.stackplot(
+            np.arange(common),
+            *mean.values(),
+            labels=list(mean),
+            colors=list(OUTCOME_COLOURS.values()),
+            alpha=0.8,
+        )
+        axes.set(
+            xlabel="episode",
+            ylim=(0, 1),
+            xlim=(0, max(1, common - 1)),
+            title=f"{label} ({len(seeds)} seed{'s' * (len(seeds) > 1)})",
+        )
+        axes.title.set_fontsize("small")
+    axes_row[0][0].set_ylabel("share of robots' episodes (rolling)")
+    axes_row[0][0].legend(fontsize="x-small", loc="upper left")
+    if title:
+        figure.suptitle(title, fontsize="medium")
+    return _save(figure, path)
+
+
 def plot_reward_bands(
     curves: Mapping[str, Sequence[npt.NDArray[np.float64]]], path: Path, title: str = ""
 ) -> Path:

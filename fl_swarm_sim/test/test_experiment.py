@@ -191,6 +191,12 @@ def test_report_of_two_real_runs_states_the_scale_and_the_papers_numbers(smoke_e
             PAPER_RESULTS[key].success_rate
         )
         assert f"(paper {100 * PAPER_RESULTS[key].success_rate:.0f} %)" in markdown
+        evaluation = json.loads((out / "runs" / f"{run['run']}" / "evaluation.json").read_text())
+        train_layout = run["training_layout"]
+        assert run["collision_train"] == evaluation["layouts"][train_layout]["collision_rate"]
+        assert run["stalled_train"] == evaluation["layouts"][train_layout]["stalled_rate"]
+        assert run["training_collision_last"] == summary["training_collision_rate_last"]
+    assert "| collisions, training arenas |" in markdown
     assert results["configurations"]["iddpg"]["stats"]["megabytes_per_robot"]["mean"] == 0
     assert results["configurations"]["flddpg"]["stats"]["megabytes_per_robot"]["mean"] > 0
     assert "iddpg-s0" in result.stderr and "flddpg-s0" in result.stderr

@@ -5,8 +5,10 @@ from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
 from fl_swarm_sim.plots import (
     BarSeries,
     average_over_agents,
+    outcome_shares,
     plot_bar_panels,
     plot_bytes,
+    plot_outcome_panels,
     plot_outcomes,
     plot_reward_bands,
     plot_reward_curve,
@@ -85,3 +87,31 @@ def test_seed_bands_and_bar_panels_write_real_pngs_with_missing_values(tmp_path)
         with Image.open(path) as image:
             assert image.format == "PNG" and image.width > 300
             assert image.convert("L").getextrema()[0] < 128  # something dark was drawn
+
+
+def test_outcome_shares_are_per_episode_over_robots_and_sum_to_one():
+    # Prepare: 3 robots, 12 episodes (goal every third, else collision); robot 2 has a 13th
+    # episode, a timeout, that the others never reached.
+    rows = [*records(), EpisodeRecord(2, 12, -5.0, 80, "timeout", 8.0, 12.0, 0, 0)]
+
+    # Execute
+    per_episode = outcome_shares(rows, window=1)
+    rolled = outcome_shares(rows, window=3)
+
+    # Assert
+    assert len(per_episode["goal"]) == 12  # the episode not every robot reached is left out
+    assert list(per_episode["goal"][:4]) == [1.0, 0.0, 0.0, 1.0]
+    assert not per_episode["timeout"].any()
+    assert rolled["goal"][2] == rolled["goal"][5] == 1 / 3
+    total = sum(rolled.values())
+    assert np.allclose(total, 1.0)
+
+
+def test_outcome_panels_write_a_real_png_and_skip_labels_without_seeds(tmp_path):
+    seeds = [outcome_shares(records(), window=3), outcome_shares(records()[:30], window=3)]
+
+    path = plot_outcome_panels({"a": seeds, "none": []}, tmp_path / "outcomes.png", title="t")
+
+    with Image.open(path) as image:
+        assert image.format == "PNG" and image.width > 200
+        assert image.convert("L").getextrema()[0] < 128
