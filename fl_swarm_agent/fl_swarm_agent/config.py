@@ -149,6 +149,8 @@ class RewardConfig:
     """λ: r_a = -exp(λ·max(s_laser)) when any inverted laser reading is > 0."""
     approach_scale: float = 1.0
     """Multiplier of r_a (paper: 1; see README "Beyond the paper" for why less than 1 helps)."""
+    approach_range: float = 0.0
+    """r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper)."""
     goal_radius: float = 0.2
     """Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value)."""
     collision_distance: float = 0.15
@@ -297,6 +299,11 @@ def validate(config: AgentConfig) -> None:
             raise ConfigError(f"{key} must be >= 0, got {amount}")
     if config.observation.clip_range == 0:
         raise ConfigError("observation.clip_range must be > 0")
+    if not 0 <= config.reward.approach_range <= config.observation.clip_range:
+        raise ConfigError(
+            f"reward.approach_range must be in [0, observation.clip_range="
+            f"{config.observation.clip_range}], got {config.reward.approach_range}"
+        )
     if config.network.obs_dim < 1:
         raise ConfigError("network.obs_dim must be >= 1")
 

@@ -9,6 +9,8 @@
 - r_c = R_c (-100) on collision, else 0.
 - r_a = -exp(λ·max(s_laser)), λ = log 2, when any inverted normalised laser reading is > 0 (an
   obstacle within the 0.8 m clip range), else 0. It lies in [-2, -1) when active.
+  ``reward.approach_range`` (beyond the paper) gives r_a a shorter reach than the observation's
+  clip range: max(s_laser) is then read again as 1 - r_nearest/approach_range.
 
 Goal reached: distance < ``goal_radius``. Collision: nearest valid range < ``collision_distance``.
 Either makes the transition terminal; the time limit does not.
@@ -60,6 +62,16 @@ def step_outcome(goal_distance: float, nearest_range: float, config: RewardConfi
     )
 
 
+def approach_reading(laser: NDArray[np.float64], clip_range: float, approach_range: float) -> float:
+    """max(s_laser) as r_a reads it: the nearest sector, inverted and normalised over
+    ``approach_range`` instead of the observation's ``clip_range`` (0: over ``clip_range``)."""
+    nearest_reading = float(laser.max()) if laser.size else 0.0
+    if approach_range in (0.0, clip_range) or nearest_reading <= 0.0:
+        return nearest_reading
+    nearest = (1.0 - nearest_reading) * clip_range
+    return max(0.0, 1.0 - nearest / approach_range)
+
+
 def compute_reward(
     *,
     previous_goal_distance: float,
@@ -67,12 +79,16 @@ def compute_reward(
     laser: NDArray[np.floating],
     outcome: StepOutcome,
     config: RewardConfig,
+    clip_range: float,
 ) -> RewardTerms:
-    """The reward terms of one step; ``laser`` is the inverted normalised (24,) reading."""
-    laser = np.asarray(laser, dtype=np.float64)
+    """The reward terms of one step; ``laser`` is the inverted normalised (24,) reading, over
+    the observation's ``clip_range`` [m]."""
+    reading = approach_reading(
+        np.asarray(laser, dtype=np.float64), clip_range, config.approach_range
+    )
     approach = (
-        -config.approach_scale * math.exp(float(laser.max()) * config.approach_lambda)
-        if laser.size and bool(np.any(laser > 0.0))
+        -config.approach_scale * math.exp(reading * config.approach_lambda)
+        if reading > 0.0
         else 0.0
     )
     return RewardTerms(

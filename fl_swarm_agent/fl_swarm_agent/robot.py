@@ -186,6 +186,7 @@ class RobotController:
             laser=observation[:-2],
             outcome=outcome,
             config=config.reward,
+            clip_range=config.observation.clip_range,
         )
         episode.steps += 1
         episode.reward += terms.total

@@ -20,6 +20,7 @@ SIM = ScanGeometry(angle_min=0.0, angle_increment=2 * math.pi / 360, range_min=0
 RPLIDAR = ScanGeometry(
     angle_min=-math.pi, angle_increment=2 * math.pi / 720, range_min=0.2, range_max=10.0
 )
+CLIP_RANGE = ObservationConfig().clip_range
 
 
 def _sector_of(angle: float) -> int:
@@ -133,6 +134,7 @@ def test_reward_free_space_approaching() -> None:
         laser=laser,
         outcome=StepOutcome(False, False),
         config=RewardConfig(),
+        clip_range=CLIP_RANGE,
     )
 
     # Assert: r_p = 4.0 × 0.05 = 0.2, no other term.
@@ -154,6 +156,7 @@ def test_reward_moving_away_near_an_obstacle() -> None:
         laser=laser,
         outcome=StepOutcome(False, False),
         config=RewardConfig(),
+        clip_range=CLIP_RANGE,
     )
 
     # Assert: r_p = -4 × 0.025 = -0.1; r_a = -exp(0.5 log 2) = -√2.
@@ -172,6 +175,7 @@ def test_approach_scale_multiplies_only_the_approach_penalty() -> None:
         laser=laser,
         outcome=StepOutcome(False, False),
         config=RewardConfig(approach_scale=0.1),
+        clip_range=CLIP_RANGE,
     )
 
     assert terms.approach == pytest.approx(-0.2)
@@ -188,6 +192,7 @@ def test_reward_goal_and_collision_terms() -> None:
         laser=np.zeros(24),
         outcome=step_outcome(0.15, 2.0, config),
         config=config,
+        clip_range=CLIP_RANGE,
     )
     crash = compute_reward(
         previous_goal_distance=1.0,
@@ -195,8 +200,48 @@ def test_reward_goal_and_collision_terms() -> None:
         laser=touching,
         outcome=step_outcome(1.0, 0.1, config),
         config=config,
+        clip_range=CLIP_RANGE,
     )
     assert goal.total == pytest.approx(100.0 + 0.4)
     assert crash.total == pytest.approx(-100.0 - 2.0)
     assert step_outcome(0.15, 2.0, config).terminated and step_outcome(1.0, 0.1, config).terminated
     assert not step_outcome(0.25, 0.2, config).terminated
+
+
+@pytest.mark.parametrize("nearest_m", [0.15, 0.4, 0.79, 0.81, 2.0, 3.4])
+def test_a_shorter_approach_range_penalises_as_the_paper_does_within_its_reach(nearest_m) -> None:
+    # Prepare: one obstacle at nearest_m, seen by a 3.5 m observation and by the paper's 0.8 m.
+    config = ObservationConfig(clip_range=3.5)
+    wide = laser_features(np.full(360, nearest_m), SIM, config)
+    paper = laser_features(np.full(360, nearest_m), SIM, ObservationConfig())
+
+    def approach(laser, clip_range, reward_config):
+        return compute_reward(
+            previous_goal_distance=1.0,
+            goal_distance=1.0,
+            laser=laser,
+            outcome=StepOutcome(False, False),
+            config=reward_config,
+            clip_range=clip_range,
+        ).approach
+
+    # Execute
+    seeing_far = approach(wide, 3.5, RewardConfig(approach_range=CLIP_RANGE))
+    as_paper = approach(paper, CLIP_RANGE, RewardConfig())
+    unlimited = approach(wide, 3.5, RewardConfig())
+
+    # Assert: the same r_a as the paper's; without approach_range it reaches 3.5 m.
+    assert seeing_far == pytest.approx(as_paper, abs=1e-6)
+    assert (seeing_far < 0) == (nearest_m < CLIP_RANGE)
+    assert unlimited < 0
+
+
+def test_an_approach_range_beyond_the_observation_is_refused() -> None:
+    from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides
+
+    with pytest.raises(ConfigError, match=r"reward\.approach_range"):
+        apply_overrides(AgentConfig(), ["reward.approach_range=1.5"])
+    config = apply_overrides(
+        AgentConfig(), ["observation.clip_range=3.5", "reward.approach_range=0.8"]
+    )
+    assert config.reward.approach_range == 0.8

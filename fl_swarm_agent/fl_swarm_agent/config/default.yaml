@@ -94,6 +94,8 @@ reward:
   approach_lambda: 0.6931471805599453
   # Multiplier of r_a (paper: 1; see README "Beyond the paper" for why less than 1 helps).
   approach_scale: 1.0
+  # r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper).
+  approach_range: 0.0
   # Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value).
   goal_radius: 0.2
   # Collision below this nearest range [m]; > 0.137, what a blocked Burger's lidar reads.
