@@ -56,6 +56,11 @@ VARIANTS: dict[str, tuple[str, ...]] = {
         "ddpg.actor_preactivation_penalty=0.01",
     ),
     "approach_x0.1_update_every_step_batch_64_v_floor_0.05": RECIPES["improved_v_floor"],
+    # The v floor's trap (a critic asking for speed through a saturated head) removed.
+    "approach_x0.1_update_every_step_batch_64_v_floor_0.05_inverting_gradients": (
+        *RECIPES["improved_v_floor"],
+        "ddpg.actor_gradient=inverting",
+    ),
     # Sees walls up to the LDS-01's 3.5 m, penalised (r_a) as the paper within 0.8 m only.
     "approach_x0.1_update_every_step_batch_64_v_floor_0.05_see_3.5m": (
         *RECIPES["improved_v_floor"],

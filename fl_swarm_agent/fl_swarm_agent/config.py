@@ -33,6 +33,7 @@ DEFAULT_YAML_PATH = Path(__file__).with_name("config") / "default.yaml"
 ExplorationKind = Literal["random_action", "gaussian", "ornstein_uhlenbeck", "none"]
 TargetUpdateKind = Literal["hard", "polyak"]
 HeadKind = Literal["sigmoid", "tanh"]
+ActorGradientKind = Literal["chain", "inverting"]
 StrategyName = Literal["iddpg", "snddpg", "seddpg", "flddpg"]
 TargetMergePolicy = Literal["soft_update", "copy_online", "keep"]
 EncodingName = Literal["float32", "float16", "int8"]
@@ -87,6 +88,8 @@ class DDPGConfig:
     """No training before the replay buffer holds this many transitions."""
     actor_preactivation_penalty: float = 0.0
     """c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live."""
+    actor_gradient: ActorGradientKind = "chain"
+    """'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound."""
 
 
 @dataclass

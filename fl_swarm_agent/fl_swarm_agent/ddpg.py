@@ -102,6 +102,22 @@ def saturation_penalty(pre: torch.Tensor, weight: float) -> torch.Tensor:
     return weight * (pre**2).mean(dim=(-2, -1))
 
 
+def inverting_gradient(
+    dq_da: torch.Tensor, action: torch.Tensor, low: torch.Tensor, high: torch.Tensor
+) -> torch.Tensor:
+    """The actor loss's gradient at the heads' pre-activations, with each head's slope replaced
+    by the room its action has left towards the bound the critic pushes it to ("inverting
+    gradients", Hausknecht & Stone 2016, for squashed heads).
+
+    Through a saturated sigmoid the chain rule passes ~e^-|pre| of dQ/da, so a robot whose critic
+    asks for more speed can stay at v_min for good (measured: README, "Beyond the paper"). Here
+    the step towards the bound shrinks only as the action nears it, and a step away from a
+    bound is never damped by how far the head is saturated."""
+    span = high - low
+    room = torch.where(dq_da > 0, (high - action) / span, (action - low) / span)
+    return -dq_da * span * room
+
+
 class DDPGAgent:
     """Actor, critic, their targets, Adam optimisers, a local replay buffer and exploration."""
 
@@ -226,27 +242,49 @@ class DDPGAgent:
         torch.autograd.backward(critic_loss)
         self.critic_optimizer.step()
 
+        actor_loss = self.actor_step(obs)
+        self.updates += 1
+        return {
+            "critic_loss": float(critic_loss.item()),
+            "actor_loss": actor_loss,
+            "q_mean": float(q.mean().item()),
+        }
+
+    def actor_step(self, obs: torch.Tensor) -> float:
+        """One actor gradient step on ``obs`` (``ddpg.actor_gradient``); the loss, -Q (+ the
+        pre-activation penalty)."""
+        ddpg = self.config.ddpg
         # The critic is a constant in the actor's loss: no gradients for its weights (saves a
         # third of the critic's backward pass; the critic step zeroes them anyway).
         self.critic.requires_grad_(False)
         try:
             pre = self.actor.pre_activation(obs)
-            actor_loss = -self.critic(obs, self.actor.squash(pre)).mean()
-            if self.config.ddpg.actor_preactivation_penalty > 0.0:
-                actor_loss = actor_loss + saturation_penalty(
-                    pre, self.config.ddpg.actor_preactivation_penalty
-                )
+            penalty = (
+                saturation_penalty(pre, ddpg.actor_preactivation_penalty)
+                if ddpg.actor_preactivation_penalty > 0.0
+                else torch.zeros(())
+            )
             self.actor_optimizer.zero_grad(set_to_none=True)
-            torch.autograd.backward(actor_loss)
+            if ddpg.actor_gradient == "inverting":
+                action = self.actor.squash(pre).detach().requires_grad_(True)
+                q = self.critic(obs, action).mean()
+                (dq_da,) = torch.autograd.grad(q, action)
+                grad = inverting_gradient(
+                    dq_da, action, self.actor.action_low, self.actor.action_high
+                )
+                outputs, grads = [pre], [grad]
+                if penalty.requires_grad:
+                    outputs, grads = [pre, penalty], [grad, torch.ones(())]
+                torch.autograd.backward(outputs, grads)
+                actor_loss = float(-q.item() + penalty.item())
+            else:
+                loss = -self.critic(obs, self.actor.squash(pre)).mean() + penalty
+                torch.autograd.backward(loss)
+                actor_loss = float(loss.item())
         finally:
             self.critic.requires_grad_(True)
         self.actor_optimizer.step()
-        self.updates += 1
-        return {
-            "critic_loss": float(critic_loss.item()),
-            "actor_loss": float(actor_loss.item()),
-            "q_mean": float(q.mean().item()),
-        }
+        return actor_loss
 
     def hard_update_targets(self) -> None:
         hard_update(self.target_actor, self.actor)

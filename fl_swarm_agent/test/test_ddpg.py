@@ -9,7 +9,7 @@ import torch
 
 from fl_swarm_agent.checkpoint import CheckpointError, checkpoint_name
 from fl_swarm_agent.config import AgentConfig
-from fl_swarm_agent.ddpg import DDPGAgent, td_target
+from fl_swarm_agent.ddpg import DDPGAgent, inverting_gradient, td_target
 from fl_swarm_agent.replay_buffer import Transition
 
 MakeConfig = Callable[..., AgentConfig]
@@ -291,3 +291,52 @@ def test_the_preactivation_penalty_revives_a_saturated_speed_head(
         assert after > -5.0
     else:
         assert after < -15.0
+
+
+def test_inverting_gradient_is_damped_only_towards_the_bound_pushed_to() -> None:
+    # Prepare: v ∈ (0, 0.25) near its floor and near its ceiling, the critic asking up or down.
+    low, high = torch.tensor([0.0]), torch.tensor([0.25])
+    action = torch.tensor([[0.0025], [0.2475], [0.0025], [0.2475]])
+    dq_da = torch.tensor([[2.0], [2.0], [-2.0], [-2.0]])
+
+    # Execute
+    grad = inverting_gradient(dq_da, action, low, high)
+
+    # Assert: loss gradient = -dQ/da · span · room: a full step away from the near bound, ~0
+    # into it (descent on pre moves against the gradient's sign).
+    expected = [-2.0 * 0.25 * 0.99, -2.0 * 0.25 * 0.01, 2.0 * 0.25 * 0.01, 2.0 * 0.25 * 0.99]
+    assert grad.flatten().tolist() == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("gradient", ["chain", "inverting"])
+def test_inverting_gradients_let_a_saturated_speed_head_follow_its_critic(
+    make_config: MakeConfig, drive: Drive, gradient: str
+) -> None:
+    # Prepare: the v head at pre ≈ -30 (v at its floor), and a frozen critic whose Q rises
+    # with v everywhere: it asks for speed, which the chain rule passes on as ~e^-30.
+    config = make_config(ddpg={"critic_lr": 0.0, "actor_lr": 1e-2, "actor_gradient": gradient})
+    agent = DDPGAgent(config)
+    drive(agent, 64, np.random.default_rng(0))
+    hidden = agent.critic.fc1.out_features
+    with torch.no_grad():
+        agent.actor.fc_out.bias[0] -= 30.0
+        agent.critic.fc2.weight.zero_()
+        agent.critic.fc2.weight[:, hidden] = 1.0  # the v column of [features, v, ω]
+        agent.critic.fc2.bias.fill_(1.0)
+        agent.critic.fc_out.weight.fill_(1.0)
+    batch = agent.replay.sample(64, np.random.default_rng(1))
+    obs = torch.from_numpy(batch.obs)
+
+    # Execute
+    for _ in range(50):
+        agent.train_on_batch(batch)
+
+    # Assert: only the inverting gradient brings v up from the floor.
+    with torch.no_grad():
+        v = agent.actor(obs)[:, 0].mean().item()
+    v_max = config.network.action_high[0]
+    print(f"{gradient}: mean v {v:.3f} m/s of {v_max}")
+    if gradient == "inverting":
+        assert v > 0.5 * v_max
+    else:
+        assert v < 0.01 * v_max

@@ -44,6 +44,8 @@ ddpg:
   learning_starts: 512
   # c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live.
   actor_preactivation_penalty: 0.0
+  # 'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound.
+  actor_gradient: chain
 
 # Local replay memory.
 replay:
