@@ -112,8 +112,9 @@ def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
 
 def saturation(path: Path) -> dict[str, float]:
     """Share of the actor's decisions on its own latest 2000 observations where a head is
-    saturated (sigmoid v: |pre| > 6, slope < 0.25 %; tanh ω: |pre| > 3, slope < 1 %), mean over
-    robots; and the mean commanded speed [m/s]."""
+    saturated (sigmoid v: |pre| > 6, slope < 0.25 %; tanh ω: |pre| > 3, slope < 1 %), where the
+    critic asks for more speed (dQ/dv > 0 at the actor's action), and both at once (a v head
+    stuck against its critic), mean over robots; and the mean commanded speed [m/s]."""
     import torch
 
     from fl_swarm_agent.ddpg import DDPGAgent
@@ -121,19 +122,27 @@ def saturation(path: Path) -> dict[str, float]:
     from fl_swarm_sim.launcher import load_run_config
 
     learning, _ = load_run_config(path / "config.yaml")
-    v_sat, w_sat, speed = [], [], []
+    v_sat, w_sat, speed, wants_speed, stuck = [], [], [], [], []
     for checkpoint in final_policies(path, learning.training.num_robots):
         agent = DDPGAgent(learning)
         agent.load(str(checkpoint), restore_global_rng=False)
         obs = torch.from_numpy(agent.replay.latest(2000)["obs"])
         with torch.no_grad():
             pre = agent.actor.pre_activation(obs)
-            speed.append(float(agent.actor.squash(pre)[:, 0].mean()))
-        v_sat.append(float((pre[:, 0].abs() > 6.0).float().mean()))
+            action = agent.actor.squash(pre)
+            speed.append(float(action[:, 0].mean()))
+        action.requires_grad_(True)
+        (dq_da,) = torch.autograd.grad(agent.critic(obs, action).sum(), action)
+        saturated, faster = pre[:, 0].abs() > 6.0, dq_da[:, 0] > 0
+        v_sat.append(float(saturated.float().mean()))
         w_sat.append(float((pre[:, 1].abs() > 3.0).float().mean()))
+        wants_speed.append(float(faster.float().mean()))
+        stuck.append(float((saturated & faster).float().mean()))
     return {
         "v_saturated": float(np.mean(v_sat)),
         "omega_saturated": float(np.mean(w_sat)),
+        "critic_wants_speed": float(np.mean(wants_speed)),
+        "v_stuck_against_critic": float(np.mean(stuck)),
         "mean_speed_mps": float(np.mean(speed)),
     }
 
@@ -254,7 +263,7 @@ def main() -> int:
     ]
     print(
         f"\n{'variant':<40} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8} "
-        f"{'v sat.':>7} {'ω sat.':>7} {'1024 steps':>11}  last 10"
+        f"{'v sat.':>7} {'ω sat.':>7} {'stuck':>6} {'1024 steps':>11}  last 10"
     )
     for r in results:
         train, unseen = r["evaluation"]["train_4x4"], r["evaluation"]["eval_real_4x3"]
@@ -267,7 +276,8 @@ def main() -> int:
             f"{r['variant'] + ' s' + str(r['seed']):<40} {100 * train['success_rate']:5.0f}% "
             f"{100 * unseen['success_rate']:6.0f}% {100 * train['collision_rate']:5.0f}% "
             f"{100 * train['timeout_rate']:7.0f}% {100 * sat['v_saturated']:6.0f}% "
-            f"{100 * sat['omega_saturated']:6.0f}% {long_text:>11}  "
+            f"{100 * sat['omega_saturated']:6.0f}% {100 * sat['v_stuck_against_critic']:5.0f}% "
+            f"{long_text:>11}  "
             f"{r['training']['last_episodes_outcomes']}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
