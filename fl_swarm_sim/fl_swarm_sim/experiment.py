@@ -859,6 +859,8 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
         lines.append("| metric | ours (mean ± std) | " + " | ".join(seeds) + " | paper |")
         lines.append("|---|---|" + "---|" * len(seeds) + "---|")
         for key, label in METRICS:
+            if key.endswith("_paper_limit") and plan["steps"] >= PAPER_LIMIT_STEPS:
+                continue  # the evaluation above already had the paper's limit
             lines.append(
                 f"| {label} | {_mean_std_text(key, configuration['stats'][key])} | "
                 + " | ".join(_number(key, r[key]) for r in runs)
