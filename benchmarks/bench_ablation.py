@@ -113,8 +113,9 @@ def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
 def saturation(path: Path) -> dict[str, float]:
     """Share of the actor's decisions on its own latest 2000 observations where a head is
     saturated (sigmoid v: |pre| > 6, slope < 0.25 %; tanh ω: |pre| > 3, slope < 1 %), where the
-    critic asks for more speed (dQ/dv > 0 at the actor's action), and both at once (a v head
-    stuck against its critic), mean over robots; and the mean commanded speed [m/s]."""
+    critic asks for more speed (dQ/dv > 0 at the actor's action), and where the v head is stuck
+    against its critic (saturated at one bound while dQ/dv points to the other), mean over
+    robots; and the mean commanded speed [m/s]."""
     import torch
 
     from fl_swarm_agent.ddpg import DDPGAgent
@@ -134,10 +135,11 @@ def saturation(path: Path) -> dict[str, float]:
         action.requires_grad_(True)
         (dq_da,) = torch.autograd.grad(agent.critic(obs, action).sum(), action)
         saturated, faster = pre[:, 0].abs() > 6.0, dq_da[:, 0] > 0
+        against = torch.where(pre[:, 0] < 0, faster, dq_da[:, 0] < 0)
         v_sat.append(float(saturated.float().mean()))
         w_sat.append(float((pre[:, 1].abs() > 3.0).float().mean()))
         wants_speed.append(float(faster.float().mean()))
-        stuck.append(float((saturated & faster).float().mean()))
+        stuck.append(float((saturated & against).float().mean()))
     return {
         "v_saturated": float(np.mean(v_sat)),
         "omega_saturated": float(np.mean(w_sat)),
