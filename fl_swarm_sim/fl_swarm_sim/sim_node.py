@@ -293,6 +293,10 @@ class SimNode(Node):
         return callback
 
     def _try_start(self) -> None:
+        if self._started:
+            # The events executor may still deliver start-timer events queued before the timer
+            # was destroyed; a second start published step 2 while the agents answered step 1.
+            return
         missing = [
             i
             for i in range(self.config.num_robots)

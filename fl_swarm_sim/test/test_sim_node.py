@@ -352,3 +352,30 @@ def test_bad_parameters_exit_non_zero_with_the_reason(
     # Assert
     assert result.returncode == 2, result.stderr
     assert message in result.stderr + result.stdout
+
+
+@pytest.mark.ros
+def test_a_start_timer_event_delivered_twice_starts_the_lockstep_once(rclpy_context) -> None:
+    # Prepare: a lockstep sim node with no agents and no start wait; the events executor can
+    # deliver start-timer events queued before the timer is destroyed (a CI run's sim node
+    # logged "all agents connected, stepping" twice and dropped step 1's answers as late).
+    from rclpy.parameter import Parameter
+
+    from fl_swarm_sim.sim_node import SimNode
+
+    node = SimNode(
+        context=rclpy_context,
+        parameter_overrides=[
+            Parameter("num_robots", value=1),
+            Parameter("start_timeout_s", value=0.0),
+        ],
+    )
+    try:
+        # Execute: the start timer's callback, twice.
+        node._try_start()
+        node._try_start()
+
+        # Assert: one start, one published observation (step 1).
+        assert node.step_index == 1
+    finally:
+        node.destroy_node()
