@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import netns
 
+from fl_swarm_agent.run_artifacts import LATEST
 from fl_swarm_sim import launcher
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
@@ -229,12 +230,18 @@ def test_nodes_killed_hard_inside_their_namespaces_resume_without_losing_a_round
 
     # Execute: kill -9 the aggregator once round 1 is closed (round 2 open, often holding a kept
     # upload: rounds close seconds apart, so waiting for one is a race), then robot 1's agent
-    # once it has checkpointed its second episode.
+    # once it has checkpointed its second episode: once the "latest" pointer names it (the
+    # checkpoint's folder exists while it is still being written; a CI run killed it then).
     swarm.wait_until(lambda: len(rounds(run.run_dir)) == 1, 300, "round 1 closed")
     os.kill(pid_of(aggregator), signal.SIGKILL)
-    swarm.wait_until(
-        lambda: any(checkpoints.glob("*_ep0002_*")), 300, "robot 1's checkpoint of episode 2"
-    )
+
+    def latest_episode() -> int:
+        pointer = checkpoints / LATEST
+        found = re.search(r"_ep(\d+)_", pointer.read_text()) if pointer.is_file() else None
+        return int(found.group(1)) if found else 0
+
+    swarm.wait_until(lambda: latest_episode() >= 2, 300, "robot 1's checkpoint of episode 2")
+    killed_after = latest_episode()
     os.kill(pid_of("__ns:=/robot_1 ", f"run_dir:={run.run_dir} "), signal.SIGKILL)
     summary = swarm.join(timeout_s=600)
 
@@ -251,7 +258,10 @@ def test_nodes_killed_hard_inside_their_namespaces_resume_without_losing_a_round
         merged = merged_rounds(run.run_dir, robot)
         assert merged == sorted(set(merged)), f"robot {robot} merged a round twice: {merged}"
     agent_log = (run.run_dir / "logs" / "agent_node_1.log").read_text()
-    assert re.search(r"resumed from \S+_ep0002_\S+ after episode 2", agent_log)
+    resumed = re.search(r"resumed from \S+_ep(\d+)_\S+ after episode (\d+)", agent_log)
+    assert resumed, "robot 1 did not resume from a checkpoint"
+    # From the one the pointer named at the kill (or one written in the instant before it).
+    assert int(resumed.group(1)) == int(resumed.group(2)) >= killed_after
     for robot in range(ROBOTS):
         # Across the restarts each robot merges rounds of the table, each once, in order (one
         # whose upload was in flight when the aggregator died may miss that round's download).
