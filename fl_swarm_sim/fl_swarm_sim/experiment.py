@@ -15,7 +15,7 @@ runs into ``results.md``, ``results.json`` and figures, beside :data:`PAPER_RESU
 Layout of the results folder (``--out``)::
 
     plan.json                 the scale and the runs (a rerun must plan the same scale)
-    command.txt               the last command that ran runs
+    command.txt               every command that ran runs, one per line, oldest first
     runs/<name>/              one ordinary run directory per run (summary.json, evaluation.json)
     logs/<name>.log           the run's fl-swarm output
     results.md, results.json  the report
@@ -43,6 +43,7 @@ import yaml
 from fl_swarm_agent.config import AgentConfig, ConfigError, FederatedConfig, apply_overrides
 from fl_swarm_agent.config import from_dict as config_from_dict
 from fl_swarm_sim.compare import comparison_rows
+from fl_swarm_sim.launcher import CONFIG_YAML
 from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 from fl_swarm_sim.plots import (
     BarSeries,
@@ -58,6 +59,7 @@ from fl_swarm_sim.reports import (
     SUMMARY_JSON,
     episodes_done,
     load_episodes,
+    robot_dirs,
     time_limit_evaluation_json,
 )
 
@@ -635,6 +637,10 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("stalled_train", "stalls (timeouts < 0.1 m from the start), training arenas"),
     ("training_goal_last", "training: goals in the last 10 % of episodes"),
     ("training_collision_last", "training: collisions in the last 10 % of episodes"),
+    (
+        "gradient_steps_per_network",
+        "gradient steps per trained network (its transitions ÷ t_train)",
+    ),
     ("megabytes_per_robot", "MB sent + received per robot"),
     ("training_wall_time_s", "training wall time [s]"),
     ("run_wall_time_s", "run wall time, training + evaluation [s]"),
@@ -685,11 +691,22 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
         "training_collision_last": summary.get("training_collision_rate_last", math.nan),
         "success_train_paper_limit": paper_limit.get(train, math.nan),
         "success_unseen_paper_limit": paper_limit.get(UNSEEN_LAYOUT, math.nan),
+        "gradient_steps_per_network": gradient_steps_per_network(run_dir, summary["strategy"]),
         "megabytes_per_robot": row["bytes_total"] / robots / 1e6,
         "training_wall_time_s": row["wall_time_s"],
         "run_wall_time_s": timing.get("wall_time_s", math.nan),
         "training_layout": train,
     }
+
+
+def gradient_steps_per_network(run_dir: Path, strategy: str) -> float:
+    """How many gradient steps each trained network took, from the run's transitions and its
+    t_train: SNDDPG's one server network learns from every robot's transitions, every other
+    strategy's network from its own robot's (the warm-up before ``learning_starts`` is ignored)."""
+    ddpg = _load_learning(run_dir / CONFIG_YAML).ddpg
+    transitions = sum(record.steps for record in load_episodes(run_dir))
+    networks = 1 if strategy == "snddpg" else len(robot_dirs(run_dir))
+    return transitions / max(networks, 1) / ddpg.train_every * ddpg.gradient_steps
 
 
 def paper_limit_evaluation(run_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float]:
@@ -769,7 +786,7 @@ def _paper_value(key: str, configuration: Mapping[str, Any]) -> float | None:
     return None if paper is None or field is None else paper[field]
 
 
-def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
+def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()) -> str:
     """``results.md``: the scale (prominently when it is not the paper's), an overview table,
     a table per configuration with its seeds beside the paper's numbers, and the figures."""
     plan = results["plan"]
@@ -799,8 +816,11 @@ def results_markdown(results: Mapping[str, Any], *, command: str = "") -> str:
             + ", ".join(f"`{o}`" for o in RECIPES.get(recipe, ()))
             + ' (why, with ablations: README, "Beyond the paper").',
         ]
-    if command:
-        lines += ["", f"Command: `{command}`"]
+    if len(commands) == 1:
+        lines += ["", f"Command: `{commands[0]}`"]
+    elif commands:
+        lines += ["", "Commands, in the order they ran:", ""]
+        lines += [f"- `{command}`" for command in commands]
     lines += [
         "",
         f"Evaluation: {plan['evaluation_episodes']} episodes per robot in the training arenas "
@@ -990,7 +1010,9 @@ def write_figures(plan: ExperimentPlan, out: Path, results: Mapping[str, Any]) -
     return paths
 
 
-def write_results(plan: ExperimentPlan, out: Path, *, command: str = "") -> dict[str, Any]:
+def write_results(
+    plan: ExperimentPlan, out: Path, *, commands: Sequence[str] = ()
+) -> dict[str, Any]:
     """Write ``results.md``, ``results.json`` and the figures from the finished runs."""
     results = collect_results(plan, out)
     if not any(c["runs"] for c in results["configurations"].values()):
@@ -1000,7 +1022,7 @@ def write_results(plan: ExperimentPlan, out: Path, *, command: str = "") -> dict
     (out / RESULTS_JSON).write_text(
         json.dumps(_nan_to_null(results), indent=2, default=_plain, allow_nan=False)
     )
-    (out / RESULTS_MD).write_text(results_markdown(results, command=command))
+    (out / RESULTS_MD).write_text(results_markdown(results, commands=commands))
     return results
 
 
@@ -1047,12 +1069,17 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
         )
         print(f"experiment: {len(plan.runs)} runs, {plan.describe()} → {out}", file=sys.stderr)
         statuses = run_experiment(plan, out, jobs=args.jobs, graph=args.graph)
-        (out / COMMAND_TXT).write_text("fl-swarm " + " ".join(argv[1:]) + "\n")
+        if any(s.state in ("done", "failed") for s in statuses):
+            # Appended: a folder is often filled by several commands (--only, more --seeds).
+            with open(out / COMMAND_TXT, "a") as history:
+                history.write("fl-swarm " + " ".join(argv[1:]) + "\n")
     else:
         statuses = []
     command_path = out / COMMAND_TXT
-    command = command_path.read_text().strip() if command_path.is_file() else ""
-    results = write_results(planned_from_folder(out), out, command=command)
+    commands = command_path.read_text().splitlines() if command_path.is_file() else []
+    results = write_results(
+        planned_from_folder(out), out, commands=[c for c in commands if c.strip()]
+    )
     print(f"experiment: report {out / RESULTS_MD}", file=sys.stderr)
     if results["missing"]:
         print(f"experiment: not finished: {', '.join(results['missing'])}", file=sys.stderr)

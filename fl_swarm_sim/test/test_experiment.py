@@ -8,9 +8,11 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 from PIL import Image
 
-from fl_swarm_agent.config import AgentConfig, FederatedConfig, apply_overrides
+from fl_swarm_agent.config import AgentConfig, FederatedConfig, apply_overrides, to_dict
+from fl_swarm_agent.run_log import EPISODES_CSV, CsvLog, EpisodeRecord
 from fl_swarm_sim import experiment
 from fl_swarm_sim.experiment import (
     CONFIGURATIONS,
@@ -19,6 +21,7 @@ from fl_swarm_sim.experiment import (
     ExperimentError,
     RunStatus,
     check_plan,
+    gradient_steps_per_network,
     plan_experiment,
     run_state,
     status_lines,
@@ -119,6 +122,25 @@ def test_run_state_follows_the_files_a_run_leaves(tmp_path):
     assert states == ["pending", "unfinished", "trained", "done"]
 
 
+def test_gradient_steps_per_network_count_the_servers_one_network_once(tmp_path):
+    # Prepare: two robots of 100 and 300 steps, a gradient step every 5 steps.
+    config = apply_overrides(AgentConfig(), ["ddpg.train_every=5"])
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(to_dict(config)))
+    for robot_id, steps in ((0, 100), (1, 300)):
+        log = CsvLog(tmp_path / f"robot_{robot_id}" / EPISODES_CSV, EpisodeRecord)
+        for episode, part in enumerate((steps // 2, steps - steps // 2)):
+            log.write(EpisodeRecord(robot_id, episode, -1.0, part, "timeout", 1.0, 1.0, 0, 0))
+        log.close()
+
+    # Execute
+    own_networks = gradient_steps_per_network(tmp_path, "flddpg")
+    server_network = gradient_steps_per_network(tmp_path, "snddpg")
+
+    # Assert: 400 transitions; two networks share them, the server's one network takes all.
+    assert own_networks == pytest.approx(400 / 2 / 5)
+    assert server_network == pytest.approx(400 / 5)
+
+
 def test_a_folder_of_another_scale_is_refused(tmp_path):
     # Prepare
     check_plan(tmp_path, plan_experiment("smoke", seeds=1))
@@ -197,6 +219,8 @@ def test_report_of_two_real_runs_states_the_scale_and_the_papers_numbers(smoke_e
         assert run["stalled_train"] == evaluation["layouts"][train_layout]["stalled_rate"]
         assert run["training_collision_last"] == summary["training_collision_rate_last"]
     assert "| collisions, training arenas |" in markdown
+    assert "| gradient steps per trained network" in markdown
+    assert f"Command: `{(out / 'command.txt').read_text().strip()}`" in markdown
     assert results["configurations"]["iddpg"]["stats"]["megabytes_per_robot"]["mean"] == 0
     assert results["configurations"]["flddpg"]["stats"]["megabytes_per_robot"]["mean"] > 0
     assert "iddpg-s0" in result.stderr and "flddpg-s0" in result.stderr
@@ -226,6 +250,10 @@ def test_a_rerun_skips_finished_runs_and_restarts_unfinished_ones(smoke_experime
     assert "flddpg-s0: unfinished run found; restarting it from scratch" in result.stderr
     assert finished.stat().st_mtime_ns == before
     assert run_state(half) == "done" and not (half / "left_over").exists()
+    first, second = (out / "command.txt").read_text().splitlines()
+    assert "--jobs 2" in first and "--jobs" not in second
+    markdown = (out / "results.md").read_text()
+    assert f"Commands, in the order they ran:\n\n- `{first}`\n- `{second}`" in markdown
 
 
 @pytest.mark.slow
