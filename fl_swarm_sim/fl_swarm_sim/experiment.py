@@ -702,7 +702,9 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
 def gradient_steps_per_network(run_dir: Path, strategy: str) -> float:
     """How many gradient steps each trained network took, from the run's transitions and its
     t_train: SNDDPG's one server network learns from every robot's transitions, every other
-    strategy's network from its own robot's (the warm-up before ``learning_starts`` is ignored)."""
+    strategy's network from its own robot's (the warm-up before ``learning_starts`` is ignored).
+    An SNDDPG robot whose budget runs out trains its own copy from then on; those steps are not
+    counted, so the figure holds for SNDDPG runs that stayed within their budget."""
     ddpg = _load_learning(run_dir / CONFIG_YAML).ddpg
     transitions = sum(record.steps for record in load_episodes(run_dir))
     networks = 1 if strategy == "snddpg" else len(robot_dirs(run_dir))
