@@ -788,6 +788,21 @@ def _paper_value(key: str, configuration: Mapping[str, Any]) -> float | None:
     return None if paper is None or field is None else paper[field]
 
 
+def compute_total_text(results: Mapping[str, Any]) -> str:
+    """The compute the finished runs took, summed over runs (runs in parallel overlap, so this
+    is core-time, not the wall time the folder took to fill)."""
+    runs = [run for c in results["configurations"].values() for run in c["runs"]]
+    training = math.fsum(r["training_wall_time_s"] for r in runs)
+    timed = [r["run_wall_time_s"] for r in runs if math.isfinite(r["run_wall_time_s"])]
+    with_evaluation = f"{_clock(math.fsum(timed))} with evaluation"
+    if len(timed) < len(runs):  # runs from before run timing was kept
+        with_evaluation += f" over the {len(timed)} runs that timed it"
+    return (
+        f"Time summed over the {len(runs)} finished runs: {_clock(training)} of training, "
+        f"{with_evaluation} (runs in parallel overlap in wall time)."
+    )
+
+
 def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()) -> str:
     """``results.md``: the scale (prominently when it is not the paper's), an overview table,
     a table per configuration with its seeds beside the paper's numbers, and the figures."""
@@ -808,6 +823,8 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
         ]
     done = sum(len(c["runs"]) for c in results["configurations"].values())
     lines.append(f"Runs finished: {done} of {done + len(results['missing'])}.")
+    if done:
+        lines.append(compute_total_text(results))
     if results["missing"]:
         lines.append(f"Not finished (not in any number below): {', '.join(results['missing'])}.")
     recipe = plan.get("recipe", "paper")

@@ -141,6 +141,27 @@ def test_gradient_steps_per_network_count_the_servers_one_network_once(tmp_path)
     assert server_network == pytest.approx(400 / 5)
 
 
+def test_the_summed_time_counts_every_finished_run_and_skips_unknown_evaluation_times():
+    # Prepare: an evaluation written before run timing was kept has no run wall time
+    results = {
+        "configurations": {
+            "iddpg": {
+                "runs": [
+                    {"training_wall_time_s": 3600.0, "run_wall_time_s": 3900.0},
+                    {"training_wall_time_s": 1800.0, "run_wall_time_s": float("nan")},
+                ]
+            },
+            "flddpg": {"runs": [{"training_wall_time_s": 600.0, "run_wall_time_s": 660.0}]},
+        }
+    }
+
+    # Execute
+    text = experiment.compute_total_text(results)
+
+    # Assert
+    assert "3 finished runs: 1:40:00 of training, 1:16:00 with evaluation over the 2 runs" in text
+
+
 def test_a_folder_of_another_scale_is_refused(tmp_path):
     # Prepare
     check_plan(tmp_path, plan_experiment("smoke", seeds=1))
@@ -204,6 +225,7 @@ def test_report_of_two_real_runs_states_the_scale_and_the_papers_numbers(smoke_e
     # Assert
     assert "Not the paper's scale" in markdown
     assert "Runs finished: 2 of 2." in markdown
+    assert "Time summed over the 2 finished runs: " in markdown
     assert set(results["configurations"]) == {"iddpg", "flddpg"}
     for key in ("iddpg", "flddpg"):
         (run,) = results["configurations"][key]["runs"]
