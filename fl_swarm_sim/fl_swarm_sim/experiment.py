@@ -504,6 +504,19 @@ def runs_dir(out: Path) -> Path:
     return out / "runs"
 
 
+def set_aside_unfinished(out: Path, name: str) -> Path:
+    """Move an unfinished run and its log to ``<out>/interrupted/<name>-<UTC time>/``, out of
+    the report but not lost: its episodes and checkpoints show how far it got."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    kept = out / "interrupted" / f"{name}-{stamp}"
+    kept.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(runs_dir(out) / name, kept)
+    log = out / "logs" / f"{name}.log"
+    if log.is_file():
+        shutil.move(log, kept / "experiment.log")
+    return kept
+
+
 def run_experiment(
     plan: ExperimentPlan,
     out: Path,
@@ -540,11 +553,11 @@ def run_experiment(
             continue
         if state == UNFINISHED:
             how = "the graph's" if graph else "an in-process run's"
+            kept = set_aside_unfinished(out, run.name)
             display.note(
                 f"{run.name}: unfinished run found; restarting it from scratch ({how} "
-                "progress is not resumed by the experiment)"
+                f"progress is not resumed by the experiment); the unfinished one is in {kept}"
             )
-            shutil.rmtree(run_dir)
         queue.append((run, train_argv(plan, run, runs_dir(out), graph=graph)))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     (out / "logs").mkdir(parents=True, exist_ok=True)

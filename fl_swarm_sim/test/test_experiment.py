@@ -272,6 +272,10 @@ def test_a_rerun_skips_finished_runs_and_restarts_unfinished_ones(smoke_experime
     assert "flddpg-s0: unfinished run found; restarting it from scratch" in result.stderr
     assert finished.stat().st_mtime_ns == before
     assert run_state(half) == "done" and not (half / "left_over").exists()
+    (kept,) = (out / "interrupted").iterdir()
+    assert kept.name.startswith("flddpg-s0-") and str(kept) in result.stderr
+    assert (kept / "left_over").read_text() == "from the interrupted run"
+    assert (kept / "experiment.log").read_text().startswith("$ fl-swarm train")
     first, second = (out / "command.txt").read_text().splitlines()
     assert "--jobs 2" in first and "--jobs" not in second
     markdown = (out / "results.md").read_text()
