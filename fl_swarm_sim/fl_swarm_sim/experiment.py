@@ -809,7 +809,7 @@ def compute_total_text(results: Mapping[str, Any]) -> str:
     timed = [r["run_wall_time_s"] for r in runs if math.isfinite(r["run_wall_time_s"])]
     with_evaluation = f"{_clock(math.fsum(timed))} with evaluation"
     if len(timed) < len(runs):  # runs from before run timing was kept
-        with_evaluation += f" over the {len(timed)} runs that timed it"
+        with_evaluation += f" over the {len(timed)} run{'s' * (len(timed) != 1)} that timed it"
     return (
         f"Time summed over the {len(runs)} finished runs: {_clock(training)} of training, "
         f"{with_evaluation} (runs in parallel overlap in wall time)."
