@@ -21,6 +21,7 @@
   <exec_depend>fl_swarm_aggregator</exec_depend>
   <exec_depend>whycode_localiser</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-safetensors</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

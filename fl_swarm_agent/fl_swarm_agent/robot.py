@@ -27,11 +27,11 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -357,19 +357,29 @@ def save_controller(controller: RobotController, directory: Path) -> Path:
         },
         "ledger_rows": controller.ledger.rows(),
     }
-    temporary = directory / (CONTROLLER_STATE_FILE + ".tmp")
-    temporary.write_text(json.dumps(state, indent=1))
-    os.replace(temporary, directory / CONTROLLER_STATE_FILE)
+    _write_state(directory / CONTROLLER_STATE_FILE, state)
     return directory
+
+
+def _write_state(path: Path, state: Mapping[str, object]) -> None:
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(state, indent=1))
+    os.replace(temporary, path)
+
+
+def _read_state(path: Path, controller: RobotController) -> dict[str, Any]:
+    """A state file's JSON, checked to be of this version and of ``controller``'s robot."""
+    state: dict[str, Any] = json.loads(path.read_text())
+    if state.get("version") != CONTROLLER_STATE_VERSION:
+        raise ValueError(f"{path}: state version {state.get('version')!r}")
+    if state["robot_id"] != controller.robot_id:
+        raise ValueError(f"{path} is robot {state['robot_id']}'s, not {controller.robot_id}'s")
+    return state
 
 
 def load_controller(controller: RobotController, directory: Path) -> None:
     """Restore what :func:`save_controller` wrote into a controller built with the same config."""
-    state = json.loads((directory / CONTROLLER_STATE_FILE).read_text())
-    if state.get("version") != CONTROLLER_STATE_VERSION:
-        raise ValueError(f"{directory}: controller state version {state.get('version')!r}")
-    if state["robot_id"] != controller.robot_id:
-        raise ValueError(f"{directory} is robot {state['robot_id']}'s, not {controller.robot_id}'s")
+    state = _read_state(directory / CONTROLLER_STATE_FILE, controller)
     saved = state["strategy"]
     strategy = controller.strategy
     if saved["name"] != strategy.name:
@@ -388,3 +398,53 @@ def load_controller(controller: RobotController, directory: Path) -> None:
     controller.ledger.restore(state["ledger_rows"])
     done = controller.episodes_done >= controller.config.training.episodes
     controller.phase = Phase.FINISHED if done else Phase.AWAITING_RESET
+
+
+EPISODE_STATE_FILE = "episode.json"
+
+
+def save_episode_state(controller: RobotController, directory: Path) -> None:
+    """Save what :func:`save_controller` leaves out because it saves between episodes: the
+    phase, the episode in progress (its counters and the pending observation and action) and
+    the sync wait. Both together let a controller continue in the middle of an episode, as the
+    in-process runner's snapshots need; the node resumes between episodes and needs only the
+    first."""
+    episode = controller._episode
+    state = {
+        "version": CONTROLLER_STATE_VERSION,
+        "robot_id": controller.robot_id,
+        "phase": controller.phase.value,
+        "episode": {
+            "index": episode.index,
+            "start_time_s": episode.start_time_s,
+            "steps": episode.steps,
+            "reward": episode.reward,
+            # inf before the first observation: JSON has no infinity, so None stands for it.
+            "goal_distance": None if math.isinf(episode.goal_distance) else episode.goal_distance,
+            "observation": None if episode.observation is None else episode.observation.tolist(),
+            "action": None if episode.action is None else episode.action.tolist(),
+        },
+        "sync_started_wall_s": controller._sync_started_wall_s,
+        "interrupted_transitions": controller.interrupted_transitions,
+    }
+    _write_state(directory / EPISODE_STATE_FILE, state)
+
+
+def load_episode_state(controller: RobotController, directory: Path) -> None:
+    """Restore what :func:`save_episode_state` wrote, after :func:`load_controller`."""
+    state = _read_state(directory / EPISODE_STATE_FILE, controller)
+    saved = state["episode"]
+    controller.phase = Phase(state["phase"])
+    controller._episode = _Episode(
+        index=int(saved["index"]),
+        start_time_s=float(saved["start_time_s"]),
+        steps=int(saved["steps"]),
+        reward=float(saved["reward"]),
+        goal_distance=math.inf if saved["goal_distance"] is None else saved["goal_distance"],
+        observation=None
+        if saved["observation"] is None
+        else np.asarray(saved["observation"], dtype=np.float32),
+        action=None if saved["action"] is None else np.asarray(saved["action"], dtype=np.float64),
+    )
+    controller._sync_started_wall_s = float(state["sync_started_wall_s"])
+    controller.interrupted_transitions = int(state["interrupted_transitions"])

@@ -113,7 +113,12 @@ class RobotRunFiles:
         tore (it would swallow the next row written).
         """
         load_controller(controller, path)
-        # What the checkpoint's ledger holds was logged before the restart, row for row.
+        self.cut_back_to(controller)
+
+    def cut_back_to(self, controller: RobotController) -> None:
+        """Cut the logs back to what a restored ``controller`` has done (see
+        :meth:`load_controller`): its episodes and its ledger's transfers, in that order."""
+        # What the restored ledger holds was logged before the restart, row for row.
         self._ledger_rows_logged = len(controller.ledger.rows())
         self._episodes = _cut_back(self._episodes, EpisodeRecord, controller.episodes_done)
         self._transfers = _cut_back(self._transfers, TransferRecord, self._ledger_rows_logged)

@@ -120,6 +120,35 @@ def write_atomic(path: Path, data: bytes) -> None:
 # The ledger: restorable from its rows, and written to CSV row by row.
 
 
+def read_pointer(
+    path: Path,
+    *,
+    format_name: str,
+    version: int,
+    key: str,
+    error: type[ValueError],
+    pattern: re.Pattern[str] | None = None,
+) -> str | None:
+    """The name a ``latest.json`` pointer commits (``{"format", "version", key: name}``), or
+    None if there is no pointer; ``error`` if it is unreadable or of another format."""
+    try:
+        pointer = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise error(f"{path} is unreadable: {exc}") from exc
+    if (
+        not isinstance(pointer, dict)
+        or pointer.get("format") != format_name
+        or pointer.get("version") != version
+        or not isinstance(pointer.get(key), str)
+        or (pattern is not None and not pattern.fullmatch(pointer[key]))
+    ):
+        raise error(f"{path} is not a {format_name} v{version} pointer: {pointer!r}")
+    name: str = pointer[key]
+    return name
+
+
 def _typed_row(row: Mapping[str, object]) -> LedgerRow:
     values: dict[str, Any] = {}
     for f in dataclasses.fields(LedgerRow):
@@ -342,25 +371,14 @@ class ServerCheckpointer:
 
     def latest(self) -> str | None:
         """The name of the committed checkpoint, or None if there is none."""
-        path = self.directory / LATEST_FILE
-        try:
-            pointer = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError) as exc:
-            raise CheckpointError(f"{path} is unreadable: {exc}") from exc
-        if (
-            not isinstance(pointer, dict)
-            or pointer.get("format") != FORMAT_NAME
-            or pointer.get("version") != FORMAT_VERSION
-            or not isinstance(pointer.get("checkpoint"), str)
-            or not _CHECKPOINT_PATTERN.fullmatch(pointer["checkpoint"])
-        ):
-            raise CheckpointError(
-                f"{path} is not a {FORMAT_NAME} v{FORMAT_VERSION} pointer: {pointer!r}"
-            )
-        name: str = pointer["checkpoint"]
-        return name
+        return read_pointer(
+            self.directory / LATEST_FILE,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            key="checkpoint",
+            pattern=_CHECKPOINT_PATTERN,
+            error=CheckpointError,
+        )
 
     def save(
         self,

@@ -34,9 +34,10 @@ Resets are applied in robot-id order, so the same seed and the same calls give t
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -405,6 +406,47 @@ class Arena:
             step_index=self._step_index,
             time=self._step_index * self.config.control_period,
         )
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides what the world does next, as JSON-able values: poses,
+        velocities, goals, episode flags and counters, and every random generator's state.
+
+        :meth:`load_state_dict` on an arena built with the same config continues exactly where
+        this one is (the next :meth:`step` and reset give the same results)."""
+        return {
+            "num_robots": self.num_robots,
+            "poses": self._poses.tolist(),
+            "velocity": self._velocity.tolist(),
+            "goals": self._goals.tolist(),
+            "collided": self._collided.tolist(),
+            "reached": self._reached.tolist(),
+            "timed_out": self._timed_out.tolist(),
+            "episode_steps": self._episode_steps.tolist(),
+            "episode_ids": self._episode_ids.tolist(),
+            "step_index": self._step_index,
+            "robot_rngs": [rng.bit_generator.state for rng in self._robot_rngs],
+            "noise_rng": self._noise_rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (see there)."""
+        if state["num_robots"] != self.num_robots:
+            raise ValueError(
+                f"the state is of {state['num_robots']} robots, this arena has {self.num_robots}"
+            )
+        self._poses = np.array(state["poses"], dtype=np.float64).reshape(self.num_robots, 3)
+        self._velocity = np.array(state["velocity"], dtype=np.float64).reshape(self.num_robots, 2)
+        self._goals = np.array(state["goals"], dtype=np.float64).reshape(self.num_robots, 2)
+        self._collided = np.array(state["collided"], dtype=bool)
+        self._reached = np.array(state["reached"], dtype=bool)
+        self._timed_out = np.array(state["timed_out"], dtype=bool)
+        self._episode_steps = np.array(state["episode_steps"], dtype=np.int64)
+        self._episode_ids = np.array(state["episode_ids"], dtype=np.int64)
+        self._step_index = int(state["step_index"])
+        for rng, saved in zip(self._robot_rngs, state["robot_rngs"], strict=True):
+            rng.bit_generator.state = saved
+        self._noise_rng.bit_generator.state = state["noise_rng"]
+        self._sync_bodies(~np.isnan(self._poses[:, 0]))
 
     def close(self) -> None:
         """Disconnect both pybullet worlds (idempotent)."""

@@ -8,8 +8,10 @@ configurations × seeds) at a :data:`SCALES` preset, optionally shortened with `
 ``steps``. :func:`run_experiment` runs them as ``fl-swarm train ... --evaluate 20`` subprocesses,
 ``jobs`` at a time, one torch thread each, and skips the runs already finished, so a stopped
 experiment continues where it was: a run with ``summary.json`` and ``evaluation.json`` is done,
-one with only the summary is evaluated again, and a half-finished one is deleted and trained
-again from scratch (an in-process run cannot resume). :func:`write_results` turns the finished
+one with only the summary is evaluated again, a half-finished in-process run goes on from its
+latest snapshot (``fl-swarm train --resume``, :mod:`fl_swarm_sim.snapshot`), and one with no
+snapshot (or a graph run) is set aside and trained again from scratch. :func:`write_results`
+turns the finished
 runs into ``results.md``, ``results.json`` and figures, beside :data:`PAPER_RESULTS`.
 
 Layout of the results folder (``--out``)::
@@ -228,7 +230,7 @@ class ExperimentPlan:
     def describe(self) -> str:
         return (
             f"{self.robots} robots × {self.episodes} episodes ≤ {self.steps} steps, "
-            f"{self.seeds} seed{'s' if self.seeds != 1 else ''} ({self.scale} scale, "
+            f"{self.seeds} seed{'s' if self.seeds != 1 else ''} (the {self.scale} preset, "
             f"{self.recipe} recipe"
             + (f", overrides {', '.join(self.overrides)}" if self.overrides else "")
             + ")"
@@ -345,8 +347,17 @@ def _load_learning(path: Path) -> AgentConfig:
         raise ExperimentError(f"{path}: {error}") from error
 
 
-def train_argv(plan: ExperimentPlan, run: PlannedRun, runs_dir: Path, *, graph: bool) -> list[str]:
-    """``fl-swarm`` arguments that train ``run`` into ``runs_dir/<name>`` and evaluate it."""
+def train_argv(
+    plan: ExperimentPlan,
+    run: PlannedRun,
+    runs_dir: Path,
+    *,
+    graph: bool,
+    resume: bool = False,
+    snapshot_every_s: float | None = None,
+) -> list[str]:
+    """``fl-swarm`` arguments that train ``run`` into ``runs_dir/<name>`` and evaluate it;
+    ``resume``: go on from the in-process run's latest snapshot."""
     argv = ["train"]
     if plan.config_file is not None:
         argv += ["--config", plan.config_file]
@@ -360,6 +371,10 @@ def train_argv(plan: ExperimentPlan, run: PlannedRun, runs_dir: Path, *, graph: 
     argv += ["--evaluate", str(plan.evaluation_episodes)]
     if not graph:
         argv.append("--in-process")
+        if snapshot_every_s is not None:
+            argv += ["--snapshot-every", f"{snapshot_every_s:g}"]
+    if resume:
+        argv.append("--resume")
     return argv
 
 
@@ -527,6 +542,7 @@ def run_experiment(
     stream: TextIO | None = None,
     refresh_s: float = 3.0,
     poll_s: float = 0.5,
+    snapshot_every_s: float | None = None,
 ) -> list[RunStatus]:
     """Train and evaluate every planned run not yet done, ``jobs`` at a time; return the runs'
     final states ("done", "skipped" or "failed")."""
@@ -551,14 +567,30 @@ def run_experiment(
             display.note(f"{run.name}: trained but not evaluated; evaluating it")
             queue.append((run, evaluate_argv(plan, run_dir)))
             continue
-        if state == UNFINISHED:
-            how = "the graph's" if graph else "an in-process run's"
+        snapshot = None if graph or state != UNFINISHED else _usable_snapshot(run_dir)
+        if snapshot is not None:
+            statuses[run.name].episodes_done = _episodes_so_far(run_dir, plan.episodes)
+            display.note(f"{run.name}: unfinished; resuming it from its snapshot {snapshot.name}")
+        elif state == UNFINISHED:
+            why = (
+                "the experiment does not resume graph runs"
+                if graph
+                else "it stopped before its first snapshot"
+            )
             kept = set_aside_unfinished(out, run.name)
             display.note(
-                f"{run.name}: unfinished run found; restarting it from scratch ({how} "
-                f"progress is not resumed by the experiment); the unfinished one is in {kept}"
+                f"{run.name}: unfinished run found; restarting it from scratch ({why}); the "
+                f"unfinished one is in {kept}"
             )
-        queue.append((run, train_argv(plan, run, runs_dir(out), graph=graph)))
+        argv = train_argv(
+            plan,
+            run,
+            runs_dir(out),
+            graph=graph,
+            resume=snapshot is not None,
+            snapshot_every_s=snapshot_every_s,
+        )
+        queue.append((run, argv))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     (out / "logs").mkdir(parents=True, exist_ok=True)
     running: dict[str, tuple[subprocess.Popen[bytes], TextIO, list[str]]] = {}
@@ -568,7 +600,11 @@ def run_experiment(
         while queue or running:
             while queue and len(running) < jobs:
                 run, argv = queue.pop(0)
-                log: TextIO = open(out / "logs" / f"{run.name}.log", "w")  # noqa: SIM115
+                # A resumed run's log goes on after the interrupted process's output.
+                log_path = out / "logs" / f"{run.name}.log"
+                log: TextIO = (
+                    open(log_path, "a") if "--resume" in argv else open(log_path, "w")  # noqa: SIM115
+                )
                 log.write("$ fl-swarm " + " ".join(argv) + "\n")
                 log.flush()
                 process = subprocess.Popen(
@@ -592,7 +628,10 @@ def run_experiment(
                 if code == 0 and run_state(run_dir) == DONE:
                     status.state = "done"
                     (run_dir / RUN_TIMING_JSON).write_text(
-                        json.dumps({"argv": argv, "wall_time_s": elapsed}, indent=2)
+                        json.dumps(
+                            {"argv": argv, "wall_time_s": elapsed + _resumed_from_s(run_dir)},
+                            indent=2,
+                        )
                     )
                 else:
                     status.state = "failed"
@@ -606,6 +645,23 @@ def run_experiment(
     finally:
         _stop(running)
     return list(statuses.values())
+
+
+def _usable_snapshot(run_dir: Path) -> Path | None:
+    """The unfinished run's committed snapshot, or None (none, or unreadable: start over)."""
+    # Imported here: the snapshot module brings torch, which the experiment's runner never needs.
+    from fl_swarm_sim.snapshot import SnapshotError, latest_snapshot
+
+    try:
+        return latest_snapshot(run_dir)
+    except SnapshotError:
+        return None
+
+
+def _resumed_from_s(run_dir: Path) -> float:
+    """Training time [s] a resumed run had done before the process that finished it."""
+    summary = json.loads((run_dir / SUMMARY_JSON).read_text())
+    return float(summary.get("resumed_from_elapsed_s", 0.0))
 
 
 def _episodes_so_far(run_dir: Path, episodes: int) -> int:
@@ -1100,7 +1156,9 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
             extra_overrides=args.set or (),
         )
         print(f"experiment: {len(plan.runs)} runs, {plan.describe()} → {out}", file=sys.stderr)
-        statuses = run_experiment(plan, out, jobs=args.jobs, graph=args.graph)
+        statuses = run_experiment(
+            plan, out, jobs=args.jobs, graph=args.graph, snapshot_every_s=args.snapshot_every
+        )
         if any(s.state in ("done", "failed") for s in statuses):
             # Appended: a folder is often filled by several commands (--only, more --seeds).
             with open(out / COMMAND_TXT, "a") as history:

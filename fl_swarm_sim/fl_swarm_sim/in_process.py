@@ -11,7 +11,9 @@ node's lockstep protocol step for step, so for the same seed it takes the same d
   travel through the wire codec (``encode``/``decode``), so float16/int8 encodings lose exactly
   what they lose on the wire.
 
-Used by ``fl-swarm train --in-process`` and by evaluation.
+Used by ``fl-swarm train --in-process`` and by evaluation. A training run given a
+:class:`~fl_swarm_sim.snapshot.SnapshotSchedule` saves snapshots of the whole swarm as it goes,
+and :meth:`InProcessSwarm.resume` continues from the latest one (:mod:`fl_swarm_sim.snapshot`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,15 @@ from fl_swarm_msgs_py.planar import transmitted_yaw
 from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
 from fl_swarm_sim.arena import Arena, ArenaConfig, Observation
 from fl_swarm_sim.lidar import LidarConfig
+from fl_swarm_sim.snapshot import (
+    Resume,
+    SnapshotError,
+    SnapshotSchedule,
+    can_snapshot,
+    latest_snapshot,
+    load_snapshot,
+    save_snapshot,
+)
 
 EpisodeCallback = Callable[[EpisodeRecord], None]
 ObservationCallback = Callable[[Observation], None]
@@ -68,6 +79,9 @@ class RunResult:
     wall_time_s: float = 0.0
     controllers: list[RobotController] = field(default_factory=list)
     server: ServerStrategy | None = None
+    resumes: list[Resume] = field(default_factory=list)
+    """The snapshots this run went on from, oldest first (empty: never interrupted)."""
+    snapshots_saved: int = 0
 
 
 class InProcessSwarm:
@@ -86,6 +100,7 @@ class InProcessSwarm:
         record_trajectories: bool = False,
         auth_key: bytes | None = None,
         on_observation: ObservationCallback | None = None,
+        snapshots: SnapshotSchedule | None = None,
     ) -> None:
         """``policies``: one checkpoint per robot whose actor and critic it starts from (how
         evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
@@ -93,7 +108,11 @@ class InProcessSwarm:
         ``auth_key``: the swarm key, as the nodes' ``swarm_key_file`` gives it: messages are
         tagged and verified with it and charged with their tag, so bytes match the graph's.
         ``on_observation``: called with every observation the robots get (after the reset, then
-        after each step and its resets), e.g. to record an animation."""
+        after each step and its resets), e.g. to record an animation.
+        ``snapshots``: save snapshots of the whole swarm into ``run_dir`` on this schedule
+        (training only), so :meth:`resume` can continue after an interruption."""
+        if snapshots is not None and (run_dir is None or mode != "train"):
+            raise ValueError("snapshots are taken of a training run with a run_dir")
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
                 f"arena has {arena_config.num_robots} robots, the learning config "
@@ -136,16 +155,45 @@ class InProcessSwarm:
             if run_dir is not None
             else None
         )
+        self.run_dir = run_dir
+        self.snapshots = snapshots
+        self._restored: Observation | None = None
+        self._first_step = 0
 
     def elapsed(self) -> float:
+        """Wall-clock seconds this run has trained (before its snapshot too, if resumed)."""
         return time.monotonic() - self._started
 
+    def resume(self) -> Resume:
+        """Continue from the latest snapshot in ``run_dir``: the swarm, the world and the
+        robots' logs go back to where the snapshot was taken (call before :meth:`run`).
+        Raises :class:`~fl_swarm_sim.snapshot.SnapshotError` if there is none or it does not
+        fit this configuration."""
+        if self.run_dir is None:
+            raise SnapshotError("resuming needs the run_dir the snapshots are in")
+        path = latest_snapshot(self.run_dir)
+        if path is None:
+            raise SnapshotError(f"{self.run_dir} holds no snapshot to resume from")
+        restored = load_snapshot(self, path)
+        for files, controller in zip(self.files or [], self.controllers, strict=True):
+            files.cut_back_to(controller)
+        self._started = time.monotonic() - restored.resume.elapsed_s
+        self._restored = restored.observation
+        self._first_step = restored.resume.step
+        self.result.episodes = list(restored.episodes)
+        self.result.resumes = [*restored.earlier_resumes, restored.resume]
+        return restored.resume
+
     def run(self, max_steps: int | None = None) -> RunResult:
-        """Step until every robot is finished (or ``max_steps`` world steps)."""
-        observation = self.arena.reset()
+        """Step until every robot is finished (or ``max_steps`` world steps in all)."""
+        if self._restored is not None:
+            observation, self._restored = self._restored, None
+        else:
+            observation = self.arena.reset()
         if self.on_observation:
             self.on_observation(observation)
-        step = 0
+        step = self._first_step
+        last_snapshot = (step, self.elapsed())
         try:
             while not all(c.phase is Phase.FINISHED for c in self.controllers):
                 if max_steps is not None and step >= max_steps:
@@ -173,11 +221,31 @@ class InProcessSwarm:
                     observation = self.arena.reset_robots(resets)
                 if self.on_observation:
                     self.on_observation(observation)
+                if self._snapshot_due(step, last_snapshot):
+                    self._save_snapshot(step, observation)
+                    last_snapshot = (step, self.elapsed())
         finally:
             self.close()
         self.result.steps = step
         self.result.wall_time_s = self.elapsed()
         return self.result
+
+    def _snapshot_due(self, step: int, last: tuple[int, float]) -> bool:
+        if self.snapshots is None or not can_snapshot(self):
+            return False
+        steps_since, seconds_since = step - last[0], self.elapsed() - last[1]
+        return self.snapshots.due(seconds_since=seconds_since, steps_since=steps_since)
+
+    def _save_snapshot(self, step: int, observation: Observation) -> None:
+        assert self.run_dir is not None
+        save_snapshot(
+            self,
+            self.run_dir,
+            step=step,
+            observation=observation,
+            resumes=tuple(self.result.resumes),
+        )
+        self.result.snapshots_saved += 1
 
     def _record_position(
         self, robot: int, pose: tuple[float, float, float], decision: Decision

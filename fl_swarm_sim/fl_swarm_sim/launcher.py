@@ -302,12 +302,36 @@ def _swarm_key(path: str) -> bytes | None:
     return swarm_key.key
 
 
-def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, Any]:
+DEFAULT_SNAPSHOT_EVERY_S = 120.0
+"""How often an in-process run snapshots itself: an interruption loses at most ~2 min of it,
+and a save at the paper's sizes takes ~0.2 s (benchmarks/bench_snapshot.py)."""
+
+
+def train_in_process(
+    run: RunConfig,
+    *,
+    swarm_key_file: str = "",
+    resume: bool = False,
+    snapshot_every_s: float = DEFAULT_SNAPSHOT_EVERY_S,
+) -> dict[str, Any]:
+    """Train ``run`` in one process, snapshotting it every ``snapshot_every_s`` seconds (0: no
+    snapshots); ``resume``: go on from its latest snapshot (:mod:`fl_swarm_sim.snapshot`)."""
     import torch
 
+    from fl_swarm_agent.run_artifacts import RobotRunFiles
     from fl_swarm_sim.in_process import InProcessSwarm
+    from fl_swarm_sim.snapshot import (
+        SnapshotError,
+        SnapshotSchedule,
+        discard_snapshots,
+        latest_snapshot,
+    )
 
     auth_key = _swarm_key(swarm_key_file)
+    if snapshot_every_s < 0:
+        raise LaunchError(f"--snapshot-every must be >= 0 s, got {snapshot_every_s:g}")
+    if (run.run_dir / "summary.json").is_file():
+        raise LaunchError(f"{run.run_dir} is a finished run (summary.json): nothing to resume")
 
     torch.set_num_threads(run.learning.training.torch_threads)
     total = run.learning.training.episodes * run.learning.training.num_robots
@@ -324,20 +348,42 @@ def train_in_process(run: RunConfig, *, swarm_key_file: str = "") -> dict[str, A
         run_dir=run.run_dir,
         on_episode=on_episode,
         auth_key=auth_key,
+        snapshots=SnapshotSchedule(every_s=snapshot_every_s) if snapshot_every_s else None,
     )
-    started = time.monotonic()
+    if resume:
+        try:
+            if latest_snapshot(run.run_dir) is None:
+                raise SnapshotError(
+                    f"{run.run_dir} holds no snapshot: the run stopped before its first one "
+                    f"(taken every {snapshot_every_s:g} s); train it again under a new --name"
+                )
+            resumed = swarm.resume()
+        except SnapshotError as error:
+            swarm.close()
+            raise LaunchError(f"--resume: {error}") from error
+        for record in swarm.result.episodes:
+            live.add(record)
+        progress.note(
+            f"resumed from snapshot {resumed.snapshot}: step {resumed.step}, "
+            f"{len(live.rewards)} of {total} episodes done, {_clock(resumed.elapsed_s)} trained"
+        )
     result = swarm.run()
     progress.update(
         len(live.rewards), live.average_reward, live.success, live.megabytes, force=True
     )
     progress.close()
     for controller in result.controllers:
-        from fl_swarm_agent.run_artifacts import RobotRunFiles
-
         files = RobotRunFiles(run.run_dir, controller.robot_id, tensorboard=False)
         files.save_controller(controller)
         files.close()
-    return finish_run(run, time.monotonic() - started, "in-process", steps=result.steps)
+    extra: dict[str, Any] = {"steps": result.steps}
+    if result.resumes:
+        extra["resumes"] = [dataclasses.asdict(resume) for resume in result.resumes]
+        # The training before the last resume, which this process did not redo.
+        extra["resumed_from_elapsed_s"] = result.resumes[-1].elapsed_s
+    summary = finish_run(run, result.wall_time_s, "in-process", **extra)
+    discard_snapshots(run.run_dir)  # the final checkpoints and the summary replace them
+    return summary
 
 
 def node_argv(
@@ -652,7 +698,16 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run --name from its checkpoints, with its saved config.yaml",
+        help="continue the run --name with its saved config.yaml: a graph run from its nodes' "
+        "checkpoints, an in-process run from its latest snapshot",
+    )
+    train.add_argument(
+        "--snapshot-every",
+        type=float,
+        default=DEFAULT_SNAPSHOT_EVERY_S,
+        metavar="S",
+        help="with --in-process: snapshot the whole swarm every S seconds, for --resume "
+        f"(default {DEFAULT_SNAPSHOT_EVERY_S:g}; 0: none)",
     )
     train.add_argument(
         "--domain-id", type=int, help="ROS domain for the graph (default: a free one)"
@@ -727,6 +782,14 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--out", type=Path, help="results folder (runs/experiment-paper)")
     experiment.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
     experiment.add_argument("--graph", action="store_true", help="train through the ROS graph")
+    experiment.add_argument(
+        "--snapshot-every",
+        type=float,
+        default=None,
+        metavar="S",
+        help="in-process runs snapshot themselves every S seconds, so a rerun resumes them "
+        f"(default {DEFAULT_SNAPSHOT_EVERY_S:g})",
+    )
     experiment.add_argument("--scale", default="paper", help="paper (default), make_run, smoke")
     experiment.add_argument("--episodes", type=int, help="override the scale's episodes")
     experiment.add_argument("--steps", type=int, help="override the scale's steps per episode")
@@ -750,11 +813,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
-            if args.resume and args.in_process:
-                raise LaunchError(
-                    "--resume continues a graph run from its nodes' checkpoints; an in-process "
-                    "run cannot be resumed yet"
-                )
             if args.restarts < 0:
                 raise LaunchError(f"--restarts must be >= 0, got {args.restarts}")
             if args.in_process and args.restarts:
@@ -778,7 +836,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 file=sys.stderr,
             )
             summary = (
-                train_in_process(run, swarm_key_file=args.swarm_key)
+                train_in_process(
+                    run,
+                    swarm_key_file=args.swarm_key,
+                    resume=args.resume,
+                    snapshot_every_s=args.snapshot_every,
+                )
                 if args.in_process
                 else train_graph(
                     run,

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -12,7 +15,7 @@ import yaml
 from PIL import Image
 
 from fl_swarm_agent.config import AgentConfig, FederatedConfig, apply_overrides, to_dict
-from fl_swarm_agent.run_log import EPISODES_CSV, CsvLog, EpisodeRecord
+from fl_swarm_agent.run_log import EPISODES_CSV, CsvLog, EpisodeRecord, read_records
 from fl_swarm_sim import experiment
 from fl_swarm_sim.experiment import (
     CONFIGURATIONS,
@@ -280,6 +283,55 @@ def test_a_rerun_skips_finished_runs_and_restarts_unfinished_ones(smoke_experime
     assert "--jobs 2" in first and "--jobs" not in second
     markdown = (out / "results.md").read_text()
     assert f"Commands, in the order they ran:\n\n- `{first}`\n- `{second}`" in markdown
+
+
+@pytest.mark.slow
+def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
+    # Prepare: an experiment whose one run is killed (SIGKILL, the whole process group, as a
+    # machine shutdown would) once it has snapshotted itself and trained on after that.
+    out = tmp_path / "experiment"
+    command = [
+        str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
+        "--seeds", "1", "--only", "flddpg", "--episodes", "40", "--steps", "100",
+        "--snapshot-every", "1", "--out", str(out),
+    ]  # fmt: skip
+    run_dir = out / "runs" / "flddpg-s0"
+    first = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "snapshot" / "latest.json").is_file():
+            assert first.poll() is None, "the run ended before its first snapshot"
+            assert time.monotonic() < deadline, "no snapshot within 120 s"
+            time.sleep(0.1)
+        snapshot = (run_dir / "snapshot" / "latest.json").read_text()
+        while (run_dir / "snapshot" / "latest.json").read_text() == snapshot:
+            assert first.poll() is None, "the run ended before its second snapshot"
+            time.sleep(0.1)
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
+    assert run_state(run_dir) == "unfinished"
+
+    # Execute
+    result = fl_swarm(*command[1:])
+
+    # Assert
+    assert result.returncode == 0, result.stderr
+    assert "flddpg-s0: unfinished; resuming it from its snapshot step_" in result.stderr
+    assert not (out / "interrupted").exists()
+    assert run_state(run_dir) == "done" and not (run_dir / "snapshot").exists()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    (resume,) = summary["resumes"]
+    assert resume["step"] > 0 and summary["resumed_from_elapsed_s"] == resume["elapsed_s"]
+    for robot in (0, 1):
+        episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
+        assert [e.episode for e in episodes] == list(range(40))
+    log = (out / "logs" / "flddpg-s0.log").read_text()
+    first_command, second_command = [line for line in log.splitlines() if line.startswith("$ ")]
+    assert "--resume" not in first_command and second_command.endswith("--resume")
+    assert "resumed from snapshot step_" in log
+    timing = json.loads((run_dir / experiment.RUN_TIMING_JSON).read_text())
+    assert timing["wall_time_s"] > summary["resumed_from_elapsed_s"]
 
 
 @pytest.mark.slow
