@@ -8,11 +8,11 @@ configurations × seeds) at a :data:`SCALES` preset, optionally shortened with `
 ``steps``. :func:`run_experiment` runs them as ``fl-swarm train ... --evaluate 20`` subprocesses,
 ``jobs`` at a time, one torch thread each, and skips the runs already finished, so a stopped
 experiment continues where it was: a run with ``summary.json`` and ``evaluation.json`` is done,
-one with only the summary is evaluated again, a half-finished in-process run goes on from its
-latest snapshot (``fl-swarm train --resume``, :mod:`fl_swarm_sim.snapshot`), and one with no
-snapshot (or a graph run) is set aside and trained again from scratch. :func:`write_results`
-turns the finished
-runs into ``results.md``, ``results.json`` and figures, beside :data:`PAPER_RESULTS`.
+one with only the summary is evaluated again, a half-finished run goes on with ``fl-swarm train
+--resume`` (in-process: from its latest snapshot, :mod:`fl_swarm_sim.snapshot`; graph: from its
+nodes' checkpoints), and one with nothing to resume from is set aside and trained again.
+:func:`write_results` turns the finished runs into ``results.md``, ``results.json`` and
+figures, beside :data:`PAPER_RESULTS`.
 
 Layout of the results folder (``--out``)::
 
@@ -567,13 +567,15 @@ def run_experiment(
             display.note(f"{run.name}: trained but not evaluated; evaluating it")
             queue.append((run, evaluate_argv(plan, run_dir)))
             continue
-        snapshot = None if graph or state != UNFINISHED else _usable_snapshot(run_dir)
-        if snapshot is not None:
+        resume_from = None
+        if state == UNFINISHED:
+            resume_from = _resume_point(run_dir, plan.robots, graph=graph)
+        if resume_from is not None:
             statuses[run.name].episodes_done = _episodes_so_far(run_dir, plan.episodes)
-            display.note(f"{run.name}: unfinished; resuming it from its snapshot {snapshot.name}")
+            display.note(f"{run.name}: unfinished; resuming it from {resume_from}")
         elif state == UNFINISHED:
             why = (
-                "the experiment does not resume graph runs"
+                "it stopped before every robot's first checkpoint"
                 if graph
                 else "it stopped before its first snapshot"
             )
@@ -587,7 +589,7 @@ def run_experiment(
             run,
             runs_dir(out),
             graph=graph,
-            resume=snapshot is not None,
+            resume=resume_from is not None,
             snapshot_every_s=snapshot_every_s,
         )
         queue.append((run, argv))
@@ -647,15 +649,26 @@ def run_experiment(
     return list(statuses.values())
 
 
-def _usable_snapshot(run_dir: Path) -> Path | None:
-    """The unfinished run's committed snapshot, or None (none, or unreadable: start over)."""
-    # Imported here: the snapshot module brings torch, which the experiment's runner never needs.
+def _resume_point(run_dir: Path, robots: int, *, graph: bool) -> str | None:
+    """What an unfinished run can go on from, or None (it must start over): an in-process
+    run's committed snapshot; a graph run's checkpoints, if every robot has one (the
+    aggregator resumes from its own, or starts at round 1 if it closed none)."""
+    # Imported here: these modules bring torch, which the experiment's runner never needs.
+    from fl_swarm_agent.run_artifacts import latest_checkpoint
     from fl_swarm_sim.snapshot import SnapshotError, latest_snapshot
 
+    if not (run_dir / CONFIG_YAML).is_file():
+        return None
+    if graph:
+        checkpoints = [latest_checkpoint(run_dir, robot) for robot in range(robots)]
+        if any(checkpoint is None for checkpoint in checkpoints):
+            return None
+        return "its nodes' checkpoints (" + ", ".join(c.name for c in checkpoints if c) + ")"
     try:
-        return latest_snapshot(run_dir)
+        snapshot = latest_snapshot(run_dir)
     except SnapshotError:
         return None
+    return None if snapshot is None else f"its snapshot {snapshot.name}"
 
 
 def _resumed_from_s(run_dir: Path) -> float:

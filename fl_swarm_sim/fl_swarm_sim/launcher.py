@@ -575,8 +575,14 @@ def train_graph(
             claim.release()
     progress.update(total, *_live_from_disk(run), force=True)
     progress.close()
+    # A resumed graph run's wall time is this launch's only: the nodes' clocks restart with it.
     return finish_run(
-        run, time.monotonic() - started, "graph", transport=transport, restarts=restarted
+        run,
+        time.monotonic() - started,
+        "graph",
+        transport=transport,
+        restarts=restarted,
+        resumed=resume,
     )
 
 

@@ -335,6 +335,49 @@ def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.ros
+def test_a_graph_run_killed_mid_training_resumes_from_its_nodes_checkpoints_on_rerun(tmp_path):
+    # Prepare: a --graph experiment killed (SIGKILL, its whole process group) once every robot
+    # has checkpointed after episode 10 (the agents' default period).
+    out = tmp_path / "experiment"
+    command = [
+        str(experiment.fl_swarm_executable()), "experiment", "paper", "--graph", "--scale",
+        "smoke", "--seeds", "1", "--only", "flddpg", "--episodes", "16", "--steps", "40",
+        "--out", str(out),
+    ]  # fmt: skip
+    run_dir = out / "runs" / "flddpg-s0"
+    first = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while not all(
+            (run_dir / f"robot_{robot}" / "checkpoints" / "latest").is_file() for robot in (0, 1)
+        ):
+            assert first.poll() is None, "the run ended before every robot's first checkpoint"
+            assert time.monotonic() < deadline, "no checkpoints within 240 s"
+            time.sleep(0.1)
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
+    assert run_state(run_dir) == "unfinished"
+
+    # Execute
+    result = fl_swarm(*command[1:])
+
+    # Assert
+    assert result.returncode == 0, result.stderr
+    assert "flddpg-s0: unfinished; resuming it from its nodes' checkpoints (robot_0_ep0010" in (
+        result.stderr
+    )
+    assert run_state(run_dir) == "done" and not (out / "interrupted").exists()
+    assert json.loads((run_dir / "summary.json").read_text())["resumed"] is True
+    for robot in (0, 1):
+        episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
+        assert [e.episode for e in episodes] == list(range(16))
+    agent_log = (run_dir / "logs" / "agent_node_0.log").read_text()
+    assert "resumed from" in agent_log and "after episode 10" in agent_log
+
+
+@pytest.mark.slow
 def test_report_only_lists_the_runs_that_did_not_finish(smoke_experiment, tmp_path):
     # Prepare: the plan grows by a configuration that never ran.
     out = tmp_path / "experiment"
