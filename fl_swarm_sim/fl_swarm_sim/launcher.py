@@ -328,8 +328,6 @@ def train_in_process(
     )
 
     auth_key = _swarm_key(swarm_key_file)
-    if snapshot_every_s < 0:
-        raise LaunchError(f"--snapshot-every must be >= 0 s, got {snapshot_every_s:g}")
     if (run.run_dir / "summary.json").is_file():
         raise LaunchError(f"{run.run_dir} is a finished run (summary.json): nothing to resume")
 
@@ -819,6 +817,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
+            if args.snapshot_every < 0:
+                raise LaunchError(f"--snapshot-every must be >= 0 s, got {args.snapshot_every:g}")
             if args.restarts < 0:
                 raise LaunchError(f"--restarts must be >= 0, got {args.restarts}")
             if args.in_process and args.restarts:

@@ -205,3 +205,32 @@ def test_an_arena_restored_from_its_state_goes_on_as_the_original():
             if len(done):
                 a, b = original.reset_robots(done), copy.reset_robots(done)
                 np.testing.assert_array_equal(a.goals, b.goals)
+
+
+def test_the_command_line_names_why_an_in_process_run_cannot_resume(tmp_path, capsys):
+    # Prepare: a finished tiny run (its snapshot is removed once it finishes).
+    from fl_swarm_sim import launcher
+
+    argv = [
+        "train", "--in-process", "--strategy", "iddpg", "--robots", "2", "--episodes", "2",
+        "--steps", "20", "--set", "network.hidden_sizes=[16,16]", "--set", "ddpg.batch_size=8",
+        "--set", "ddpg.learning_starts=8", "--runs-dir", str(tmp_path), "--name", "r",
+        "--snapshot-every", "0.01",
+    ]  # fmt: skip
+    assert launcher.main(argv) == 0
+    run_dir = tmp_path / "r"
+    assert not snapshot_dir(run_dir).exists()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert "resumes" not in summary
+    capsys.readouterr()
+
+    # Execute, Assert: a finished run has nothing to resume ...
+    assert launcher.main([*argv, "--resume"]) == 1
+    assert "is a finished run (summary.json): nothing to resume" in capsys.readouterr().err
+    # ... and one that stopped before its first snapshot cannot be resumed either.
+    (run_dir / "summary.json").unlink()
+    assert launcher.main([*argv, "--resume"]) == 1
+    assert "holds no snapshot: the run stopped before its first one" in capsys.readouterr().err
+    assert launcher.main([*argv[:-2], "--snapshot-every", "-1", "--name", "other"]) == 1
+    assert "--snapshot-every must be >= 0 s, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists()
