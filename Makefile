@@ -20,7 +20,7 @@ ENV := source install/setup.bash &&
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := install/.built
 
-.PHONY: help venv build run test lint typecheck pytest bench clean
+.PHONY: help venv build run test lint typecheck pytest bench clean system-deps
 
 help:
 	@echo "make run    - train a simulated swarm and evaluate it (bootstraps everything)"
@@ -54,7 +54,18 @@ lint: $(VENV_STAMP)
 typecheck: $(VENV_STAMP)
 	$(VENV)/bin/mypy $(PURE_MODULES)
 
-pytest: $(BUILD_STAMP)
+# The lossy-link and radio tests shape their own veth links with tc and nftables; a clean
+# machine lacks nft, and without it those tests skip. As root with apt, install it first.
+system-deps:
+	@if ! command -v nft >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "==> installing nftables (for the lossy-link tests)"; \
+		apt-get install -y -qq --no-install-recommends nftables >/dev/null 2>&1 || \
+		{ apt-get update -qq >/dev/null 2>&1 && \
+		  apt-get install -y -qq --no-install-recommends nftables >/dev/null 2>&1; } || \
+		echo "==> nftables not installed: the lossy-link tests will skip"; \
+	fi
+
+pytest: $(BUILD_STAMP) system-deps
 	$(ENV) $(VPY) -m pytest
 
 test: lint typecheck pytest
