@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -285,6 +286,23 @@ def test_a_rerun_skips_finished_runs_and_restarts_unfinished_ones(smoke_experime
     assert f"Commands, in the order they ran:\n\n- `{first}`\n- `{second}`" in markdown
 
 
+def kill_when(
+    command: list[str], ready: Callable[[], bool], what: str, *, timeout_s: float
+) -> None:
+    """Start ``command`` in its own process group and SIGKILL the whole group, as a machine
+    shutdown would, as soon as ``ready()``; fails if it ends or times out before."""
+    process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            assert process.poll() is None, f"the run ended before {what}"
+            assert time.monotonic() < deadline, f"no {what} within {timeout_s:g} s"
+            time.sleep(0.1)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+
+
 @pytest.mark.slow
 def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
     # Prepare: an experiment whose one run is killed (SIGKILL, the whole process group, as a
@@ -296,20 +314,16 @@ def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
         "--snapshot-every", "1", "--out", str(out),
     ]  # fmt: skip
     run_dir = out / "runs" / "flddpg-s0"
-    first = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "snapshot" / "latest.json").is_file():
-            assert first.poll() is None, "the run ended before its first snapshot"
-            assert time.monotonic() < deadline, "no snapshot within 120 s"
-            time.sleep(0.1)
-        snapshot = (run_dir / "snapshot" / "latest.json").read_text()
-        while (run_dir / "snapshot" / "latest.json").read_text() == snapshot:
-            assert first.poll() is None, "the run ended before its second snapshot"
-            time.sleep(0.1)
-    finally:
-        os.killpg(first.pid, signal.SIGKILL)
-        first.wait()
+    pointer = run_dir / "snapshot" / "latest.json"
+    first_snapshot: list[str] = []
+
+    def second_snapshot_committed() -> bool:
+        if not pointer.is_file():
+            return False
+        first_snapshot[:1] = first_snapshot[:1] or [pointer.read_text()]
+        return pointer.read_text() != first_snapshot[0]
+
+    kill_when(command, second_snapshot_committed, "two snapshots", timeout_s=120)
     assert run_state(run_dir) == "unfinished"
 
     # Execute
@@ -346,18 +360,13 @@ def test_a_graph_run_killed_mid_training_resumes_from_its_nodes_checkpoints_on_r
         "--out", str(out),
     ]  # fmt: skip
     run_dir = out / "runs" / "flddpg-s0"
-    first = subprocess.Popen(command, start_new_session=True, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 240
-        while not all(
+
+    def every_robot_checkpointed() -> bool:
+        return all(
             (run_dir / f"robot_{robot}" / "checkpoints" / "latest").is_file() for robot in (0, 1)
-        ):
-            assert first.poll() is None, "the run ended before every robot's first checkpoint"
-            assert time.monotonic() < deadline, "no checkpoints within 240 s"
-            time.sleep(0.1)
-    finally:
-        os.killpg(first.pid, signal.SIGKILL)
-        first.wait()
+        )
+
+    kill_when(command, every_robot_checkpointed, "every robot's checkpoint", timeout_s=240)
     assert run_state(run_dir) == "unfinished"
 
     # Execute
