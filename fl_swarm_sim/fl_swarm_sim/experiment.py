@@ -357,7 +357,7 @@ def train_argv(
     snapshot_every_s: float | None = None,
 ) -> list[str]:
     """``fl-swarm`` arguments that train ``run`` into ``runs_dir/<name>`` and evaluate it;
-    ``resume``: go on from the in-process run's latest snapshot."""
+    ``resume``: go on from where it stopped (``fl-swarm train --resume``)."""
     argv = ["train"]
     if plan.config_file is not None:
         argv += ["--config", plan.config_file]

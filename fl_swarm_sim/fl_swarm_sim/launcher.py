@@ -43,7 +43,7 @@ from fl_swarm_msgs_py.isolation import isolate_ros_environment
 from fl_swarm_msgs_py.transport import DDS, TRANSPORTS, transport_parameter_problem
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
-from fl_swarm_sim.reports import EVALUATION_JSON, episodes_done, write_report
+from fl_swarm_sim.reports import EVALUATION_JSON, SUMMARY_JSON, episodes_done, write_report
 from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -328,8 +328,8 @@ def train_in_process(
     )
 
     auth_key = _swarm_key(swarm_key_file)
-    if (run.run_dir / "summary.json").is_file():
-        raise LaunchError(f"{run.run_dir} is a finished run (summary.json): nothing to resume")
+    if (run.run_dir / SUMMARY_JSON).is_file():
+        raise LaunchError(f"{run.run_dir} is a finished run ({SUMMARY_JSON}): nothing to resume")
 
     torch.set_num_threads(run.learning.training.torch_threads)
     total = run.learning.training.episodes * run.learning.training.num_robots
