@@ -343,8 +343,11 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     ):
         assert refused[(topics.MODEL_UPLOAD, reason)] > 0, f"aggregator counted no {reason}"
     assert refused[(topics.EXPERIENCE_UPLOAD, "wrong_kind")] > 0
+    # A replayed upload is refused as late or duplicate, if the flooder had read a genuine one
+    # to replay while the aggregator listened (not always on a loaded machine, see above).
     replayed = sum(refused[(topics.MODEL_UPLOAD, r)] for r in ("late", "duplicate"))
-    assert replayed > 0, "no replayed upload was refused"
+    if flooder.sent_matched[f"{topics.MODEL_UPLOAD} replayed_round"]:
+        assert replayed > 0, "no replayed upload was refused"
     for topic in (topics.MODEL_UPLOAD, topics.EXPERIENCE_UPLOAD):
         reached = sum(n for k, n in flooder.sent_matched.items() if k.startswith(f"{topic} "))
         counted = sum(n for (t, _), n in refused.items() if t == topic)
