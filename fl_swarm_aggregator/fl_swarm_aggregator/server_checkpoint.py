@@ -105,6 +105,17 @@ def _fsync_file(path: Path) -> None:
         os.fsync(stream.fileno())
 
 
+def fsync_tree(root: Path) -> None:
+    """Flush every file and directory under ``root``, and ``root`` itself (before a pointer
+    names it, so a power cut cannot leave a committed checkpoint torn)."""
+    for path in sorted(root.rglob("*")):
+        if path.is_file():
+            _fsync_file(path)
+        else:
+            _fsync_directory(path)
+    _fsync_directory(root)
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a fsync'ed temporary file and ``os.replace``."""
     tmp = path.with_name(path.name + ".tmp")
@@ -440,12 +451,7 @@ class ServerCheckpointer:
         if last_status is not None:
             (staging / STATUS_FILE).write_bytes(last_status)
         (staging / STATE_FILE).write_text(json.dumps(state, indent=1), encoding="utf-8")
-        for path in sorted(staging.rglob("*")):
-            if path.is_file():
-                _fsync_file(path)
-            else:
-                _fsync_directory(path)
-        _fsync_directory(staging)
+        fsync_tree(staging)
 
         if final.exists():  # a torn attempt from before a restart, never the committed one
             shutil.rmtree(final)

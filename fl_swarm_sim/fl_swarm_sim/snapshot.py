@@ -50,7 +50,12 @@ from fl_swarm_agent.robot import (
     save_episode_state,
 )
 from fl_swarm_agent.run_log import EpisodeRecord
-from fl_swarm_aggregator.server_checkpoint import ServerCheckpointer, read_pointer, write_atomic
+from fl_swarm_aggregator.server_checkpoint import (
+    ServerCheckpointer,
+    fsync_tree,
+    read_pointer,
+    write_atomic,
+)
 from fl_swarm_sim.arena import Observation
 
 if TYPE_CHECKING:
@@ -211,7 +216,7 @@ def save_snapshot(
         "resumes": [dataclasses.asdict(resume) for resume in resumes],
     }
     (staging / SWARM_FILE).write_text(json.dumps(state), encoding="utf-8")
-    _fsync_tree(staging)
+    fsync_tree(staging)
     final = root / name
     shutil.rmtree(final, ignore_errors=True)  # a torn attempt, never the committed one
     os.replace(staging, final)
@@ -221,17 +226,6 @@ def save_snapshot(
         if old.is_dir() and old.name != name:
             shutil.rmtree(old, ignore_errors=True)
     return final
-
-
-def _fsync_tree(root: Path) -> None:
-    """Flush every file and directory under ``root`` (a power cut must not tear a snapshot
-    that ``latest.json`` already names)."""
-    for path in [*sorted(root.rglob("*")), root]:
-        descriptor = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(descriptor)
-        finally:
-            os.close(descriptor)
 
 
 def load_snapshot(swarm: InProcessSwarm, path: Path) -> Restored:
