@@ -199,3 +199,34 @@ def make_exploration(
             minimum=config.sigma_min,
         )
     return NoExploration(low, high)
+
+
+def exploration_after(config: ExplorationConfig, steps: int) -> float:
+    """How much a robot still explores after ``steps`` explored steps: the random-action
+    probability ε (``random_action``), σ (``gaussian``, ``ornstein_uhlenbeck``) or 0 (``none``).
+
+    The closed form of the per-step decay the exploration objects apply, so a run's logs (its
+    transition count) say how random its last episodes were.
+    """
+    if config.kind == "random_action":
+        start, decay, floor = (
+            config.random_action_start,
+            config.random_action_decay,
+            config.random_action_min,
+        )
+    elif config.kind in ("gaussian", "ornstein_uhlenbeck"):
+        start, decay, floor = config.sigma, config.sigma_decay, config.sigma_min
+    else:
+        return 0.0
+    return max(start * decay ** max(steps, 0), floor)
+
+
+def decay_reaching(start: float, end: float, steps: int) -> float:
+    """The per-step multiplier that takes ``start`` to ``end`` in ``steps`` explored steps.
+
+    E.g. the paper's ε (0.9 × 0.99997 per step) ends its 120 × 1024 steps at 0.022; a run of
+    30k steps reaches that end with ``decay_reaching(0.9, 0.022, 30_000)`` = 0.999876.
+    """
+    if not (start > 0.0 and end > 0.0 and steps > 0):
+        raise ValueError(f"need start > 0, end > 0 and steps > 0, got {start}, {end}, {steps}")
+    return float((end / start) ** (1.0 / steps))

@@ -8,6 +8,8 @@ from fl_swarm_agent.noise import (
     GaussianNoise,
     OrnsteinUhlenbeckNoise,
     RandomActionExploration,
+    decay_reaching,
+    exploration_after,
     make_exploration,
 )
 from fl_swarm_agent.replay_buffer import ReplayBuffer, Transition
@@ -111,3 +113,41 @@ def test_ou_noise_is_correlated_and_resets() -> None:
     assert np.corrcoef(xs[:-1], xs[1:])[0, 1] > 0.9
     assert noise.state.tolist() == [0.0]
     assert "theta=0.15" in repr(noise)
+
+
+@pytest.mark.parametrize(
+    "kind, overrides",
+    [
+        ("random_action", {"random_action_decay": 0.99, "random_action_min": 0.3}),
+        ("gaussian", {"sigma": 0.2, "sigma_decay": 0.995, "sigma_min": 0.0}),
+        ("ornstein_uhlenbeck", {"sigma": 0.2, "sigma_decay": 0.98, "sigma_min": 0.05}),
+    ],
+)
+def test_exploration_after_matches_the_objects_own_decay(kind, overrides) -> None:
+    # Prepare
+    config = ExplorationConfig(kind=kind, **overrides)
+    exploration = make_exploration(config, LOW, HIGH)
+    rng = np.random.default_rng(0)
+
+    # Execute
+    levels = []
+    for step in range(1, 201):
+        exploration.perturb(np.array([0.1, 0.0]), rng)
+        levels.append((step, next(iter(exploration.get_state().values()))))
+
+    # Assert: the closed form equals the object's state after every step, floor included.
+    for step, level in levels:
+        assert exploration_after(config, step) == pytest.approx(level)
+    assert exploration_after(ExplorationConfig(kind="none"), 1000) == 0.0
+
+
+def test_decay_reaching_takes_start_to_end_in_the_given_steps() -> None:
+    # Execute
+    decay = decay_reaching(0.9, 0.022, 30_000)
+    config = ExplorationConfig(random_action_decay=decay)
+
+    # Assert
+    assert exploration_after(config, 30_000) == pytest.approx(0.022)
+    assert exploration_after(config, 15_000) == pytest.approx((0.9 * 0.022) ** 0.5)
+    with pytest.raises(ValueError, match="steps > 0"):
+        decay_reaching(0.9, 0.0, 100)

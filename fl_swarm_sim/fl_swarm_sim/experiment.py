@@ -44,6 +44,7 @@ import yaml
 
 from fl_swarm_agent.config import AgentConfig, ConfigError, FederatedConfig, apply_overrides
 from fl_swarm_agent.config import from_dict as config_from_dict
+from fl_swarm_agent.noise import decay_reaching, exploration_after
 from fl_swarm_sim.compare import comparison_rows
 from fl_swarm_sim.launcher import CONFIG_YAML
 from fl_swarm_sim.layouts import UNSEEN_LAYOUT
@@ -290,15 +291,9 @@ def plan_experiment(
                 raise ExperimentError(f"{key} must be >= 1, got {value}")
             overrides.append(f"{key}={value}")
     config_file = None
-    learning = AgentConfig()
     if preset.config_file is not None:
-        path = (config_dir or packaged_config_dir()) / preset.config_file
-        config_file = str(path)
-        learning = _load_learning(path)
-    try:
-        learning = apply_overrides(learning, overrides)
-    except ConfigError as error:
-        raise ExperimentError(str(error)) from error
+        config_file = str((config_dir or packaged_config_dir()) / preset.config_file)
+    learning = planned_learning(config_file, overrides)
     keys = list(only) if only else [c.key for c in CONFIGURATIONS]
     unknown = sorted(set(keys) - {c.key for c in CONFIGURATIONS})
     if unknown:
@@ -322,6 +317,45 @@ def plan_experiment(
         evaluation_episodes=preset.evaluation_episodes,
         runs=runs,
         recipe=recipe,
+    )
+
+
+def planned_learning(config_file: str | None, overrides: Sequence[str]) -> AgentConfig:
+    """The learning configuration every run of a plan trains with."""
+    learning = AgentConfig() if config_file is None else _load_learning(Path(config_file))
+    try:
+        return apply_overrides(learning, overrides)
+    except ConfigError as error:
+        raise ExperimentError(str(error)) from error
+
+
+def exploration_note(plan: ExperimentPlan) -> str | None:
+    """A warning when the runs are too short for their random-action schedule, else None.
+
+    The paper's ε (0.9, × 0.99997 per step) is made for 120 × 1024 steps, where it ends at 2 %.
+    ``--steps 250`` keeps the schedule, so every robot still acts at random ≥ 37 % of the time in
+    its last episodes; the note says so and gives the decay that ends at the paper's level.
+    """
+    if plan.config_file is not None and not Path(plan.config_file).is_file():
+        return None  # a report rendered away from the machine that ran it
+    learning = planned_learning(plan.config_file, plan.overrides)
+    paper = AgentConfig()
+    if learning.exploration.kind != "random_action":
+        return None
+    paper_steps = paper.training.episodes * paper.training.steps_per_episode
+    paper_end = exploration_after(paper.exploration, paper_steps)
+    most_steps = plan.episodes * plan.steps
+    least_end = exploration_after(learning.exploration, most_steps)
+    if least_end <= 2 * paper_end:
+        return None
+    decay = decay_reaching(learning.exploration.random_action_start, paper_end, most_steps)
+    return (
+        f"runs this short explore to the end: after at most {plan.episodes} × {plan.steps} = "
+        f"{most_steps:,} steps a robot still takes a random action {100 * least_end:.0f} % of "
+        "the time or more "
+        f"(random_action_decay {learning.exploration.random_action_decay}; the paper's schedule "
+        f"ends at {100 * paper_end:.0f} % after {paper_steps:,} steps). "
+        f"`--set exploration.random_action_decay={decay:.6f}` ends at the paper's level."
     )
 
 
@@ -718,6 +752,10 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("collision_train", "collisions, training arenas"),
     ("stalled_train", "stalls (timeouts < 0.1 m from the start), training arenas"),
     ("training_goal_last", "training: goals in the last 10 % of episodes"),
+    (
+        "exploration_end",
+        "training: exploration left at the end (random-action probability ε, or σ)",
+    ),
     ("training_collision_last", "training: collisions in the last 10 % of episodes"),
     (
         "gradient_steps_per_network",
@@ -741,6 +779,7 @@ PERCENT = {
     "stalled_train",
     "training_goal_last",
     "training_collision_last",
+    "exploration_end",
     "success_train_paper_limit",
     "success_unseen_paper_limit",
 }
@@ -773,6 +812,7 @@ def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
         "training_collision_last": summary.get("training_collision_rate_last", math.nan),
         "success_train_paper_limit": paper_limit.get(train, math.nan),
         "success_unseen_paper_limit": paper_limit.get(UNSEEN_LAYOUT, math.nan),
+        "exploration_end": exploration_end(run_dir),
         "gradient_steps_per_network": gradient_steps_per_network(run_dir, summary["strategy"]),
         "megabytes_per_robot": row["bytes_total"] / robots / 1e6,
         "training_wall_time_s": row["wall_time_s"],
@@ -791,6 +831,18 @@ def gradient_steps_per_network(run_dir: Path, strategy: str) -> float:
     transitions = sum(record.steps for record in load_episodes(run_dir))
     networks = 1 if strategy == "snddpg" else len(robot_dirs(run_dir))
     return transitions / max(networks, 1) / ddpg.train_every * ddpg.gradient_steps
+
+
+def exploration_end(run_dir: Path) -> float:
+    """Mean over robots of the exploration each robot was left with after its last episode
+    (every strategy explores per robot, over that robot's own transitions)."""
+    exploration = _load_learning(run_dir / CONFIG_YAML).exploration
+    steps: dict[int, int] = {}
+    for record in load_episodes(run_dir):
+        steps[record.robot_id] = steps.get(record.robot_id, 0) + record.steps
+    if not steps:
+        return math.nan
+    return float(np.mean([exploration_after(exploration, n) for n in steps.values()]))
 
 
 def paper_limit_evaluation(run_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float]:
@@ -917,6 +969,9 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
             + ", ".join(f"`{o}`" for o in RECIPES.get(recipe, ()))
             + ' (why, with ablations: README, "Beyond the paper").',
         ]
+    note = exploration_note(ExperimentPlan(**{**plan, "runs": ()}))
+    if note:
+        lines += ["", f"> **Warning:** {note}"]
     if len(commands) == 1:
         lines += ["", f"Command: `{commands[0]}`"]
     elif commands:
@@ -1169,6 +1224,9 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
             extra_overrides=args.set or (),
         )
         print(f"experiment: {len(plan.runs)} runs, {plan.describe()} → {out}", file=sys.stderr)
+        note = exploration_note(plan)
+        if note:
+            print(f"experiment: warning: {note}", file=sys.stderr)
         statuses = run_experiment(
             plan, out, jobs=args.jobs, graph=args.graph, snapshot_every_s=args.snapshot_every
         )

@@ -25,6 +25,8 @@ from fl_swarm_sim.experiment import (
     ExperimentError,
     RunStatus,
     check_plan,
+    exploration_end,
+    exploration_note,
     gradient_steps_per_network,
     plan_experiment,
     run_state,
@@ -143,6 +145,44 @@ def test_gradient_steps_per_network_count_the_servers_one_network_once(tmp_path)
     # Assert: 400 transitions; two networks share them, the server's one network takes all.
     assert own_networks == pytest.approx(400 / 2 / 5)
     assert server_network == pytest.approx(400 / 5)
+
+
+def test_short_runs_with_the_papers_exploration_schedule_are_warned_with_a_decay_that_fits():
+    # Prepare
+    short = plan_experiment("paper", steps=250, only=["flddpg"])
+    fitted_decay = exploration_note(short).split("random_action_decay=")[-1].split("`")[0]
+
+    # Execute
+    note = exploration_note(short)
+    refitted = plan_experiment(
+        "paper",
+        steps=250,
+        only=["flddpg"],
+        extra_overrides=[f"exploration.random_action_decay={fitted_decay}"],
+    )
+
+    # Assert: 0.9 × 0.99997^30,000 = 37 %, against the paper's 2 % after 120 × 1024 steps.
+    assert "37 %" in note and "2 %" in note and "30,000" in note
+    assert exploration_note(refitted) is None
+    assert exploration_note(plan_experiment("paper", only=["flddpg"])) is None
+    assert exploration_note(plan_experiment("make_run", config_dir=CONFIG_DIR)) is None
+    gaussian = plan_experiment("paper", steps=250, extra_overrides=["exploration.kind=gaussian"])
+    assert exploration_note(gaussian) is None
+
+
+def test_exploration_end_follows_each_robots_own_transitions(tmp_path):
+    # Prepare: ε halves every step; robots of 1 and 3 steps end at 0.45 and 0.1125.
+    config = apply_overrides(AgentConfig(), ["exploration.random_action_decay=0.5"])
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(to_dict(config)))
+    for robot_id, steps in ((0, 1), (1, 3)):
+        with CsvLog(tmp_path / f"robot_{robot_id}" / EPISODES_CSV, EpisodeRecord) as log:
+            log.write(EpisodeRecord(robot_id, 0, -1.0, steps, "timeout", 1.0, 1.0, 0, 0))
+
+    # Execute
+    level = exploration_end(tmp_path)
+
+    # Assert
+    assert level == pytest.approx((0.45 + 0.1125) / 2)
 
 
 def test_the_summed_time_counts_every_finished_run_and_skips_unknown_evaluation_times():
