@@ -269,6 +269,7 @@ def plan_experiment(
     config_dir: Path | None = None,
     recipe: str = "paper",
     extra_overrides: Sequence[str] = (),
+    fit_exploration: bool = False,
 ) -> ExperimentPlan:
     """The paper's experiment at ``scale``: every configuration × ``seeds`` seeds.
 
@@ -276,6 +277,8 @@ def plan_experiment(
     configurations (keys of :data:`CONFIGURATIONS`). ``config_dir`` holds the scale's config
     file (default: the installed ``share/fl_swarm_sim/config``). ``recipe`` (a key of
     :data:`RECIPES`) and then ``extra_overrides`` (``--set``) change every run's learning.
+    ``fit_exploration`` then sets the random-action decay that ends at the paper's ε after
+    ``episodes × steps`` steps (:func:`fitted_random_action_decay`).
     """
     if scale not in SCALES:
         raise ExperimentError(f"unknown scale {scale!r}; choose one of {sorted(SCALES)}")
@@ -294,6 +297,15 @@ def plan_experiment(
     if preset.config_file is not None:
         config_file = str((config_dir or packaged_config_dir()) / preset.config_file)
     learning = planned_learning(config_file, overrides)
+    if fit_exploration:
+        if learning.exploration.kind != "random_action":
+            raise ExperimentError(
+                "--fit-exploration fits the random-action schedule; these runs explore with "
+                f"{learning.exploration.kind!r}"
+            )
+        decay = fitted_random_action_decay(learning)
+        overrides.append(f"exploration.random_action_decay={decay:.6f}")
+        learning = planned_learning(config_file, overrides)
     keys = list(only) if only else [c.key for c in CONFIGURATIONS]
     unknown = sorted(set(keys) - {c.key for c in CONFIGURATIONS})
     if unknown:
@@ -329,6 +341,21 @@ def planned_learning(config_file: str | None, overrides: Sequence[str]) -> Agent
         raise ExperimentError(str(error)) from error
 
 
+def _papers_exploration_end() -> tuple[float, int]:
+    """ε at the end of the paper's runs and their length in steps (2 % after 122,880)."""
+    paper = AgentConfig()
+    steps = paper.training.episodes * paper.training.steps_per_episode
+    return exploration_after(paper.exploration, steps), steps
+
+
+def fitted_random_action_decay(learning: AgentConfig) -> float:
+    """The random-action decay that takes ε from its start to the paper's end value in this
+    configuration's longest run (every episode to its step limit)."""
+    paper_end, _ = _papers_exploration_end()
+    steps = learning.training.episodes * learning.training.steps_per_episode
+    return decay_reaching(learning.exploration.random_action_start, paper_end, steps)
+
+
 def exploration_note(plan: ExperimentPlan) -> str | None:
     """A warning when the runs are too short for their random-action schedule, else None.
 
@@ -339,23 +366,22 @@ def exploration_note(plan: ExperimentPlan) -> str | None:
     if plan.config_file is not None and not Path(plan.config_file).is_file():
         return None  # a report rendered away from the machine that ran it
     learning = planned_learning(plan.config_file, plan.overrides)
-    paper = AgentConfig()
     if learning.exploration.kind != "random_action":
         return None
-    paper_steps = paper.training.episodes * paper.training.steps_per_episode
-    paper_end = exploration_after(paper.exploration, paper_steps)
+    paper_end, paper_steps = _papers_exploration_end()
     most_steps = plan.episodes * plan.steps
     least_end = exploration_after(learning.exploration, most_steps)
     if least_end <= 2 * paper_end:
         return None
-    decay = decay_reaching(learning.exploration.random_action_start, paper_end, most_steps)
+    decay = fitted_random_action_decay(learning)
     return (
         f"runs this short explore to the end: after at most {plan.episodes} × {plan.steps} = "
         f"{most_steps:,} steps a robot still takes a random action {100 * least_end:.0f} % of "
         "the time or more "
         f"(random_action_decay {learning.exploration.random_action_decay}; the paper's schedule "
         f"ends at {100 * paper_end:.0f} % after {paper_steps:,} steps). "
-        f"`--set exploration.random_action_decay={decay:.6f}` ends at the paper's level."
+        f"`--fit-exploration` (`--set exploration.random_action_decay={decay:.6f}`) ends "
+        "at the paper's level."
     )
 
 
@@ -1222,6 +1248,7 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
             only=args.only,
             recipe=args.recipe,
             extra_overrides=args.set or (),
+            fit_exploration=args.fit_exploration,
         )
         print(f"experiment: {len(plan.runs)} runs, {plan.describe()} → {out}", file=sys.stderr)
         note = exploration_note(plan)

@@ -808,6 +808,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", metavar="KEY=VALUE", help="any config key, for every run"
     )
     experiment.add_argument(
+        "--fit-exploration",
+        action="store_true",
+        help="decay the random-action probability over the runs' length to the paper's end "
+        "value (2 %%), not over the paper's 120 × 1024 steps",
+    )
+    experiment.add_argument(
         "--report-only", action="store_true", help="rebuild the report from the finished runs"
     )
     return parser

@@ -150,24 +150,23 @@ def test_gradient_steps_per_network_count_the_servers_one_network_once(tmp_path)
 def test_short_runs_with_the_papers_exploration_schedule_are_warned_with_a_decay_that_fits():
     # Prepare
     short = plan_experiment("paper", steps=250, only=["flddpg"])
-    fitted_decay = exploration_note(short).split("random_action_decay=")[-1].split("`")[0]
 
     # Execute
     note = exploration_note(short)
-    refitted = plan_experiment(
-        "paper",
-        steps=250,
-        only=["flddpg"],
-        extra_overrides=[f"exploration.random_action_decay={fitted_decay}"],
-    )
+    fitted = plan_experiment("paper", steps=250, only=["flddpg"], fit_exploration=True)
 
-    # Assert: 0.9 × 0.99997^30,000 = 37 %, against the paper's 2 % after 120 × 1024 steps.
+    # Assert: 0.9 × 0.99997^30,000 = 37 %, against the paper's 2 % after 120 × 1024 steps;
+    # the fitted decay takes 0.9 to the paper's 2.26 % in 30,000 steps.
     assert "37 %" in note and "2 %" in note and "30,000" in note
-    assert exploration_note(refitted) is None
+    assert "exploration.random_action_decay=0.999877" in note
+    assert fitted.overrides[-1] == "exploration.random_action_decay=0.999877"
+    assert exploration_note(fitted) is None
     assert exploration_note(plan_experiment("paper", only=["flddpg"])) is None
     assert exploration_note(plan_experiment("make_run", config_dir=CONFIG_DIR)) is None
-    gaussian = plan_experiment("paper", steps=250, extra_overrides=["exploration.kind=gaussian"])
-    assert exploration_note(gaussian) is None
+    gaussian = ["exploration.kind=gaussian"]
+    assert exploration_note(plan_experiment("paper", steps=250, extra_overrides=gaussian)) is None
+    with pytest.raises(ExperimentError, match="random-action"):
+        plan_experiment("paper", steps=250, extra_overrides=gaussian, fit_exploration=True)
 
 
 def test_exploration_end_follows_each_robots_own_transitions(tmp_path):
