@@ -65,6 +65,7 @@ from fl_swarm_sim.reports import (
     robot_dirs,
     time_limit_evaluation_json,
 )
+from fl_swarm_sim.run_lock import run_holder
 
 PAPER_LIMIT_STEPS = AgentConfig().training.steps_per_episode
 PAPER_LIMIT_JSON = time_limit_evaluation_json(PAPER_LIMIT_STEPS)
@@ -605,7 +606,7 @@ def run_experiment(
     snapshot_every_s: float | None = None,
 ) -> list[RunStatus]:
     """Train and evaluate every planned run not yet done, ``jobs`` at a time; return the runs'
-    final states ("done", "skipped" or "failed")."""
+    final states ("done", "skipped", "failed", or "busy": another live process holds it)."""
     if jobs < 1:
         raise ExperimentError(f"--jobs must be >= 1, got {jobs}")
     stream = stream or sys.stderr
@@ -617,6 +618,13 @@ def run_experiment(
     queue: list[tuple[PlannedRun, list[str]]] = []
     for run in plan.runs:
         run_dir = runs_dir(out) / run.name
+        holder = run_holder(run_dir)
+        if holder is not None:
+            # Resuming it would cut its logs back to its snapshot under the live process.
+            statuses[run.name].state = "busy"
+            statuses[run.name].episodes_done = _episodes_so_far(run_dir, plan.episodes)
+            display.note(f"{run.name}: process {holder} is training it; left alone")
+            continue
         state = run_state(run_dir)
         if state == DONE:
             statuses[run.name].state = "skipped"

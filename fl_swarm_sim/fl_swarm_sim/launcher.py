@@ -44,6 +44,7 @@ from fl_swarm_msgs_py.transport import DDS, TRANSPORTS, transport_parameter_prob
 from fl_swarm_sim.node_config import ConfigError as SimConfigError
 from fl_swarm_sim.node_config import SimNodeConfig
 from fl_swarm_sim.reports import EVALUATION_JSON, SUMMARY_JSON, episodes_done, write_report
+from fl_swarm_sim.run_lock import LOCK_FILE, RunBusyError, RunClaim, claim_run
 from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -280,7 +281,11 @@ class LiveMetrics:
 def prepare_run_dir(run: RunConfig, *, resume: bool) -> None:
     """Create the run directory and write its ``config.yaml``; a resumed run keeps its own
     (:func:`resolve_resumed_config` made sure ``run`` equals it)."""
-    if run.run_dir.exists() and not resume and any(run.run_dir.iterdir()):
+    if (
+        run.run_dir.exists()
+        and not resume
+        and any(path.name != LOCK_FILE for path in run.run_dir.iterdir())
+    ):
         raise LaunchError(f"{run.run_dir} exists and is not empty: pick --name or use --resume")
     run.run_dir.mkdir(parents=True, exist_ok=True)
     if not (resume and (run.run_dir / CONFIG_YAML).is_file()):
@@ -838,6 +843,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "(drop --in-process or --transport)"
                 )
             run = resolve_resumed_config(args) if args.resume else resolve_config(args)
+            claim = _claim(run.run_dir)
             prepare_run_dir(run, resume=args.resume)
             how = "in-process" if args.in_process else "ROS graph"
             print(
@@ -869,7 +875,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             _print_summary(run.run_dir, summary)
             if args.evaluate:
                 _print_evaluation(run.run_dir, evaluate_run(run.run_dir, episodes=args.evaluate))
+            claim.release()
         elif args.command == "evaluate":
+            if not (args.run / CONFIG_YAML).is_file():
+                raise LaunchError(f"{args.run} is not a run: it has no {CONFIG_YAML}")
+            claim = _claim(args.run)
             _print_evaluation(
                 args.run,
                 evaluate_run(
@@ -880,6 +890,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     max_steps=args.steps,
                 ),
             )
+            claim.release()
         elif args.command == "experiment":
             from fl_swarm_sim.experiment import ExperimentError, experiment_main
 
@@ -897,6 +908,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("fl-swarm: interrupted; every process was stopped", file=sys.stderr)
         return 130
     return 0
+
+
+def _claim(run_dir: Path) -> RunClaim:
+    """Hold ``run_dir`` for this command (released when the process ends, however)."""
+    try:
+        return claim_run(run_dir)
+    except RunBusyError as error:
+        raise LaunchError(str(error)) from error
 
 
 def _print_summary(run_dir: Path, summary: dict[str, Any]) -> None:
