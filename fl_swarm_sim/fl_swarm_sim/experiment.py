@@ -786,11 +786,11 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("collision_train", "collisions, training arenas"),
     ("stalled_train", "stalls (timeouts < 0.1 m from the start), training arenas"),
     ("training_goal_last", "training: goals in the last 10 % of episodes"),
+    ("training_collision_last", "training: collisions in the last 10 % of episodes"),
     (
         "exploration_end",
         "training: exploration left at the end (random-action probability ε, or σ)",
     ),
-    ("training_collision_last", "training: collisions in the last 10 % of episodes"),
     (
         "gradient_steps_per_network",
         "gradient steps per trained network (its transitions ÷ t_train)",
