@@ -12,7 +12,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Generic, TextIO, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TextIO, TypeVar
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 EPISODES_CSV = "episodes.csv"
 COMMUNICATION_CSV = "communication.csv"
@@ -56,7 +59,8 @@ class TransferRecord:
     bytes: int
 
 
-RecordT = TypeVar("RecordT", EpisodeRecord, TransferRecord)
+RecordT = TypeVar("RecordT", bound="DataclassInstance")
+"""Any flat dataclass of int, float and str fields is a CSV record."""
 
 
 class CsvLog(Generic[RecordT]):

@@ -15,6 +15,7 @@ run's own ``evaluation.json`` is never replaced.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import sys
 import time
@@ -40,6 +41,44 @@ STALL_RADIUS_M = 0.1
 MAX_ANIMATION_FRAMES = 100
 """An animation shows every k-th step so that it has at most this many frames (~5 s of drawing
 and ~1-2 MB per 100 frames)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationPath:
+    """Where one evaluation episode started, was going and ended (the robot's arena frame), so
+    failures can be told apart by place without running the evaluation again."""
+
+    robot_id: int
+    episode: int
+    outcome: str
+    start_x: float
+    start_y: float
+    goal_x: float
+    goal_y: float
+    end_x: float
+    end_y: float
+    path_m: float
+    """Length of the driven path [m]."""
+
+
+def evaluation_paths(
+    records: list[EpisodeRecord],
+    trajectories: dict[int, list[list[tuple[float, float]]]],
+    goals: dict[int, list[tuple[float, float]]],
+) -> list[EvaluationPath]:
+    """One :class:`EvaluationPath` per episode that has a trajectory and a goal (a robot's
+    k-th trajectory and goal are its k-th episode's)."""
+    paths: list[EvaluationPath] = []
+    for robot, robot_paths in sorted(trajectories.items()):
+        mine = sorted((r for r in records if r.robot_id == robot), key=lambda r: r.episode)
+        for record, path, goal in zip(mine, robot_paths, goals.get(robot, []), strict=False):
+            length = sum(math.dist(a, b) for a, b in itertools.pairwise(path))
+            paths.append(
+                EvaluationPath(
+                    robot, record.episode, record.outcome, *path[0], *goal, *path[-1], length
+                )
+            )
+    return paths
 
 
 class FirstEpisodeAnimation:
@@ -150,6 +189,7 @@ def evaluate_policies(
         groups = [list(range(num_robots))] if together else [[robot] for robot in range(num_robots)]
         records: list[EpisodeRecord] = []
         trajectories: dict[int, list[list[tuple[float, float]]]] = {}
+        goals: dict[int, list[tuple[float, float]]] = {}
         animation: FirstEpisodeAnimation | None = None
         for group in groups:
             config = apply_overrides(
@@ -191,18 +231,32 @@ def evaluate_policies(
                 records += [dataclasses.replace(r, robot_id=robot) for r in mine]
                 assert swarm.trajectories is not None
                 trajectories[robot] = [t for t in swarm.trajectories[local] if t]
+                goals[robot] = swarm.episode_goals[local][: len(trajectories[robot])]
         episodes_csv = run_dir / f"eval_{layout.name}{suffix}.csv"
         episodes_csv.unlink(missing_ok=True)  # a re-evaluation replaces it; CsvLog appends
         with CsvLog(episodes_csv, EpisodeRecord) as log:  # every episode, for later analysis
             for record in sorted(records, key=lambda r: (r.robot_id, r.episode)):
                 log.write(record)
+        paths_csv = run_dir / f"eval_{layout.name}{suffix}_paths.csv"
+        paths_csv.unlink(missing_ok=True)
+        with CsvLog(paths_csv, EvaluationPath) as path_log:
+            for path in evaluation_paths(records, trajectories, goals):
+                path_log.write(path)
         evaluation = evaluation_episodes(records)
+        outcomes = {
+            robot: [
+                r.outcome for r in sorted(records, key=lambda r: r.episode) if r.robot_id == robot
+            ]
+            for robot in trajectories
+        }
         picture = plot_trajectories(
             layout,
             trajectories,
             run_dir / f"eval_{layout.name}{suffix}.png",
             title=f"{run_dir.name}: {layout.name}" + (f", {steps} steps" if suffix else ""),
             together=together,
+            outcomes=outcomes,
+            goals=goals,
         )
         rate = success_rate(evaluation)
         out["layouts"][layout.name] = {
@@ -221,6 +275,7 @@ def evaluate_policies(
             "robots_together": together,
             "picture": picture.name,
             "episodes_csv": episodes_csv.name,
+            "paths_csv": paths_csv.name,
         }
         if animation is not None:
             gif = animation.save(run_dir / f"eval_{layout.name}{suffix}.gif")

@@ -150,6 +150,8 @@ class InProcessSwarm:
         self.trajectories: list[list[list[tuple[float, float]]]] | None = (
             [[[]] for _ in self.controllers] if record_trajectories else None
         )
+        # The goal of each recorded episode, in step with ``trajectories``.
+        self.episode_goals: list[list[tuple[float, float]]] = [[] for _ in self.controllers]
         self.files = (
             [RobotRunFiles(run_dir, c.robot_id, tensorboard=tensorboard) for c in self.controllers]
             if run_dir is not None
@@ -210,7 +212,7 @@ class InProcessSwarm:
                     )
                     self._handle(controller, decision)
                     if self.trajectories is not None:
-                        self._record_position(i, pose, decision)
+                        self._record_position(i, pose, goal, decision)
                     if decision.reset_requested:
                         resets.append(i)
                     else:
@@ -248,11 +250,17 @@ class InProcessSwarm:
         self.result.snapshots_saved += 1
 
     def _record_position(
-        self, robot: int, pose: tuple[float, float, float], decision: Decision
+        self,
+        robot: int,
+        pose: tuple[float, float, float],
+        goal: tuple[float, float],
+        decision: Decision,
     ) -> None:
         assert self.trajectories is not None
         episodes = self.trajectories[robot]
         if self.controllers[robot].phase is Phase.RUNNING or decision.episode is not None:
+            if not episodes[-1]:
+                self.episode_goals[robot].append(goal)
             episodes[-1].append((pose[0], pose[1]))
         if decision.episode is not None:
             episodes.append([])

@@ -9,6 +9,7 @@ from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -17,7 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # the backend is chosen above, before pyplot loads
 import numpy as np
 import numpy.typing as npt
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
 from fl_swarm_sim.layouts import Layout
@@ -264,11 +267,16 @@ def plot_trajectories(
     *,
     title: str = "",
     together: bool = True,
+    outcomes: Mapping[int, Sequence[str]] | None = None,
+    goals: Mapping[int, Sequence[tuple[float, float]]] | None = None,
 ) -> Path:
     """Top-down view of the layout's arenas with every robot's episode paths.
 
     ``trajectories[robot]`` is a list of episodes, each a list of (x, y) in the robot's arena
-    frame; a path starts at a circle and ends at a cross (or at its goal).
+    frame; a path starts at a circle. Without ``outcomes`` it ends at a cross. With them (the
+    k-th outcome of a robot is its k-th episode's), it ends at a star (goal), a black cross
+    (collision) or a hollow square (timeout), and a failed episode's goal (``goals``, same
+    frame) is a hollow star joined to where the robot ended by a dotted line.
     """
     arenas = layout.arenas
     figure, axes_row = plt.subplots(1, len(arenas), figsize=(4.5 * len(arenas), 4.2), squeeze=False)
@@ -283,26 +291,81 @@ def plot_trajectories(
             in_this_arena = layout.arena_of_robot(robot) == index if together else True
             if not in_this_arena or (not together and len(arenas) > 1 and index > 0):
                 continue
-            for path_points in episodes:
+            robot_colour = colours(robot % 10)
+            robot_outcomes = list(outcomes.get(robot, ())) if outcomes is not None else []
+            robot_goals = list(goals.get(robot, ())) if goals is not None else []
+            for k, path_points in enumerate(episodes):
                 if not path_points:
                     continue
                 xy = np.asarray(path_points)
-                axes.plot(xy[:, 0], xy[:, 1], color=colours(robot % 10), lw=0.8, alpha=0.7)
-                axes.plot(*xy[0], "o", color=colours(robot % 10), ms=3)
-                axes.plot(*xy[-1], "x", color=colours(robot % 10), ms=4)
-            axes.plot([], [], color=colours(robot % 10), label=f"robot {robot}")
+                axes.plot(xy[:, 0], xy[:, 1], color=robot_colour, lw=0.8, alpha=0.7)
+                axes.plot(*xy[0], "o", color=robot_colour, ms=3)
+                outcome = robot_outcomes[k] if k < len(robot_outcomes) else None
+                if outcome is None:
+                    axes.plot(*xy[-1], "x", color=robot_colour, ms=4)
+                    continue
+                _plot_end(axes, xy[-1], outcome, robot_colour)
+                if outcome != "goal" and k < len(robot_goals):
+                    goal = robot_goals[k]
+                    axes.plot(
+                        [xy[-1][0], goal[0]], [xy[-1][1], goal[1]], ":", color=robot_colour, lw=0.8
+                    )
+                    axes.plot(*goal, "*", mfc="none", mec=robot_colour, ms=8, zorder=4)
+            axes.plot([], [], color=robot_colour, label=f"robot {robot}")
         axes.set_aspect("equal")
         axes.set(title=arena.name, xlabel="x [m]", ylabel="y [m]")
         if axes.get_legend_handles_labels()[1]:
             axes.legend(fontsize="x-small", loc="upper right")
     if title:
         figure.suptitle(title)
-    return _save(figure, path)
+    if outcomes is not None:  # one key for every panel, below them, off the trajectories
+        key = [
+            Line2D([], [], ls="none", marker=marker, label=label, **_end_style(outcome, "grey"))
+            for outcome, (marker, label) in END_MARKERS.items()
+        ]
+        key.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker="*",
+                mfc="none",
+                mec="grey",
+                ms=8,
+                label="its goal, missed",
+            )
+        )
+        figure.legend(handles=key, loc="lower center", ncol=4, fontsize="small", frameon=False)
+    return _save(figure, path, reserve_bottom=0.08 if outcomes is not None else 0.0)
 
 
-def _save(figure: Figure, path: Path) -> Path:
+END_MARKERS = {
+    "goal": ("*", "reached the goal"),
+    "collision": ("X", "collision"),
+    "timeout": ("s", "timeout"),
+}
+"""How :func:`plot_trajectories` ends a path, per outcome."""
+
+
+def _plot_end(
+    axes: Axes, end: Sequence[float], outcome: str, colour: Any, label: str | None = None
+) -> None:
+    marker, _ = END_MARKERS.get(outcome, ("x", outcome))
+    style = _end_style(outcome, colour)
+    axes.plot([end[0]], [end[1]], marker, ls="none", zorder=5, label=label, **style)
+
+
+def _end_style(outcome: str, colour: Any) -> dict[str, Any]:
+    if outcome == "collision":
+        return {"color": "black", "ms": 5}
+    if outcome == "timeout":
+        return {"mfc": "none", "mec": colour, "ms": 5}
+    return {"color": colour, "ms": 7}
+
+
+def _save(figure: Figure, path: Path, *, reserve_bottom: float = 0.0) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.tight_layout()
+    figure.tight_layout(rect=(0.0, reserve_bottom, 1.0, 1.0))
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path

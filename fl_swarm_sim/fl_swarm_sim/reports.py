@@ -157,7 +157,7 @@ def write_report(
     ):
         merged = run_dir / name
         merged.unlink(missing_ok=True)
-        with CsvLog(merged, record_type) as log:  # type: ignore[type-var]
+        with CsvLog(merged, record_type) as log:
             for record in records:
                 log.write(record)
     summary = {**summarize(episodes, transfers), **(extra or {})}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -71,6 +72,24 @@ def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
         timeouts = sum(r["outcome"] == "timeout" for r in rows)
         assert result["timeout_rate"] == pytest.approx(timeouts / 4)
         assert 0 <= result["stalled_rate"] <= result["timeout_rate"]
+        # Where each episode started, was going and ended, in the episodes' order.
+        with open(run_dir / result["paths_csv"], newline="") as stream:
+            paths = list(csv.DictReader(stream))
+        assert [(p["robot_id"], p["episode"], p["outcome"]) for p in paths] == [
+            (r["robot_id"], r["episode"], r["outcome"]) for r in rows
+        ]
+        for p in paths:
+            start, end = (
+                (float(p["start_x"]), float(p["start_y"])),
+                (float(p["end_x"]), float(p["end_y"])),
+            )
+            goal = (float(p["goal_x"]), float(p["goal_y"]))
+            assert float(p["path_m"]) >= math.dist(start, end) - 1e-9
+            assert float(p["path_m"]) <= 3 * 0.25 * 0.1 + 1e-6  # 3 steps at ≤ 0.25 m/s
+            assert math.dist(start, goal) > 0.5  # a goal is sampled away from its start
+        for robot in ("0", "1"):  # a new goal every episode
+            goals = [(p["goal_x"], p["goal_y"]) for p in paths if p["robot_id"] == robot]
+            assert len(set(goals)) == len(goals) == 2
 
 
 def test_evaluate_refuses_a_time_limit_below_one_step(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@ import numpy as np
 from PIL import Image
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
+from fl_swarm_sim.layouts import load_layout
 from fl_swarm_sim.plots import (
     BarSeries,
     average_over_agents,
@@ -13,6 +14,7 @@ from fl_swarm_sim.plots import (
     plot_reward_bands,
     plot_reward_curve,
     plot_robot_rewards,
+    plot_trajectories,
     rewards_by_robot,
     rolling_mean,
 )
@@ -115,3 +117,31 @@ def test_outcome_panels_write_a_real_png_and_skip_labels_without_seeds(tmp_path)
     with Image.open(path) as image:
         assert image.format == "PNG" and image.width > 200
         assert image.convert("L").getextrema()[0] < 128
+
+
+def test_trajectories_draw_a_missed_goal_where_it_is(tmp_path):
+    # Prepare: robot 0 in the first room of the training layout; a success and a timeout that
+    # ended 0.4 m short of its goal in the room's upper-right corner.
+    layout = load_layout("train_4x4")
+    paths = {0: [[(0.5, 0.5), (1.0, 0.6)], [(0.5, 1.5), (3.3, 3.3)]]}
+    outcomes = {0: ["goal", "timeout"]}
+
+    # Execute
+    without = plot_trajectories(layout, paths, tmp_path / "without.png", outcomes=outcomes)
+    marked = plot_trajectories(
+        layout,
+        paths,
+        tmp_path / "marked.png",
+        outcomes=outcomes,
+        goals={0: [(1.0, 0.6), (3.6, 3.6)]},
+    )
+
+    # Assert: the only difference is the missed goal, in the upper right of the first of the
+    # four panels (the success's goal is not drawn: its star is where the path ends).
+    with Image.open(without) as a, Image.open(marked) as b:
+        changed = np.asarray(a.convert("L")) != np.asarray(b.convert("L"))
+    height, width = changed.shape
+    rows, columns = np.nonzero(changed)
+    assert len(rows) > 20
+    assert width / 8 < columns.min() and columns.max() < width / 4
+    assert rows.max() < height / 2
