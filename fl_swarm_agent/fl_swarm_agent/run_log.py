@@ -12,10 +12,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, Generic, TextIO, TypeVar
-
-if TYPE_CHECKING:
-    from _typeshed import DataclassInstance
+from typing import Any, ClassVar, Generic, Protocol, TextIO, TypeVar
 
 EPISODES_CSV = "episodes.csv"
 COMMUNICATION_CSV = "communication.csv"
@@ -59,7 +56,11 @@ class TransferRecord:
     bytes: int
 
 
-RecordT = TypeVar("RecordT", bound="DataclassInstance")
+class _Dataclass(Protocol):
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+
+
+RecordT = TypeVar("RecordT", bound=_Dataclass)
 """Any flat dataclass of int, float and str fields is a CSV record."""
 
 
