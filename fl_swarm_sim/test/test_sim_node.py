@@ -188,6 +188,11 @@ def run_prompt_episode(
     # The goal topic keeps only its latest sample for a late joiner: wait for episode 0's goal
     # so a goal subscription matched after the reset cannot miss it.
     agents.spin_until(lambda: len(agents.goals[0]) >= 1, 20.0, "the first goal")
+    # Discover the reset service now: found mid-loop under CI load, its discovery outlasted the
+    # 5 s step timeout once, robot 0 missed step 15 and the reset began at step 17.
+    from fl_swarm_msgs_py.graph_wait import wait_until
+
+    wait_until(agents.reset_clients[0].service_is_ready, 30.0, "reset_episode service")
     trace: list[tuple[float, ...]] = []
     for k in range(1, 31):
         for robot, (v, w) in enumerate([(0.15, 0.5), (0.1, -0.3)]):
