@@ -6,7 +6,8 @@ SHELL := /bin/bash
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 VPY := $(VENV)/bin/python
-PACKAGES := fl_swarm_msgs_py fl_swarm_agent fl_swarm_aggregator fl_swarm_sim whycode_localiser
+PACKAGES := fl_swarm_msgs_py fl_swarm_agent fl_swarm_aggregator fl_swarm_sim whycode_localiser \
+	fl_swarm_bringup
 # Pure modules that mypy checks strictly (no rclpy, no nodes).
 PURE_MODULES := $(shell find $(foreach p,$(PACKAGES),$(p)/$(p)) -name '*.py' -not -name '*_node.py' 2>/dev/null)
 PACKAGE_SOURCES := $(shell find $(PACKAGES) -type f \
@@ -26,7 +27,7 @@ help:
 	@echo "make run    - train a simulated swarm and evaluate it (bootstraps everything)"
 	@echo "make test   - ruff, mypy and the whole pytest suite (bootstraps everything)"
 	@echo "make bench  - benchmarks; results land in benchmarks/results/"
-	@echo "make build  - colcon build of the five packages into install/"
+	@echo "make build  - colcon build of the six packages into install/"
 	@echo "make clean  - remove build/, install/, log/ (keeps .venv)"
 
 $(VENV_STAMP): requirements.txt
@@ -70,11 +71,11 @@ pytest: $(BUILD_STAMP) system-deps
 
 test: lint typecheck pytest
 
-FL_SWARM := install/fl_swarm_sim/lib/fl_swarm_sim/fl-swarm
+FL_SWARM := install/fl_swarm_bringup/lib/fl_swarm_bringup/fl-swarm
 RUN_NAME ?= make-run-$(shell date +%Y%m%d-%H%M%S)
 
 run: $(BUILD_STAMP)
-	$(ENV) $(FL_SWARM) train --config fl_swarm_sim/config/make_run.yaml --name $(RUN_NAME) \
+	$(ENV) $(FL_SWARM) train --config fl_swarm_bringup/config/make_run.yaml --name $(RUN_NAME) \
 		--evaluate 20
 
 bench: $(BUILD_STAMP)

@@ -16,13 +16,14 @@ from fl_swarm_msgs_py.isolation import isolate_ros_environment
 
 # With --import-mode=importlib, pytest names a test module after its path (fl_swarm_sim/test/...)
 # and would register the outer ament folder as a namespace package shadowing the real one.
-# Importing the five real packages first keeps the names bound to the source packages.
+# Importing the six real packages first keeps the names bound to the source packages.
 for _package in (
     "fl_swarm_msgs_py",
     "fl_swarm_agent",
     "fl_swarm_aggregator",
     "fl_swarm_sim",
     "whycode_localiser",
+    "fl_swarm_bringup",
 ):
     importlib.import_module(_package)
 

@@ -28,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from fl_swarm_sim.experiment import RECIPES
-from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json
+from fl_swarm_bringup.experiment import RECIPES
+from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-CONFIG = ROOT / "fl_swarm_sim" / "config" / "make_run.yaml"
+CONFIG = ROOT / "fl_swarm_bringup" / "config" / "make_run.yaml"
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     "paper": (),
@@ -119,8 +119,8 @@ def saturation(path: Path) -> dict[str, float]:
     import torch
 
     from fl_swarm_agent.ddpg import DDPGAgent
-    from fl_swarm_sim.evaluation import final_policies
-    from fl_swarm_sim.launcher import load_run_config
+    from fl_swarm_bringup.evaluation import final_policies
+    from fl_swarm_bringup.launcher import load_run_config
 
     learning, _ = load_run_config(path / "config.yaml")
     v_sat, w_sat, speed, wants_speed, stuck = [], [], [], [], []
@@ -224,7 +224,7 @@ def main() -> int:
         "--report-only", action="store_true", help="train nothing; tabulate the finished runs"
     )
     args = parser.parse_args()
-    fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
+    fl = ROOT / "install" / "fl_swarm_bringup" / "lib" / "fl_swarm_bringup" / "fl-swarm"
     names = args.only or list(VARIANTS)
     todo = [  # seed-major, so the first results compare variants on the same seed
         (name, seed)

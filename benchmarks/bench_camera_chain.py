@@ -31,9 +31,10 @@ sys.path.insert(0, str(ROOT / "tests"))
 from camera_chain import ROBOT, ChainRun, run_chain, sim_render_ms  # noqa: E402
 
 from fl_swarm_agent.metrics import completion_time, success_rate  # noqa: E402
+from fl_swarm_bringup import node_set  # noqa: E402
+from fl_swarm_bringup.evaluation import evaluation_episodes  # noqa: E402
+from fl_swarm_bringup.run_config import load_run_config  # noqa: E402
 from fl_swarm_msgs_py.executables import find_node_executable  # noqa: E402
-from fl_swarm_sim import launcher  # noqa: E402
-from fl_swarm_sim.evaluation import evaluation_episodes  # noqa: E402
 
 SEED = 10_000
 """The evaluation seed of ``fl-swarm evaluate`` for a seed-0 run: starts and goals unseen."""
@@ -42,8 +43,9 @@ SEED = 10_000
 def train_policy(runs: Path) -> Path:
     run_dir = runs / "camera-chain-policy"
     if not (run_dir / "summary.json").is_file():
-        fl = find_node_executable("fl_swarm_sim", "fl-swarm")
-        argv = [str(fl), "train", "--in-process", "--config", "fl_swarm_sim/config/make_run.yaml"]
+        fl = find_node_executable("fl_swarm_bringup", "fl-swarm")
+        make_run = "fl_swarm_bringup/config/make_run.yaml"
+        argv = [str(fl), "train", "--in-process", "--config", make_run]
         argv += ["--strategy", "iddpg", "--robots", "1", "--seed", "0"]
         argv += ["--runs-dir", str(runs), "--name", run_dir.name]
         subprocess.run(argv, check=True, cwd=ROOT)
@@ -86,10 +88,10 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/camera_chain.json")
     args = parser.parse_args()
     policy_run = args.policy_run or train_policy(args.work)
-    learning, _ = launcher.load_run_config(policy_run / "config.yaml")
+    learning, _ = load_run_config(policy_run / "config.yaml")
     checkpoint = max((policy_run / f"robot_{ROBOT}" / "checkpoints").iterdir())
     overrides = [
-        *launcher.learning_overrides(learning),
+        *node_set.learning_overrides(learning),
         "training.num_robots=1",
         f"training.episodes={args.episodes}",
     ]

@@ -1,6 +1,6 @@
 """Compression under a budget: FLDDPG with float32, float16 and int8 models, same byte budget.
 
-Each encoding trains the same swarm (``make run``'s profile, ``fl_swarm_sim/config/make_run.yaml``:
+Each encoding trains the same swarm (``make run``'s profile, ``make_run.yaml`` of fl_swarm_bringup:
 4 robots × 50 episodes ≤ 250 steps, paper networks, batch 256) in process, with the same seeds
 and the same per-robot budget, and with ``federated.sync_period: 0`` so the period comes from the
 budget and the encoding (``fl_swarm_agent.budget.plan``: the smallest p with
@@ -56,15 +56,16 @@ from fl_swarm_agent.budget import cycle_bytes, effective_sync_period, plan
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.evaluation import evaluate_run, final_policies
+from fl_swarm_bringup.plots import average_over_agents, rewards_by_robot, rolling_mean
+from fl_swarm_bringup.reports import load_episodes, load_transfers
+from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config
 from fl_swarm_msgs_py.wire import Encoding, ModelUpload, decode, encode
-from fl_swarm_sim import launcher
-from fl_swarm_sim.evaluation import final_policies
-from fl_swarm_sim.plots import average_over_agents, rewards_by_robot, rolling_mean
-from fl_swarm_sim.reports import load_episodes, load_transfers
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-MAKE_RUN = HERE.parent / "fl_swarm_sim" / "config" / "make_run.yaml"
+MAKE_RUN = HERE.parent / "fl_swarm_bringup" / "config" / "make_run.yaml"
 ENCODINGS = ("float32", "float16", "int8")
 CONTROL_LABEL = "f32 every ep."
 """The control: float32 synced every episode with no budget (what int8 buys, without int8)."""
@@ -129,11 +130,11 @@ def run_one(
 ) -> dict[str, Any]:
     """Train one swarm, evaluate it and collect what the comparison needs (``sync_period`` 0:
     derived from the budget)."""
-    args = launcher.build_parser().parse_args(
+    args = cli.build_parser().parse_args(
         train_args(encoding, seed, budget_mb, runs_dir, quick, sync_period)
     )
-    run = launcher.resolve_config(args)
-    launcher.prepare_run_dir(run, resume=False)
+    run = resolve_config(args)
+    prepare_run_dir(run, resume=False)
     config = run.learning
     planned = plan("flddpg", config, Encoding(encoding))
     print(
@@ -142,10 +143,10 @@ def run_one(
         flush=True,
     )
     started = time.monotonic()
-    summary = launcher.train_in_process(run)
+    summary = training.train_in_process(run)
     train_s = time.monotonic() - started
     started = time.monotonic()
-    evaluation = launcher.evaluate_run(run.run_dir, episodes=eval_episodes)
+    evaluation = evaluate_run(run.run_dir, episodes=eval_episodes)
     eval_s = time.monotonic() - started
 
     robots = config.training.num_robots
@@ -447,8 +448,8 @@ def main(argv: list[str]) -> int:
     started = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
         runs_dir = args.keep_runs or Path(tmp)
-        probe = launcher.resolve_config(
-            launcher.build_parser().parse_args(train_args("int8", 0, 0, runs_dir, args.quick))
+        probe = resolve_config(
+            cli.build_parser().parse_args(train_args("int8", 0, 0, runs_dir, args.quick))
         )
         budget_mb = budget_megabytes(probe.learning)
         runs = [

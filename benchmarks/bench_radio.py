@@ -2,7 +2,7 @@
 
 ``tests/netns.py``'s star (aggregator in a hub namespace, sim node in a world namespace, each
 agent in its own with a shaped radio to the hub and an unshaped sensor bus to the world) runs
-``fl_swarm_sim.launcher.train_graph`` with ``transport=chunked``: 4 robots, the paper's
+``fl_swarm_bringup.launcher.train_graph`` with ``transport=chunked``: 4 robots, the paper's
 26-512-512-2 networks in float32 (2.2 MB per model each way per round), a round after every
 episode. Per round: who made it, how long it was open, when each upload arrived, the time from
 one round's close to the next (training + upload + download); per robot: payload bytes (the
@@ -31,7 +31,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import netns  # noqa: E402
 
-from fl_swarm_sim import launcher  # noqa: E402
+from fl_swarm_bringup import cli, training  # noqa: E402
+from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = 4
@@ -63,15 +64,15 @@ def main() -> int:
     argv = ["train", "--robots", str(ROBOTS), "--episodes", str(episodes), "--steps", str(steps)]
     argv += ["--runs-dir", str(args.runs_dir), "--name", time.strftime("%Y%m%d_%H%M%S")]
     argv += [item for override in OVERRIDES for item in ("--set", override)]
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
+    run = resolve_config(cli.build_parser().parse_args(argv))
+    prepare_run_dir(run, resume=False)
     load_start = os.getloadavg()
     with netns.swarm_star(ROBOTS) as net:
         for robot in range(ROBOTS):
             net.shape_radio(robot, **RADIO)
         before = [net.radio_bytes(r) for r in range(ROBOTS)]
         started = time.monotonic()
-        summary = launcher.train_graph(
+        summary = training.train_graph(
             run, resume=False, transport="chunked", transfer_deadline_s=80.0, place=net.place
         )
         wall = time.monotonic() - started

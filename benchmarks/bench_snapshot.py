@@ -28,9 +28,9 @@ import torch
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.replay_buffer import ReplayBuffer
+from fl_swarm_bringup.in_process import InProcessSwarm
+from fl_swarm_bringup.snapshot import latest_snapshot, load_snapshot, save_snapshot
 from fl_swarm_sim.arena import ArenaConfig
-from fl_swarm_sim.in_process import InProcessSwarm
-from fl_swarm_sim.snapshot import latest_snapshot, load_snapshot, save_snapshot
 
 RESULTS = Path(__file__).resolve().parent / "results" / "snapshot.json"
 

@@ -35,8 +35,9 @@ from pathlib import Path
 from typing import Any
 
 from fl_swarm_agent.budget import effective_sync_period
-from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import load_episodes
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.reports import load_episodes
+from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config
 
 Row = dict[str, Any]
 RESULTS = Path(__file__).resolve().parent / "results" / "swarm.json"
@@ -63,7 +64,7 @@ def _first_step_epoch(run_dir: Path) -> float:
 def run(
     name: str, runs_dir: Path, episodes: int, steps: int, graph: bool, sync_period: int = 0
 ) -> Row:
-    args = launcher.build_parser().parse_args(
+    args = cli.build_parser().parse_args(
         [
             "train",
             "--robots", str(NUM_ROBOTS),
@@ -75,14 +76,14 @@ def run(
             "--name", name,
         ]
     )  # fmt: skip
-    config = launcher.resolve_config(args)
-    launcher.prepare_run_dir(config, resume=False)
+    config = resolve_config(args)
+    prepare_run_dir(config, resume=False)
     load = os.getloadavg()[0]
     cpu_before = _cpu_s()
     launched = time.time()
     started = time.monotonic()
     summary = (
-        launcher.train_graph(config, resume=False) if graph else launcher.train_in_process(config)
+        training.train_graph(config, resume=False) if graph else training.train_in_process(config)
     )
     wall = time.monotonic() - started
     cpu = _cpu_s() - cpu_before

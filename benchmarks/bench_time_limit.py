@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json
+from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -101,7 +101,7 @@ def main() -> int:
         "--report-only", action="store_true", help="evaluate nothing; tabulate what was evaluated"
     )
     args = parser.parse_args()
-    fl = ROOT / "install" / "fl_swarm_sim" / "lib" / "fl_swarm_sim" / "fl-swarm"
+    fl = ROOT / "install" / "fl_swarm_bringup" / "lib" / "fl_swarm_bringup" / "fl-swarm"
     runs = finished_runs([p for p in args.runs if p.exists()])
     result_name = time_limit_evaluation_json(args.steps)
     todo = [run for run in runs if not (run / result_name).is_file() and not args.report_only]

@@ -1,7 +1,5 @@
 """ament_python build of fl_swarm_sim: colcon and pip both build this file."""
 
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "fl_swarm_sim"
@@ -11,12 +9,10 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
     # Data the code reads at run time travels inside the Python package.
-    package_data={package_name: ["*.yaml", "config/*.yaml", "layouts/*.yaml"]},
+    package_data={package_name: ["layouts/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
-        ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
@@ -24,7 +20,8 @@ setup(
     maintainer_email="fl-swarm@example.org",
     description=(
         "pybullet stand-in for the fl-swarm arena: differential-drive robots, vectorised "
-        "lidar, YAML layouts, rendering, and the lockstep sim node."
+        "lidar, YAML layouts, the overhead camera, and the lockstep sim node; it knows "
+        "nothing of learning."
     ),
     license="Apache-2.0",
     entry_points={
@@ -32,8 +29,6 @@ setup(
             # One executable per node, named after its module.
             "sim_node = fl_swarm_sim.sim_node:main",
             "responder_node = fl_swarm_sim.responder_node:main",
-            # The swarm launcher (not a node): train, evaluate, compare.
-            "fl-swarm = fl_swarm_sim.launcher:main",
         ],
     },
 )

@@ -28,15 +28,15 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 
 from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_bringup import node_set
+from fl_swarm_bringup.reports import load_episodes
+from fl_swarm_bringup.supervisor import ProcessSpec, Supervisor
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.graph_wait import wait_until
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import LATEST_STATE_QOS, SENSOR_QOS
-from fl_swarm_sim import launcher
 from fl_swarm_sim.camera import ROBOT_MARKER_HEIGHT_M, pose_errors
 from fl_swarm_sim.layouts import load_layout
-from fl_swarm_sim.reports import load_episodes
-from fl_swarm_sim.supervisor import ProcessSpec, Supervisor
 from whycode_localiser.frame_transport import frames_environment
 from whycode_localiser.localiser import DEFAULT_ROBOT_MARKER_IDS
 
@@ -172,7 +172,7 @@ def chain_specs(
         "camera_rate_hz": camera_rate_hz,
         "publish_ground_truth_pose": not camera_poses,
     }
-    localiser_argv = launcher.node_argv(
+    localiser_argv = node_set.node_argv(
         "whycode_localiser", "localiser_node", None, {"default_height": ROBOT_MARKER_HEIGHT_M}
     )
     # Numeric arrays (node_argv writes lists as string arrays).
@@ -191,11 +191,11 @@ def chain_specs(
         "lockstep": False,
         "use_sim_time": True,
     }
-    agent_argv = launcher.node_argv(
+    agent_argv = node_set.node_argv(
         "fl_swarm_agent", "agent_node", topics.robot_namespace(ROBOT), agent
     )
     return [
-        ProcessSpec("sim_node", launcher.node_argv("fl_swarm_sim", "sim_node", None, sim),
+        ProcessSpec("sim_node", node_set.node_argv("fl_swarm_sim", "sim_node", None, sim),
                     logs / "sim_node.log", env),
         ProcessSpec("localiser_node", localiser_argv, logs / "localiser_node.log", env),
         ProcessSpec("agent_node", agent_argv, logs / "agent_node.log", env),

@@ -40,7 +40,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from fl_swarm_sim.supervisor import ProcessSpec
+from fl_swarm_bringup.supervisor import ProcessSpec
 
 PREFIX = "flsw_"
 SUBNET_FIRST_OCTETS = "10.213"
@@ -374,7 +374,7 @@ class SwarmNet:
         return ["ip", "netns", "exec", namespace, *argv]
 
     def place(self, spec: ProcessSpec) -> ProcessSpec:
-        """``spec`` (a node of ``launcher.graph_specs``) run in its namespace with the ROS
+        """``spec`` (a node of ``training.graph_specs``) run in its namespace with the ROS
         settings of its links: ``train_graph(..., place=net.place)``."""
         ns = self.namespace_of(spec.name)
         restart = spec.restart_argv
@@ -386,7 +386,7 @@ class SwarmNet:
         )
 
     def namespace_of(self, node_name: str) -> str:
-        """Where a swarm node of ``fl_swarm_sim.launcher.graph_specs`` runs: the sim node in the
+        """Where a swarm node of ``fl_swarm_bringup.training.graph_specs`` runs: the sim node in the
         world, the aggregator in the hub, ``agent_node_<i>`` in robot ``i``'s namespace."""
         if node_name == "sim_node":
             return self.world

@@ -1,7 +1,7 @@
 """Small graph runs for end-to-end tests: configurations, checkpoints, the nodes' commands.
 
 :func:`graph_specs` gives the launcher's own process specs, so a test can start the swarm
-under its own :class:`~fl_swarm_sim.supervisor.Supervisor` and kill single nodes, which the
+under its own :class:`~fl_swarm_bringup.supervisor.Supervisor` and kill single nodes, which the
 supervisor then restarts as the launcher's does (``resume:=true``).
 """
 
@@ -20,9 +20,10 @@ from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
 from fl_swarm_agent.run_artifacts import latest_checkpoint
 from fl_swarm_aggregator.server_checkpoint import ROUNDS_CSV
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.run_config import RunConfig, prepare_run_dir, resolve_config
+from fl_swarm_bringup.supervisor import ProcessSpec
 from fl_swarm_msgs_py.transport import DDS
-from fl_swarm_sim import launcher
-from fl_swarm_sim.supervisor import ProcessSpec
 
 TINY = [
     "network.hidden_sizes=[32,32]",
@@ -46,11 +47,11 @@ def train_argv(
 
 def run_config(
     tmp_path: Path, name: str, robots: int, episodes: int, steps: int, *extra: str
-) -> launcher.RunConfig:
+) -> RunConfig:
     """A prepared run directory ``tmp_path/name`` for a seed-7 run of ``TINY`` + ``extra``."""
     argv = train_argv(tmp_path, name, robots, episodes, steps, *extra)
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
+    run = resolve_config(cli.build_parser().parse_args(argv))
+    prepare_run_dir(run, resume=False)
     return run
 
 
@@ -110,7 +111,7 @@ def latest_episodes_done(run_dir: Path, robot: int) -> int:
     return int(json.loads((latest / CONTROLLER_STATE_FILE).read_text())["episodes_done"])
 
 
-def training_over(run: launcher.RunConfig) -> bool:
+def training_over(run: RunConfig) -> bool:
     """Every robot has written its final checkpoint (the launcher then stops the nodes)."""
     episodes = run.learning.training.episodes
     robots = range(run.learning.training.num_robots)
@@ -129,12 +130,12 @@ def closed_rounds(run_dir: Path) -> list[dict[str, str]]:
 
 
 def graph_specs(
-    run: launcher.RunConfig, step_timeout_s: float = 0.5, **agent_params: Any
+    run: RunConfig, step_timeout_s: float = 0.5, **agent_params: Any
 ) -> list[ProcessSpec]:
-    """The launcher's specs of the run's processes (``launcher.graph_specs``, over DDS, sim
+    """The launcher's specs of the run's processes (``training.graph_specs``, over DDS, sim
     step timeout ``step_timeout_s``), with ``agent_params`` added to each agent's command and
     its restart command (``resume:=true``)."""
-    specs = launcher.graph_specs(
+    specs = training.graph_specs(
         run, resume=False, step_timeout_s=step_timeout_s, federated_params={"transport": DDS}
     )
     extra = [item for k, v in agent_params.items() for item in ("-p", f"{k}:={v}")]

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from fl_swarm_sim import launcher
+from fl_swarm_bringup import cli, node_set, training
+from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -41,12 +42,12 @@ def policy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
     for item in ("network.hidden_sizes=[32,32]", "ddpg.batch_size=16", "ddpg.learning_starts=16",
                  "federated.budget_bytes=0"):  # fmt: skip
         argv += ["--set", item]
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
-    launcher.train_in_process(run)
+    run = resolve_config(cli.build_parser().parse_args(argv))
+    prepare_run_dir(run, resume=False)
+    training.train_in_process(run)
     checkpoint = max((run.run_dir / f"robot_{ROBOT}" / "checkpoints").iterdir())
     overrides = [
-        *launcher.learning_overrides(run.learning),
+        *node_set.learning_overrides(run.learning),
         f"training.episodes={EPISODES}",
         f"training.steps_per_episode={STEPS}",
     ]

@@ -19,12 +19,13 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import UInt8MultiArray
 
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.reports import episodes_done, load_episodes, load_transfers
+from fl_swarm_bringup.run_config import LaunchError, resolve_config
+from fl_swarm_bringup.supervisor import Supervisor
 from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
-from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import episodes_done, load_episodes, load_transfers
-from fl_swarm_sim.supervisor import Supervisor
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -44,11 +45,11 @@ from swarm_runs import (  # noqa: E402
 def test_graph_and_in_process_take_identical_decisions(tmp_path):
     # Prepare: the same FLDDPG configuration, through ROS (`fl-swarm train`) and in one process.
     argv = train_argv(tmp_path, "graph", 2, 2, 40)
-    graph = launcher.resolve_config(launcher.build_parser().parse_args(argv))
+    graph = resolve_config(cli.build_parser().parse_args(argv))
     inproc = run_config(tmp_path, "inproc", 2, 2, 40)
     # Execute
-    assert launcher.main(argv) == 0
-    launcher.train_in_process(inproc)
+    assert cli.main(argv) == 0
+    training.train_in_process(inproc)
     # Assert: the graph run's directory is complete; same episodes, same rewards, same final
     # weights, same bytes.
     assert missing_run_files(graph.run_dir, 2, graph=True) == []
@@ -104,7 +105,7 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
 
     def train():
         try:
-            launcher.train_graph(run, resume=False, domain_id=ros_domain_id)
+            training.train_graph(run, resume=False, domain_id=ros_domain_id)
         except BaseException as error:
             failure.append(error)
 
@@ -205,7 +206,7 @@ def test_a_killed_agent_does_not_stop_the_round(tmp_path):
 
 
 def test_cli_rejects_a_bad_override_clearly(tmp_path, capsys):
-    code = launcher.main(
+    code = cli.main(
         ["train", "--in-process", "--runs-dir", str(tmp_path), "--set", "ddpg.no_such_key=1"]
     )
     assert code == 1
@@ -213,7 +214,7 @@ def test_cli_rejects_a_bad_override_clearly(tmp_path, capsys):
 
 
 def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
-    code = launcher.main(
+    code = cli.main(
         [
             "train", "--in-process", "--robots", "2", "--episodes", "2", "--steps", "30",
             "--runs-dir", str(tmp_path), "--name", "cli", "--evaluate", "1",
@@ -225,7 +226,7 @@ def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
     assert missing_run_files(run_dir, 2, graph=False) == []
     for name in ("evaluation.json", "eval_train_4x4.png", "eval_eval_real_4x3.png"):
         assert (run_dir / name).is_file(), name
-    compare = launcher.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
+    compare = cli.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
     assert compare == 0
     for name in ("table.md", "reward_curves.png", "bytes.png", "evaluation.png"):
         assert (tmp_path / "cmp" / name).is_file(), name
@@ -268,7 +269,7 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
 
     def train():
         try:
-            launcher.train_graph(run, resume=False)
+            training.train_graph(run, resume=False)
             outcome.append(None)
         except BaseException as error:
             outcome.append(error)
@@ -277,7 +278,7 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
     thread.start()
     # Wait until the robots are learning, then kill the simulator hard.
     deadline = time.monotonic() + 240
-    from fl_swarm_sim.reports import episodes_done
+    from fl_swarm_bringup.reports import episodes_done
 
     while time.monotonic() < deadline and sum(episodes_done(run.run_dir).values()) < 1:
         assert thread.is_alive(), f"the run ended early: {outcome}"
@@ -289,7 +290,7 @@ def test_a_crashed_child_stops_the_whole_run_with_a_clear_error(tmp_path):
     thread.join(timeout=60)
     assert not thread.is_alive()
     (error,) = outcome
-    assert isinstance(error, launcher.LaunchError)
+    assert isinstance(error, LaunchError)
     assert "sim_node exited" in str(error)
     # Every other process of the run is gone (its agents name the run directory): no orphan
     # keeps the domain busy.
@@ -308,7 +309,7 @@ def test_ctrl_c_on_fl_swarm_train_stops_every_process_and_exits_130(tmp_path):
     run_dir = tmp_path / "ctrl_c"
     with open(tmp_path / "fl-swarm.err", "wb") as err:
         process = subprocess.Popen(
-            [str(find_node_executable("fl_swarm_sim", "fl-swarm")), *argv],
+            [str(find_node_executable("fl_swarm_bringup", "fl-swarm")), *argv],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=err,

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import load_episodes, load_transfers
+from fl_swarm_bringup import training
+from fl_swarm_bringup.reports import load_episodes, load_transfers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -28,8 +28,8 @@ def test_an_authenticated_graph_matches_the_authenticated_in_process_run(tmp_pat
         run_config(tmp_path, "inproc", 2, 2, 40),
     )
     # Execute
-    launcher.train_graph(graph, resume=False, swarm_key_file=str(key))
-    launcher.train_in_process(inproc, swarm_key_file=str(key))
+    training.train_graph(graph, resume=False, swarm_key_file=str(key))
+    training.train_in_process(inproc, swarm_key_file=str(key))
     # Assert: same rewards, same bytes, and those are the tagged sizes.
     rewards = [
         [(e.robot_id, e.episode, e.reward) for e in load_episodes(r.run_dir)]

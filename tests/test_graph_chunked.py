@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import load_episodes, load_transfers
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.reports import load_episodes, load_transfers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -24,8 +24,8 @@ def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
     )
 
     # Execute
-    launcher.train_graph(graph, resume=False, transport="chunked")
-    launcher.train_in_process(inproc)
+    training.train_graph(graph, resume=False, transport="chunked")
+    training.train_in_process(inproc)
 
     # Assert: same rewards, weights and bytes; the federated payloads went as chunks.
     rewards = [
@@ -54,7 +54,7 @@ def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
 
 
 def test_in_process_runs_refuse_a_transport(tmp_path, capsys):
-    code = launcher.main(
+    code = cli.main(
         ["train", "--in-process", "--transport", "chunked", "--runs-dir", str(tmp_path)]
     )
 

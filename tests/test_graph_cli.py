@@ -8,11 +8,19 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fl_swarm_sim import launcher
+from fl_swarm_bringup import cli
+from fl_swarm_bringup.run_config import (
+    CONFIG_YAML,
+    LaunchError,
+    RunConfig,
+    prepare_run_dir,
+    resolve_config,
+    resolve_resumed_config,
+)
 
 
-def resolve(*argv: str) -> launcher.RunConfig:
-    return launcher.resolve_config(launcher.build_parser().parse_args(["train", *argv]))
+def resolve(*argv: str) -> RunConfig:
+    return resolve_config(cli.build_parser().parse_args(["train", *argv]))
 
 
 def test_train_options_reach_the_resolved_config(tmp_path):
@@ -53,19 +61,19 @@ def test_train_options_reach_the_resolved_config(tmp_path):
     assert last.learning.federated.soft_update_tau == 0.5
 
 
-def saved_run(tmp_path: Path) -> tuple[launcher.RunConfig, str]:
+def saved_run(tmp_path: Path) -> tuple[RunConfig, str]:
     """A run directory as `fl-swarm train` leaves it, trained with non-default options."""
     run = resolve(
         "--tau", "0.25", "--robots", "2", "--set", "ddpg.batch_size=16",
         "--set", "sim.layout=eval_real_4x3", "--runs-dir", str(tmp_path), "--name", "r",
     )  # fmt: skip
-    launcher.prepare_run_dir(run, resume=False)
-    return run, (run.run_dir / launcher.CONFIG_YAML).read_text()
+    prepare_run_dir(run, resume=False)
+    return run, (run.run_dir / CONFIG_YAML).read_text()
 
 
-def resumed(tmp_path: Path, *argv: str) -> launcher.RunConfig:
+def resumed(tmp_path: Path, *argv: str) -> RunConfig:
     args = ["train", "--resume", "--runs-dir", str(tmp_path), "--name", "r", *argv]
-    return launcher.resolve_resumed_config(launcher.build_parser().parse_args(args))
+    return resolve_resumed_config(cli.build_parser().parse_args(args))
 
 
 def test_resume_keeps_the_saved_config(tmp_path):
@@ -74,14 +82,14 @@ def test_resume_keeps_the_saved_config(tmp_path):
     for argv in ((), ("--tau", "0.25", "--robots", "2", "--set", "sim.layout=eval_real_4x3")):
         run = resumed(tmp_path, *argv)
         assert run.learning == saved.learning and run.sim == saved.sim, argv
-        launcher.prepare_run_dir(run, resume=True)
-        assert (saved.run_dir / launcher.CONFIG_YAML).read_text() == text
+        prepare_run_dir(run, resume=True)
+        assert (saved.run_dir / CONFIG_YAML).read_text() == text
 
 
 def test_resume_refuses_options_that_change_the_saved_config(tmp_path, capsys):
     _, text = saved_run(tmp_path)
     # Execute: the whole command, as typed.
-    code = launcher.main(
+    code = cli.main(
         [
             "train", "--resume", "--runs-dir", str(tmp_path), "--name", "r",
             "--tau", "0.5", "--set", "ddpg.batch_size=8", "--set", "sim.layout=train_4x4",
@@ -94,20 +102,20 @@ def test_resume_refuses_options_that_change_the_saved_config(tmp_path, capsys):
     assert "ddpg.batch_size: 16 -> 8" in err
     assert "sim.layout: 'eval_real_4x3' -> 'train_4x4'" in err
     assert "graph run on ROS_DOMAIN_ID" not in err
-    assert (tmp_path / "r" / launcher.CONFIG_YAML).read_text() == text
+    assert (tmp_path / "r" / CONFIG_YAML).read_text() == text
 
 
 def test_resume_refuses_a_config_file_that_differs_and_a_run_that_is_not_there(tmp_path):
     saved_run(tmp_path)
     other = tmp_path / "other.yaml"
     other.write_text(yaml.safe_dump({"federated": {"soft_update_tau": 0.25}}))
-    with pytest.raises(launcher.LaunchError, match=r"ddpg\.batch_size: 16 -> "):
+    with pytest.raises(LaunchError, match=r"ddpg\.batch_size: 16 -> "):
         resumed(tmp_path, "--config", str(other), "--robots", "2")
-    with pytest.raises(launcher.LaunchError, match="not found"):
-        launcher.resolve_resumed_config(
-            launcher.build_parser().parse_args(
+    with pytest.raises(LaunchError, match="not found"):
+        resolve_resumed_config(
+            cli.build_parser().parse_args(
                 ["train", "--resume", "--runs-dir", str(tmp_path), "--name", "nothing"]
             )
         )
-    with pytest.raises(launcher.LaunchError, match="--name"):
-        launcher.resolve_resumed_config(launcher.build_parser().parse_args(["train", "--resume"]))
+    with pytest.raises(LaunchError, match="--name"):
+        resolve_resumed_config(cli.build_parser().parse_args(["train", "--resume"]))

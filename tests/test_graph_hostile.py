@@ -36,13 +36,14 @@ from std_msgs.msg import UInt8MultiArray
 from fl_swarm_agent.budget import cycle_bytes
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_aggregator.server_checkpoint import LEDGER_CSV, REJECTIONS_CSV
+from fl_swarm_bringup import training
+from fl_swarm_bringup.reports import load_episodes, load_transfers
+from fl_swarm_bringup.run_config import RunConfig
+from fl_swarm_bringup.supervisor import ProcessSpec
 from fl_swarm_msgs_py import topics, wire
 from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
-from fl_swarm_sim import launcher
-from fl_swarm_sim.reports import load_episodes, load_transfers
-from fl_swarm_sim.supervisor import ProcessSpec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -224,7 +225,7 @@ def budget_overrides() -> list[str]:
     return [f"federated.budget_bytes={2 * cycle + cycle // 2}", "federated.round_timeout_s=3.0"]
 
 
-def server_charges(run: launcher.RunConfig) -> list[tuple[int, str, int, int]]:
+def server_charges(run: RunConfig) -> list[tuple[int, str, int, int]]:
     """The aggregator's ledger journal as sorted (robot, direction, round, bytes)."""
     with open(run.run_dir / "aggregator" / LEDGER_CSV, newline="") as stream:
         return sorted(
@@ -233,13 +234,13 @@ def server_charges(run: launcher.RunConfig) -> list[tuple[int, str, int, int]]:
         )
 
 
-def rejections(run: launcher.RunConfig) -> Counter[tuple[str, str]]:
+def rejections(run: RunConfig) -> Counter[tuple[str, str]]:
     """The aggregator's rejection journal, counted per (topic, reason)."""
     with open(run.run_dir / "aggregator" / REJECTIONS_CSV, newline="") as stream:
         return Counter((row["topic"], row["reason"]) for row in csv.DictReader(stream))
 
 
-def agent_rejections(run: launcher.RunConfig, robot: int) -> Counter[str]:
+def agent_rejections(run: RunConfig, robot: int) -> Counter[str]:
     """What an agent refused, per reason, from the summary it logs when it stops."""
     log = (run.run_dir / "logs" / f"agent_node_{robot}.log").read_text()
     summaries = re.findall(r"rejected federated messages: (\{.*\})", log)
@@ -270,7 +271,7 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
 
     def train() -> None:
         try:
-            launcher.train_graph(
+            training.train_graph(
                 flooded, resume=False, domain_id=ros_domain_id, place=held_until(gate)
             )
         except BaseException as error:
@@ -293,7 +294,7 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
         gate.touch()  # after a failure too: a held sim node would keep the run from ending
         thread.join(timeout=30)
         flooder.close()
-    launcher.train_in_process(clean)
+    training.train_in_process(clean)
     # Assert: both rounds closed with both robots, not by a timeout the flood caused (with a
     # budget: not without a robot whose genuine upload was refused as over budget because
     # hostile ones were charged to it).

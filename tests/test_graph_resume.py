@@ -1,7 +1,7 @@
 """``kill -9`` of an agent mid-training, then a restart with ``resume:=true``.
 
 The graph's processes run under the test's own supervisor with the launcher's specs
-(``launcher.graph_specs``). One agent is killed right after it wrote a checkpoint, while its
+(``training.graph_specs``). One agent is killed right after it wrote a checkpoint, while its
 next episode runs, and the supervisor starts it again with its restart command
 (``resume:=true``), as ``fl-swarm train --restarts`` does. The rounds wait for it
 (the quorum is the whole swarm), so it must rejoin them: every round merged once, in order,
@@ -32,9 +32,9 @@ from fl_swarm_agent.run_log import (
     read_records,
 )
 from fl_swarm_aggregator.server_checkpoint import REJECTIONS_CSV
+from fl_swarm_bringup.reports import episodes_done
+from fl_swarm_bringup.supervisor import Supervisor
 from fl_swarm_msgs_py import topics
-from fl_swarm_sim.reports import episodes_done
-from fl_swarm_sim.supervisor import Supervisor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

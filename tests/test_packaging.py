@@ -28,6 +28,7 @@ PACKAGES = [
     "fl_swarm_aggregator",
     "fl_swarm_sim",
     "whycode_localiser",
+    "fl_swarm_bringup",
 ]
 # Import name -> the package.xml key that provides it (ROS package or rosdep key).
 IMPORT_TO_DEPENDENCY = {
@@ -52,6 +53,9 @@ IMPORT_TO_DEPENDENCY = {
     "imageio": "python3-imageio",
     "PIL": "python3-pil",
     "tensorboard": "python3-tensorboard",
+    "tqdm": "python3-tqdm",
+    "launch": "launch",
+    "launch_ros": "launch_ros",
     "setuptools": "python3-setuptools",
     **{name: name for name in PACKAGES},
 }
@@ -68,6 +72,7 @@ ROSDISTRO_KEYS = {
     "python3-pytest",
     "python3-hypothesis",
     "python3-pybullet-pip",
+    "python3-tqdm",
 }
 # Keys with no rule that resolves on noble: the README's rosdep command skips them and pip
 # installs the pinned distributions instead. (python3-pytorch-pip is end-of-life in rosdistro
@@ -179,6 +184,27 @@ def test_manifest_exec_depends_on_everything_the_code_imports(package):
     assert not unknown, f"{package} imports {unknown}: map them in IMPORT_TO_DEPENDENCY"
     missing = sorted({IMPORT_TO_DEPENDENCY[name] for name in imported} - declared)
     assert not missing, f"{package}/package.xml lacks <exec_depend> for {missing}"
+
+
+SIMULATOR_MAY_IMPORT = {
+    # The arena and its sensors: numerics, physics, images, layouts.
+    "numpy", "pybullet", "pybullet_data", "cv2", "yaml",
+    # The wire's topic names and QoS, and the marker images the overhead camera renders.
+    "fl_swarm_msgs_py", "whycode_localiser",
+    # The sim node and the responder node.
+    "rclpy", "builtin_interfaces", "geometry_msgs", "rcl_interfaces", "rosgraph_msgs",
+    "sensor_msgs", "std_srvs", "std_msgs",
+}  # fmt: skip
+LEARNING = {"torch", "fl_swarm_agent", "fl_swarm_aggregator", "fl_swarm_bringup"}
+
+
+def test_the_simulator_knows_nothing_of_learning():
+    # The simulator is the arena and nothing else (gym-pybullet-drones' shape): no learning
+    # library, no training server, no bring-up code, and a manifest that says exactly that.
+    imported = imported_top_level_names("fl_swarm_sim") - {"fl_swarm_sim"}
+    assert imported <= SIMULATOR_MAY_IMPORT, sorted(imported - SIMULATOR_MAY_IMPORT)
+    declared = declared_keys("fl_swarm_sim")
+    assert not declared & {IMPORT_TO_DEPENDENCY[name] for name in LEARNING}, sorted(declared)
 
 
 @pytest.mark.parametrize("package", PACKAGES)

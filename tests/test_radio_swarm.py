@@ -3,7 +3,7 @@
 Each test builds ``tests/netns.py``'s star: the aggregator in a hub namespace, the sim node in a
 world namespace, each agent in its own namespace with a radio to the hub (1 Mbit/s, 5 % frame
 loss both ways, shaped with tbf and nftables) and an unshaped sensor bus to the world. The
-swarm is started by ``fl_swarm_sim.launcher.train_graph`` itself, each node placed in its
+swarm is started by ``fl_swarm_bringup.launcher.train_graph`` itself, each node placed in its
 namespace, with ``transport=chunked``. Paper-size networks (26-512-512-2 actor) encoded int8
 (0.56 MB per model) keep a round to ~15 s of air time; the networks only act (too few steps
 to reach ``ddpg.learning_starts``): these tests are about the links, the rounds and the
@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns
 
 from fl_swarm_agent.run_artifacts import LATEST
-from fl_swarm_sim import launcher
+from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.run_config import RunConfig, prepare_run_dir, resolve_config
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -63,19 +64,19 @@ def star() -> Iterator[netns.SwarmNet]:
     assert not any(ns in listed for ns in net.namespaces), "namespaces left behind"
 
 
-def run_config(tmp_path: Path, name: str, episodes: int) -> launcher.RunConfig:
+def run_config(tmp_path: Path, name: str, episodes: int) -> RunConfig:
     argv = ["train", "--robots", str(ROBOTS), "--episodes", str(episodes), "--steps", str(STEPS)]
     argv += ["--seed", "3", "--runs-dir", str(tmp_path), "--name", name]
     argv += [item for override in LINK_TEST for item in ("--set", override)]
-    run = launcher.resolve_config(launcher.build_parser().parse_args(argv))
-    launcher.prepare_run_dir(run, resume=False)
+    run = resolve_config(cli.build_parser().parse_args(argv))
+    prepare_run_dir(run, resume=False)
     return run
 
 
 class Background:
     """``train_graph`` in a thread, so the test can change links and kill nodes meanwhile."""
 
-    def __init__(self, run: launcher.RunConfig, net: netns.SwarmNet, **kw: Any) -> None:
+    def __init__(self, run: RunConfig, net: netns.SwarmNet, **kw: Any) -> None:
         self.run = run
         self.summary: dict[str, Any] | None = None
         self.error: BaseException | None = None
@@ -84,9 +85,9 @@ class Background:
         )
         self._thread.start()
 
-    def _main(self, run: launcher.RunConfig, net: netns.SwarmNet, kw: dict[str, Any]) -> None:
+    def _main(self, run: RunConfig, net: netns.SwarmNet, kw: dict[str, Any]) -> None:
         try:
-            self.summary = launcher.train_graph(
+            self.summary = training.train_graph(
                 run, resume=False, transport="chunked", place=net.place, **kw
             )
         except BaseException as exc:  # re-raised in the test's thread by join()

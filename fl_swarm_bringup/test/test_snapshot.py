@@ -10,10 +10,8 @@ import torch
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.robot import Phase
 from fl_swarm_agent.run_log import EpisodeRecord, read_records
-from fl_swarm_sim.arena import Arena, ArenaConfig
-from fl_swarm_sim.in_process import InProcessSwarm, final_weights
-from fl_swarm_sim.lidar import LDS_01
-from fl_swarm_sim.snapshot import (
+from fl_swarm_bringup.in_process import InProcessSwarm, final_weights
+from fl_swarm_bringup.snapshot import (
     SnapshotError,
     SnapshotSchedule,
     can_snapshot,
@@ -21,6 +19,8 @@ from fl_swarm_sim.snapshot import (
     save_snapshot,
     snapshot_dir,
 )
+from fl_swarm_sim.arena import Arena, ArenaConfig
+from fl_swarm_sim.lidar import LDS_01
 
 torch.set_num_threads(1)
 
@@ -209,7 +209,7 @@ def test_an_arena_restored_from_its_state_goes_on_as_the_original():
 
 def test_the_command_line_names_why_an_in_process_run_cannot_resume(tmp_path, capsys):
     # Prepare: a finished tiny run (its snapshot is removed once it finishes).
-    from fl_swarm_sim import launcher
+    from fl_swarm_bringup import cli
 
     argv = [
         "train", "--in-process", "--strategy", "iddpg", "--robots", "2", "--episodes", "2",
@@ -217,7 +217,7 @@ def test_the_command_line_names_why_an_in_process_run_cannot_resume(tmp_path, ca
         "--set", "ddpg.learning_starts=8", "--runs-dir", str(tmp_path), "--name", "r",
         "--snapshot-every", "0.01",
     ]  # fmt: skip
-    assert launcher.main(argv) == 0
+    assert cli.main(argv) == 0
     run_dir = tmp_path / "r"
     assert not snapshot_dir(run_dir).exists()
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -225,12 +225,12 @@ def test_the_command_line_names_why_an_in_process_run_cannot_resume(tmp_path, ca
     capsys.readouterr()
 
     # Execute, Assert: a finished run has nothing to resume ...
-    assert launcher.main([*argv, "--resume"]) == 1
+    assert cli.main([*argv, "--resume"]) == 1
     assert "is a finished run (summary.json): nothing to resume" in capsys.readouterr().err
     # ... and one that stopped before its first snapshot cannot be resumed either.
     (run_dir / "summary.json").unlink()
-    assert launcher.main([*argv, "--resume"]) == 1
+    assert cli.main([*argv, "--resume"]) == 1
     assert "holds no snapshot: the run stopped before its first one" in capsys.readouterr().err
-    assert launcher.main([*argv[:-2], "--snapshot-every", "-1", "--name", "other"]) == 1
+    assert cli.main([*argv[:-2], "--snapshot-every", "-1", "--name", "other"]) == 1
     assert "--snapshot-every must be >= 0 s, got -1" in capsys.readouterr().err
     assert not (tmp_path / "other").exists()

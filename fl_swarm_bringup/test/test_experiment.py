@@ -17,8 +17,8 @@ from PIL import Image
 
 from fl_swarm_agent.config import AgentConfig, FederatedConfig, apply_overrides, to_dict
 from fl_swarm_agent.run_log import EPISODES_CSV, CsvLog, EpisodeRecord, read_records
-from fl_swarm_sim import experiment
-from fl_swarm_sim.experiment import (
+from fl_swarm_bringup import experiment
+from fl_swarm_bringup.experiment import (
     CONFIGURATIONS,
     FIGURES,
     PAPER_RESULTS,
@@ -34,7 +34,7 @@ from fl_swarm_sim.experiment import (
 )
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIG_DIR = REPO / "fl_swarm_sim" / "config"
+CONFIG_DIR = REPO / "fl_swarm_bringup" / "config"
 
 
 def test_paper_plan_is_five_configurations_times_three_seeds_at_the_papers_scale():
@@ -83,14 +83,15 @@ def test_shorter_plans_say_they_are_not_the_papers_scale():
 
 def test_train_arguments_resolve_to_the_planned_configuration():
     # Prepare
-    from fl_swarm_sim import launcher
+    from fl_swarm_bringup import cli
+    from fl_swarm_bringup.run_config import resolve_config
 
     plan = plan_experiment("smoke", seeds=2, only=["flddpg_hard"])
     run = plan.runs[1]
 
     # Execute
     argv = experiment.train_argv(plan, run, Path("/tmp/x"), graph=False)
-    resolved = launcher.resolve_config(launcher.build_parser().parse_args(argv))
+    resolved = resolve_config(cli.build_parser().parse_args(argv))
 
     # Assert
     expected = apply_overrides(AgentConfig(), list(plan.overrides))
@@ -438,9 +439,9 @@ def test_report_only_lists_the_runs_that_did_not_finish(smoke_experiment, tmp_pa
     (out / "plan.json").write_text(json.dumps(plan))
 
     # Execute
-    from fl_swarm_sim import launcher
+    from fl_swarm_bringup import cli
 
-    code = launcher.main(["experiment", "paper", "--report-only", "--out", str(out)])
+    code = cli.main(["experiment", "paper", "--report-only", "--out", str(out)])
 
     # Assert
     assert code == 0
@@ -458,14 +459,14 @@ def test_the_report_adds_success_under_the_papers_time_limit_once_a_run_has_it(
     out = tmp_path / "experiment"
     shutil.copytree(smoke_experiment[0], out)
     assert "success (train, 1024 steps)" not in (out / "results.md").read_text()
-    from fl_swarm_sim import launcher
+    from fl_swarm_bringup import cli
 
     flddpg = out / "runs" / "flddpg-s0"
     steps = str(experiment.PAPER_LIMIT_STEPS)
-    assert launcher.main(["evaluate", str(flddpg), "--episodes", "1", "--steps", steps]) == 0
+    assert cli.main(["evaluate", str(flddpg), "--episodes", "1", "--steps", steps]) == 0
 
     # Execute
-    code = launcher.main(["experiment", "paper", "--report-only", "--out", str(out)])
+    code = cli.main(["experiment", "paper", "--report-only", "--out", str(out)])
 
     # Assert: FLDDPG's column holds its long evaluation's rate; IDDPG, never evaluated so, has none.
     assert code == 0

@@ -9,7 +9,7 @@ configurations × seeds) at a :data:`SCALES` preset, optionally shortened with `
 ``jobs`` at a time, one torch thread each, and skips the runs already finished, so a stopped
 experiment continues where it was: a run with ``summary.json`` and ``evaluation.json`` is done,
 one with only the summary is evaluated again, a half-finished run goes on with ``fl-swarm train
---resume`` (in-process: from its latest snapshot, :mod:`fl_swarm_sim.snapshot`; graph: from its
+--resume`` (in-process: from its latest snapshot, :mod:`fl_swarm_bringup.snapshot`; graph: from its
 nodes' checkpoints), and one with nothing to resume from is set aside and trained again.
 :func:`write_results` turns the finished runs into ``results.md``, ``results.json`` and
 figures, beside :data:`PAPER_RESULTS`.
@@ -45,10 +45,8 @@ import yaml
 from fl_swarm_agent.config import AgentConfig, ConfigError, FederatedConfig, apply_overrides
 from fl_swarm_agent.config import from_dict as config_from_dict
 from fl_swarm_agent.noise import decay_reaching, exploration_after
-from fl_swarm_sim.compare import comparison_rows
-from fl_swarm_sim.launcher import CONFIG_YAML
-from fl_swarm_sim.layouts import UNSEEN_LAYOUT
-from fl_swarm_sim.plots import (
+from fl_swarm_bringup.compare import comparison_rows
+from fl_swarm_bringup.plots import (
     BarSeries,
     average_over_agents,
     outcome_shares,
@@ -57,7 +55,7 @@ from fl_swarm_sim.plots import (
     plot_reward_bands,
     rewards_by_robot,
 )
-from fl_swarm_sim.reports import (
+from fl_swarm_bringup.reports import (
     EVALUATION_JSON,
     SUMMARY_JSON,
     episodes_done,
@@ -65,7 +63,9 @@ from fl_swarm_sim.reports import (
     robot_dirs,
     time_limit_evaluation_json,
 )
-from fl_swarm_sim.run_lock import run_holder
+from fl_swarm_bringup.run_config import CONFIG_YAML
+from fl_swarm_bringup.run_lock import run_holder
+from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
 PAPER_LIMIT_STEPS = AgentConfig().training.steps_per_episode
 PAPER_LIMIT_JSON = time_limit_evaluation_json(PAPER_LIMIT_STEPS)
@@ -276,7 +276,7 @@ def plan_experiment(
 
     ``episodes`` / ``steps`` shorten (or lengthen) every run; ``only`` keeps the named
     configurations (keys of :data:`CONFIGURATIONS`). ``config_dir`` holds the scale's config
-    file (default: the installed ``share/fl_swarm_sim/config``). ``recipe`` (a key of
+    file (default: the installed ``share/fl_swarm_bringup/config``). ``recipe`` (a key of
     :data:`RECIPES`) and then ``extra_overrides`` (``--set``) change every run's learning.
     ``fit_exploration`` then sets the random-action decay that ends at the paper's ε after
     ``episodes × steps`` steps (:func:`fitted_random_action_decay`).
@@ -387,14 +387,14 @@ def exploration_note(plan: ExperimentPlan) -> str | None:
 
 
 def packaged_config_dir() -> Path:
-    """``share/fl_swarm_sim/config`` of the installed package (where ``make_run.yaml`` lies)."""
+    """``share/fl_swarm_bringup/config`` of the installed package (where ``make_run.yaml`` lies)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
     try:
-        return Path(get_package_share_directory("fl_swarm_sim")) / "config"
+        return Path(get_package_share_directory("fl_swarm_bringup")) / "config"
     except (PackageNotFoundError, OSError) as error:
         raise ExperimentError(
-            "fl_swarm_sim is not in the ament index: run `make build` and "
+            "fl_swarm_bringup is not in the ament index: run `make build` and "
             "`source install/setup.bash`"
         ) from error
 
@@ -571,7 +571,7 @@ def fl_swarm_executable() -> Path:
     from fl_swarm_msgs_py.executables import ExecutableNotFoundError, find_node_executable
 
     try:
-        return find_node_executable("fl_swarm_sim", "fl-swarm")
+        return find_node_executable("fl_swarm_bringup", "fl-swarm")
     except ExecutableNotFoundError as error:
         raise ExperimentError(str(error)) from error
 
@@ -723,7 +723,7 @@ def _resume_point(run_dir: Path, robots: int, *, graph: bool) -> str | None:
     aggregator resumes from its own, or starts at round 1 if it closed none)."""
     # Imported here: these modules bring torch, which the experiment's runner never needs.
     from fl_swarm_agent.run_artifacts import latest_checkpoint
-    from fl_swarm_sim.snapshot import SnapshotError, latest_snapshot
+    from fl_swarm_bringup.snapshot import SnapshotError, latest_snapshot
 
     if not (run_dir / CONFIG_YAML).is_file():
         return None

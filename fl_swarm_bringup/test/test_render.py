@@ -7,9 +7,9 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 
+from fl_swarm_bringup.render import EpisodeRecorder, render_layout
 from fl_swarm_sim.arena import Arena, ArenaConfig
 from fl_swarm_sim.layouts import load_layout
-from fl_swarm_sim.render import EpisodeRecorder, render_layout
 
 
 def test_episode_png_and_gif(tmp_path: Path) -> None:

@@ -4,10 +4,10 @@ import numpy as np
 import torch
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
+from fl_swarm_bringup import cli
+from fl_swarm_bringup.in_process import InProcessSwarm, final_weights
 from fl_swarm_msgs_py import wire
-from fl_swarm_sim import launcher
 from fl_swarm_sim.arena import ArenaConfig
-from fl_swarm_sim.in_process import InProcessSwarm, final_weights
 
 torch.set_num_threads(1)
 TAG_OVERHEAD = wire.TAG_BYTES + len(f'"{wire.AUTH_HMAC_SHA256}"') - len("null")
@@ -57,6 +57,6 @@ def test_the_launcher_refuses_an_unusable_key_file(tmp_path, capsys):
     empty = tmp_path / "empty.key"
     empty.write_bytes(b"")
     argv = ["train", "--in-process", "--runs-dir", str(tmp_path), "--name", "r", "--robots", "2"]
-    assert launcher.main([*argv, "--swarm-key", str(empty)]) == 1
+    assert cli.main([*argv, "--swarm-key", str(empty)]) == 1
     err = capsys.readouterr().err
     assert "--swarm-key" in err and "is empty" in err

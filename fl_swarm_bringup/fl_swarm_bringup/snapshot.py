@@ -59,9 +59,9 @@ from fl_swarm_aggregator.server_checkpoint import (
 from fl_swarm_sim.arena import Observation
 
 if TYPE_CHECKING:
-    from fl_swarm_sim.in_process import InProcessSwarm
+    from fl_swarm_bringup.in_process import InProcessSwarm
 
-FORMAT_NAME: Final = "fl_swarm_sim.snapshot"
+FORMAT_NAME: Final = "fl_swarm_bringup.snapshot"
 FORMAT_VERSION: Final = 1
 SNAPSHOT_DIR: Final = "snapshot"
 LATEST_FILE: Final = "latest.json"

@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,13 +28,14 @@ from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.metrics import EvaluationEpisode, completion_time, success_rate
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import CsvLog, EpisodeRecord
+from fl_swarm_bringup.in_process import InProcessSwarm
+from fl_swarm_bringup.plots import plot_trajectories
+from fl_swarm_bringup.render import EpisodeRecorder
+from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json, time_limit_suffix
+from fl_swarm_bringup.run_config import CONFIG_YAML, LaunchError, load_run_config
 from fl_swarm_sim.arena import Arena, Observation
-from fl_swarm_sim.in_process import InProcessSwarm
-from fl_swarm_sim.layouts import load_layout
+from fl_swarm_sim.layouts import UNSEEN_LAYOUT, load_layout
 from fl_swarm_sim.node_config import SimNodeConfig
-from fl_swarm_sim.plots import plot_trajectories
-from fl_swarm_sim.render import EpisodeRecorder
-from fl_swarm_sim.reports import EVALUATION_JSON, time_limit_evaluation_json, time_limit_suffix
 
 STALL_RADIUS_M = 0.1
 """A timed-out episode that ended within this distance of its start is a stall: the robot stood
@@ -283,3 +286,33 @@ def evaluate_policies(
         if math.isnan(rate):
             raise RuntimeError(f"no evaluation episode finished in {layout.name}")
     return out
+
+
+def evaluate_run(
+    run_dir: Path,
+    *,
+    episodes: int = 20,
+    layouts: Sequence[str] | None = None,
+    animate: bool = False,
+    max_steps: int | None = None,
+) -> dict[str, Any]:
+    """Evaluation episodes of every robot's final policy; success rate and completion time.
+    Written to ``evaluation.json``, or ``evaluation-steps<N>.json`` with another time limit."""
+    if max_steps is not None and max_steps < 1:
+        raise LaunchError(f"--steps must be >= 1, got {max_steps}")
+    learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
+    train_layout = sim_values.get("layout", SimNodeConfig().layout)
+    layouts = list(layouts or [train_layout, UNSEEN_LAYOUT])
+    results = evaluate_policies(
+        run_dir,
+        learning,
+        sim_values,
+        layouts=layouts,
+        episodes=episodes,
+        animate=animate,
+        max_steps=max_steps,
+    )
+    name = evaluation_json(learning, max_steps)
+    results["file"] = name
+    (run_dir / name).write_text(json.dumps(results, indent=2))
+    return results

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from fl_swarm_sim.supervisor import ChildFailedError, ProcessSpec, Supervisor
+from fl_swarm_bringup.supervisor import ChildFailedError, ProcessSpec, Supervisor
 
 SLEEPER = [sys.executable, "-c", "import time; print('up', flush=True); time.sleep(600)"]
 IGNORES_SIGINT = [
@@ -68,7 +68,7 @@ def test_children_die_when_the_launcher_is_killed_hard(tmp_path):
         f"""
         import time
         from pathlib import Path
-        from fl_swarm_sim.supervisor import ProcessSpec, Supervisor
+        from fl_swarm_bringup.supervisor import ProcessSpec, Supervisor
         supervisor = Supervisor()
         log = Path({str(tmp_path / "s.log")!r})
         supervisor.start(ProcessSpec("sleeper", {SLEEPER!r}, log))

@@ -12,8 +12,8 @@ node's lockstep protocol step for step, so for the same seed it takes the same d
   what they lose on the wire.
 
 Used by ``fl-swarm train --in-process`` and by evaluation. A training run given a
-:class:`~fl_swarm_sim.snapshot.SnapshotSchedule` saves snapshots of the whole swarm as it goes,
-and :meth:`InProcessSwarm.resume` continues from the latest one (:mod:`fl_swarm_sim.snapshot`).
+:class:`~fl_swarm_bringup.snapshot.SnapshotSchedule` saves snapshots of the whole swarm as it goes,
+and :meth:`InProcessSwarm.resume` continues from the latest one (:mod:`fl_swarm_bringup.snapshot`).
 """
 
 from __future__ import annotations
@@ -32,11 +32,7 @@ from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
-from fl_swarm_msgs_py.planar import transmitted_yaw
-from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
-from fl_swarm_sim.arena import Arena, ArenaConfig, Observation
-from fl_swarm_sim.lidar import LidarConfig
-from fl_swarm_sim.snapshot import (
+from fl_swarm_bringup.snapshot import (
     Resume,
     SnapshotError,
     SnapshotSchedule,
@@ -45,6 +41,10 @@ from fl_swarm_sim.snapshot import (
     load_snapshot,
     save_snapshot,
 )
+from fl_swarm_msgs_py.planar import transmitted_yaw
+from fl_swarm_msgs_py.wire import Encoding, Message, decode, encode
+from fl_swarm_sim.arena import Arena, ArenaConfig, Observation
+from fl_swarm_sim.lidar import LidarConfig
 
 EpisodeCallback = Callable[[EpisodeRecord], None]
 ObservationCallback = Callable[[Observation], None]
@@ -169,7 +169,7 @@ class InProcessSwarm:
     def resume(self) -> Resume:
         """Continue from the latest snapshot in ``run_dir``: the swarm, the world and the
         robots' logs go back to where the snapshot was taken (call before :meth:`run`).
-        Raises :class:`~fl_swarm_sim.snapshot.SnapshotError` if there is none or it does not
+        Raises :class:`~fl_swarm_bringup.snapshot.SnapshotError` if there is none or it does not
         fit this configuration."""
         if self.run_dir is None:
             raise SnapshotError("resuming needs the run_dir the snapshots are in")

@@ -13,14 +13,14 @@ from pathlib import Path
 import pytest
 
 from fl_swarm_agent.run_log import EPISODES_CSV, CsvLog, EpisodeRecord
-from fl_swarm_sim import launcher, run_lock
-from fl_swarm_sim.experiment import plan_experiment, run_experiment, runs_dir
-from fl_swarm_sim.run_lock import LOCK_FILE, RunBusyError, claim_run, run_holder
+from fl_swarm_bringup import cli, run_lock
+from fl_swarm_bringup.experiment import plan_experiment, run_experiment, runs_dir
+from fl_swarm_bringup.run_lock import LOCK_FILE, RunBusyError, claim_run, run_holder
 
 HOLD = """
 import sys, time
 from pathlib import Path
-from fl_swarm_sim.run_lock import claim_run
+from fl_swarm_bringup.run_lock import claim_run
 claim = claim_run(Path(sys.argv[1]))
 print("held", flush=True)
 time.sleep(600)
@@ -80,10 +80,10 @@ def test_train_and_evaluate_refuse_a_run_another_process_holds(tmp_path, capsys)
     train += ["--runs-dir", str(tmp_path), "--name", "r"]
 
     # Execute
-    evaluate_code = launcher.main(["evaluate", str(run_dir)])
+    evaluate_code = cli.main(["evaluate", str(run_dir)])
     evaluate_error = capsys.readouterr().err
     (run_dir / "config.yaml").unlink()
-    train_code = launcher.main(train)
+    train_code = cli.main(train)
     train_error = capsys.readouterr().err
     claim.release()
 

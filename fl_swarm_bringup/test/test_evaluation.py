@@ -12,7 +12,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from fl_swarm_sim import launcher
+from fl_swarm_bringup import cli
 
 TINY = ["network.hidden_sizes=[16,16]", "ddpg.batch_size=8", "ddpg.learning_starts=8"]
 
@@ -22,11 +22,11 @@ def test_evaluate_animate_writes_a_gif_of_one_episode_per_layout(tmp_path: Path)
     # Prepare: a trained two-robot run (one short episode each).
     argv = ["train", "--in-process", "--robots", "2", "--episodes", "1", "--steps", "40"]
     argv += ["--runs-dir", str(tmp_path), "--name", "run"]
-    assert launcher.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
+    assert cli.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
     run_dir = tmp_path / "run"
 
     # Execute
-    code = launcher.main(["evaluate", str(run_dir), "--episodes", "2", "--animate"])
+    code = cli.main(["evaluate", str(run_dir), "--episodes", "2", "--animate"])
 
     # Assert: one GIF per layout, named in evaluation.json, whose frames show robots moving.
     assert code == 0
@@ -45,13 +45,13 @@ def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
     # Prepare: a trained two-robot run of 40-step episodes, evaluated as trained.
     argv = ["train", "--in-process", "--robots", "2", "--episodes", "1", "--steps", "40"]
     argv += ["--runs-dir", str(tmp_path), "--name", "run"]
-    assert launcher.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
+    assert cli.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
     run_dir = tmp_path / "run"
-    assert launcher.main(["evaluate", str(run_dir), "--episodes", "2"]) == 0
+    assert cli.main(["evaluate", str(run_dir), "--episodes", "2"]) == 0
     own = (run_dir / "evaluation.json").read_text()
 
     # Execute: the same policies with a 3-step limit.
-    code = launcher.main(["evaluate", str(run_dir), "--episodes", "2", "--steps", "3"])
+    code = cli.main(["evaluate", str(run_dir), "--episodes", "2", "--steps", "3"])
 
     # Assert: separate files; every episode ended within 3 steps, and the run's own evaluation
     # (40-step limit) is untouched.
@@ -93,12 +93,12 @@ def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
 
 
 def test_evaluate_refuses_a_time_limit_below_one_step(tmp_path: Path) -> None:
-    assert launcher.main(["evaluate", str(tmp_path), "--steps", "0"]) == 1
+    assert cli.main(["evaluate", str(tmp_path), "--steps", "0"]) == 1
 
 
 def test_a_stall_is_a_timeout_that_ended_where_it_started() -> None:
     from fl_swarm_agent.run_log import EpisodeRecord
-    from fl_swarm_sim.evaluation import STALL_RADIUS_M, stalled_share
+    from fl_swarm_bringup.evaluation import STALL_RADIUS_M, stalled_share
 
     def episode(robot: int, index: int, outcome: str) -> EpisodeRecord:
         return EpisodeRecord(robot, index, 0.0, 10, outcome, 1.0, 1.0, 0, 0)

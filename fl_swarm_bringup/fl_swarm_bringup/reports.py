@@ -25,7 +25,7 @@ from fl_swarm_agent.run_log import (
     TransferRecord,
     read_records,
 )
-from fl_swarm_sim.plots import (
+from fl_swarm_bringup.plots import (
     average_over_agents,
     plot_bytes,
     plot_outcomes,

@@ -2,8 +2,7 @@ import numpy as np
 from PIL import Image
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
-from fl_swarm_sim.layouts import load_layout
-from fl_swarm_sim.plots import (
+from fl_swarm_bringup.plots import (
     BarSeries,
     average_over_agents,
     outcome_shares,
@@ -18,6 +17,7 @@ from fl_swarm_sim.plots import (
     rewards_by_robot,
     rolling_mean,
 )
+from fl_swarm_sim.layouts import load_layout
 
 
 def records():

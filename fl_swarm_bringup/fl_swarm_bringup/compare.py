@@ -20,14 +20,14 @@ import numpy.typing as npt
 from matplotlib.figure import Figure
 
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord
-from fl_swarm_sim.plots import (
+from fl_swarm_bringup.plots import (
     BarSeries,
     average_over_agents,
     plot_bar_panels,
     rewards_by_robot,
     rolling_mean,
 )
-from fl_swarm_sim.reports import EVALUATION_JSON, SUMMARY_JSON, load_episodes, load_transfers
+from fl_swarm_bringup.reports import EVALUATION_JSON, SUMMARY_JSON, load_episodes, load_transfers
 
 REWARD_CURVES_PNG = "reward_curves.png"
 BYTES_PNG = "bytes.png"

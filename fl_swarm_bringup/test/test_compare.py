@@ -15,7 +15,7 @@ from fl_swarm_agent.run_log import (
     EpisodeRecord,
     TransferRecord,
 )
-from fl_swarm_sim.compare import (
+from fl_swarm_bringup.compare import (
     BYTES_PNG,
     EVALUATION_JSON,
     EVALUATION_PNG,
@@ -25,7 +25,7 @@ from fl_swarm_sim.compare import (
     evaluation_panels,
     write_comparison,
 )
-from fl_swarm_sim.reports import write_report
+from fl_swarm_bringup.reports import write_report
 
 
 def episode(robot: int, index: int, sent: int, received: int) -> EpisodeRecord:
@@ -68,7 +68,7 @@ def layouts(**results: tuple[float, float]) -> dict:
 
 def test_bytes_add_up_over_time_and_over_episodes(tmp_path):
     run_dir = fake_run(tmp_path, "a", upload=100)
-    from fl_swarm_sim.reports import load_episodes, load_transfers
+    from fl_swarm_bringup.reports import load_episodes, load_transfers
 
     times, total = cumulative_bytes(load_transfers(run_dir))
     assert np.all(np.diff(times) >= 0)

@@ -6,9 +6,9 @@ import torch
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.run_log import EpisodeRecord, TransferRecord, read_records
+from fl_swarm_bringup.in_process import InProcessSwarm, final_weights
 from fl_swarm_msgs_py.wire import GlobalModel, ModelUpload, encoded_size
 from fl_swarm_sim.arena import ArenaConfig
-from fl_swarm_sim.in_process import InProcessSwarm, final_weights
 
 torch.set_num_threads(1)
 

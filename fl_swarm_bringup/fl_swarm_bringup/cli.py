@@ -1,0 +1,309 @@
+"""``fl-swarm``: train, evaluate and compare simulated swarms.
+
+``fl-swarm train`` starts the sim node, N agent nodes and the aggregator as separate OS
+processes — the executables ``ros2 run`` would start, found through the ament index — on a ROS
+domain no other run uses, with discovery limited to this machine. ``--in-process`` runs the same
+components in one process without ROS (:mod:`fl_swarm_bringup.in_process`), for fast experiments.
+
+Every run writes a run directory::
+
+    runs/<name>/config.yaml          the resolved configuration (learning + sim)
+    runs/<name>/robot_<i>/           per robot: episodes.csv, communication.csv, checkpoints/,
+                                     tensorboard/ (and the node's log in logs/)
+    runs/<name>/aggregator/          the aggregator's ledger and checkpoints (graph runs)
+    runs/<name>/episodes.csv         all robots' episodes, merged
+    runs/<name>/communication.csv    every federated transfer with its exact size
+    runs/<name>/summary.json         the paper's metrics, bytes, wall time
+    runs/<name>/*.png                reward curve, per-robot rewards, bytes, outcomes
+
+``fl-swarm evaluate RUN`` runs evaluation episodes (default 20 per robot) of the trained policies
+in the training layout and in the unseen evaluation layout; ``fl-swarm compare RUN...`` puts
+runs side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from fl_swarm_bringup.compare import write_comparison
+from fl_swarm_bringup.evaluation import evaluate_run
+from fl_swarm_bringup.reports import EVALUATION_JSON
+from fl_swarm_bringup.run_config import (
+    CONFIG_YAML,
+    DEFAULT_RUNS_DIR,
+    LaunchError,
+    prepare_run_dir,
+    resolve_config,
+    resolve_resumed_config,
+)
+from fl_swarm_bringup.run_lock import RunBusyError, RunClaim, claim_run
+from fl_swarm_bringup.training import DEFAULT_SNAPSHOT_EVERY_S, train_graph, train_in_process
+from fl_swarm_msgs_py.transport import DDS, TRANSPORTS
+
+
+# ------------------------------------------------------------------------------ CLI
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fl-swarm", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    train = commands.add_parser("train", help="train a simulated swarm")
+    train.add_argument("--config", type=Path, help="YAML: learning tree + optional 'sim:' section")
+    train.add_argument("--in-process", action="store_true", help="one process, no ROS")
+    train.add_argument("--strategy", choices=["iddpg", "snddpg", "seddpg", "flddpg"])
+    train.add_argument("--robots", type=int, help="N (paper: 4)")
+    train.add_argument("--episodes", type=int, help="M per robot (paper: 120)")
+    train.add_argument("--steps", type=int, help="T, steps per episode (paper: 1024)")
+    train.add_argument("--seed", type=int)
+    train.add_argument("--tau", type=float, help="soft weight update τ (0 = hard FedAvg)")
+    train.add_argument("--sync-period", type=int, help="T_wa in episodes (0 = from the budget)")
+    train.add_argument("--budget-mb", type=float, help="communication budget [MB] (0 = none)")
+    train.add_argument("--encoding", choices=["float32", "float16", "int8"])
+    train.add_argument("--layout", help="training layout name or YAML file")
+    train.add_argument("--set", action="append", metavar="KEY=VALUE", help="any config key")
+    train.add_argument("--name", help="run directory name (default: time-strategy-seed)")
+    train.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR))
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run --name with its saved config.yaml: a graph run from its nodes' "
+        "checkpoints, an in-process run from its latest snapshot",
+    )
+    train.add_argument(
+        "--snapshot-every",
+        type=float,
+        default=DEFAULT_SNAPSHOT_EVERY_S,
+        metavar="S",
+        help="with --in-process: snapshot the whole swarm every S seconds, for --resume "
+        f"(default {DEFAULT_SNAPSHOT_EVERY_S:g}; 0: none)",
+    )
+    train.add_argument(
+        "--domain-id", type=int, help="ROS domain for the graph (default: a free one)"
+    )
+    train.add_argument(
+        "--swarm-key",
+        metavar="FILE",
+        default="",
+        help="HMAC-SHA256 key file for every federated message (default: no authentication)",
+    )
+    train.add_argument(
+        "--transport",
+        choices=TRANSPORTS,
+        default=DDS,
+        help="how the graph's nodes carry federated payloads: dds (default) or chunked "
+        "(acknowledged chunks, for slow or lossy radio links)",
+    )
+    train.add_argument(
+        "--transfer-deadline",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --transport chunked: seconds an upload or download may take before its "
+        "sender reports it failed (default: the nodes' transfer_deadline_s, 60)",
+    )
+    train.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="restart a crashed aggregator or agent with resume:=true, up to N times in all "
+        "(default 0: a crash stops the run)",
+    )
+    train.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="EPISODES",
+        help="agents checkpoint every this many episodes (default 10; 0: only at the end); a "
+        "restarted agent resumes from its last checkpoint",
+    )
+    train.add_argument(
+        "--evaluate",
+        type=int,
+        default=0,
+        metavar="EPISODES",
+        help="then evaluate with this many episodes per robot",
+    )
+
+    evaluate = commands.add_parser("evaluate", help="evaluate a trained run")
+    evaluate.add_argument("run", type=Path)
+    evaluate.add_argument("--episodes", type=int, default=20, help="per robot and layout")
+    evaluate.add_argument("--layouts", nargs="+", help="default: training layout + eval_real_4x3")
+    evaluate.add_argument(
+        "--steps",
+        type=int,
+        help="time limit in control steps (default: the training episodes'); "
+        "results go to evaluation-steps<N>.json",
+    )
+    evaluate.add_argument(
+        "--animate", action="store_true", help="also a GIF of one episode per layout (eval_*.gif)"
+    )
+
+    compare = commands.add_parser("compare", help="put runs side by side")
+    compare.add_argument("runs", type=Path, nargs="+")
+    compare.add_argument("--out", type=Path, default=Path("runs/comparison"))
+
+    experiment = commands.add_parser(
+        "experiment", help="the paper's experiment: every strategy × seeds, then a report"
+    )
+    experiment.add_argument("experiment", choices=["paper"])
+    experiment.add_argument("--out", type=Path, help="results folder (runs/experiment-paper)")
+    experiment.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
+    experiment.add_argument("--graph", action="store_true", help="train through the ROS graph")
+    experiment.add_argument(
+        "--snapshot-every",
+        type=float,
+        default=None,
+        metavar="S",
+        help="in-process runs snapshot themselves every S seconds, so a rerun resumes them "
+        f"(default {DEFAULT_SNAPSHOT_EVERY_S:g})",
+    )
+    experiment.add_argument("--scale", default="paper", help="paper (default), make_run, smoke")
+    experiment.add_argument("--episodes", type=int, help="override the scale's episodes")
+    experiment.add_argument("--steps", type=int, help="override the scale's steps per episode")
+    experiment.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (paper: 3)")
+    experiment.add_argument("--only", nargs="+", metavar="CONFIG", help="e.g. iddpg flddpg_hard")
+    experiment.add_argument(
+        "--recipe",
+        default="paper",
+        help="paper (default: the paper's method), improved or improved_v_floor",
+    )
+    experiment.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="any config key, for every run"
+    )
+    experiment.add_argument(
+        "--fit-exploration",
+        action="store_true",
+        help="decay the random-action probability over the runs' length to the paper's end "
+        "value (2 %%), not over the paper's 120 × 1024 steps",
+    )
+    experiment.add_argument(
+        "--report-only", action="store_true", help="rebuild the report from the finished runs"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "train":
+            if args.snapshot_every < 0:
+                raise LaunchError(f"--snapshot-every must be >= 0 s, got {args.snapshot_every:g}")
+            if args.restarts < 0:
+                raise LaunchError(f"--restarts must be >= 0, got {args.restarts}")
+            if args.in_process and args.restarts:
+                raise LaunchError(
+                    "--restarts restarts crashed node processes; an in-process run has none"
+                )
+            if args.in_process and args.transport != DDS:
+                raise LaunchError(
+                    f"--transport {args.transport} chooses how the graph's nodes carry federated "
+                    "payloads; an in-process run hands them over in memory and has no transport "
+                    "(drop --in-process or --transport)"
+                )
+            run = resolve_resumed_config(args) if args.resume else resolve_config(args)
+            claim = _claim(run.run_dir)
+            prepare_run_dir(run, resume=args.resume)
+            how = "in-process" if args.in_process else "ROS graph"
+            print(
+                f"fl-swarm: training {run.learning.federated.strategy} with "
+                f"{run.learning.training.num_robots} robots × {run.learning.training.episodes} "
+                f"episodes ≤ {run.learning.training.steps_per_episode} steps ({how}) "
+                f"→ {run.run_dir}",
+                file=sys.stderr,
+            )
+            summary = (
+                train_in_process(
+                    run,
+                    swarm_key_file=args.swarm_key,
+                    resume=args.resume,
+                    snapshot_every_s=args.snapshot_every,
+                )
+                if args.in_process
+                else train_graph(
+                    run,
+                    resume=args.resume,
+                    domain_id=args.domain_id,
+                    swarm_key_file=args.swarm_key,
+                    transport=args.transport,
+                    transfer_deadline_s=args.transfer_deadline,
+                    restarts=args.restarts,
+                    checkpoint_every=args.checkpoint_every,
+                )
+            )
+            _print_summary(run.run_dir, summary)
+            if args.evaluate:
+                _print_evaluation(run.run_dir, evaluate_run(run.run_dir, episodes=args.evaluate))
+            claim.release()
+        elif args.command == "evaluate":
+            if not (args.run / CONFIG_YAML).is_file():
+                raise LaunchError(f"{args.run} is not a run: it has no {CONFIG_YAML}")
+            claim = _claim(args.run)
+            _print_evaluation(
+                args.run,
+                evaluate_run(
+                    args.run,
+                    episodes=args.episodes,
+                    layouts=args.layouts,
+                    animate=args.animate,
+                    max_steps=args.steps,
+                ),
+            )
+            claim.release()
+        elif args.command == "experiment":
+            from fl_swarm_bringup.experiment import ExperimentError, experiment_main
+
+            try:
+                return experiment_main(args, sys.argv if argv is None else ["fl-swarm", *argv])
+            except ExperimentError as error:
+                raise LaunchError(str(error)) from error
+        elif args.command == "compare":
+            out = write_comparison(args.runs, args.out)
+            print(f"fl-swarm: comparison in {out}", file=sys.stderr)
+    except LaunchError as error:
+        print(f"fl-swarm: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("fl-swarm: interrupted; every process was stopped", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _claim(run_dir: Path) -> RunClaim:
+    """Hold ``run_dir`` for this command (released when the process ends, however)."""
+    try:
+        return claim_run(run_dir)
+    except RunBusyError as error:
+        raise LaunchError(str(error)) from error
+
+
+def _print_summary(run_dir: Path, summary: dict[str, Any]) -> None:
+    print(
+        f"fl-swarm: done in {summary.get('wall_time_s', 0):.0f} s — final average reward "
+        f"{summary.get('final_average_reward', math.nan):.1f}, N_ci "
+        f"{summary.get('catastrophic_interference')}, failed agents "
+        f"{summary.get('failed_agents')}, {summary.get('bytes_total', 0) / 1e6:.2f} MB sent",
+        file=sys.stderr,
+    )
+    print(f"fl-swarm: summary {run_dir / 'summary.json'}", file=sys.stderr)
+    print(f"fl-swarm: plots   {run_dir / 'reward_curve.png'} (and bytes.png, ...)", file=sys.stderr)
+
+
+def _print_evaluation(run_dir: Path, results: dict[str, Any]) -> None:
+    for layout, result in results["layouts"].items():
+        print(
+            f"fl-swarm: evaluation in {layout}: success {100 * result['success_rate']:.0f}% "
+            f"over {result['episodes']} episodes, completion time "
+            f"{result['completion_time_s']:.1f} s, trajectories {result.get('picture', '-')}",
+            file=sys.stderr,
+        )
+    name = results.get("file", EVALUATION_JSON)
+    print(f"fl-swarm: evaluation {run_dir / name}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,31 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>fl_swarm_bringup</name>
+  <version>0.1.0</version>
+  <description>How fl-swarm is started: the fl-swarm CLI (train in process or through the ROS graph, evaluate, compare, the paper's experiment), launch files for the simulated swarm, one robot, the camera PC and the server, and the YAML profiles they pass.</description>
+  <maintainer email="fl-swarm@example.org">fl-swarm developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>fl_swarm_msgs_py</exec_depend>
+  <exec_depend>fl_swarm_sim</exec_depend>
+  <exec_depend>fl_swarm_agent</exec_depend>
+  <exec_depend>fl_swarm_aggregator</exec_depend>
+  <exec_depend>whycode_localiser</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-safetensors</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-imageio</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
