@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from fl_swarm_agent.config import AgentConfig, TargetMergePolicy
+from fl_swarm_agent.fedavg import soft_update
 from fl_swarm_agent.networks import Actor, Critic
 from fl_swarm_agent.noise import make_exploration
 from fl_swarm_agent.replay_buffer import Batch, ReplayBuffer, Transition
@@ -323,7 +324,8 @@ class DDPGAgent:
         tau: float,
         targets: TargetMergePolicy = "soft_update",
     ) -> None:
-        """Soft weight update θ ← τθ + (1 - τ)θ_avg for every network present in ``average``.
+        """Soft weight update θ ← τθ + (1 - τ)θ_avg (:func:`~fl_swarm_agent.fedavg.soft_update`)
+        for every network present in ``average``.
 
         ``targets``: 'soft_update' applies the same map to the target network (so the lag
         θ' - θ shrinks by τ and targets stay consistent with the merged critic), 'copy_online'
@@ -335,13 +337,11 @@ class DDPGAgent:
             mine = module_arrays(prefix, module)
             if set(mine) != {k for k in average if k.startswith(prefix + ".")}:
                 raise ValueError(f"averaged {prefix} weights do not match this agent's names")
-            merged = {k: tau * v + (1.0 - tau) * np.asarray(average[k]) for k, v in mine.items()}
+            merged = soft_update(mine, average, tau)
             if targets == "soft_update":
-                theirs = module_arrays(prefix, target)
-                soft = {
-                    k: tau * v + (1.0 - tau) * np.asarray(average[k]) for k, v in theirs.items()
-                }
-                load_module_arrays(prefix, target, soft)
+                load_module_arrays(
+                    prefix, target, soft_update(module_arrays(prefix, target), average, tau)
+                )
             load_module_arrays(prefix, module, merged)
             if targets == "copy_online":
                 hard_update(target, module)

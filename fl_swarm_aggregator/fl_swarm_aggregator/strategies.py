@@ -13,8 +13,8 @@ Rounds are collected by a :class:`~fl_swarm_aggregator.rounds.RoundCollector` (q
 future and mis-shaped uploads are counted and dropped).
 
 - IDDPG: accepts nothing (there is no communication).
-- FLDDPG: average actor + critic of the contributors (:func:`fedavg.aggregate`, optionally
-  weighted by ``num_samples``) into a GlobalModel; the robots apply the soft update.
+- FLDDPG: average actor + critic of the contributors (:func:`fl_swarm_agent.fedavg.aggregate`,
+  optionally weighted by ``num_samples``) into a GlobalModel; the robots apply the soft update.
 - SNDDPG: add uploaded transitions to a shared memory (the replay of one server-side
   :class:`~fl_swarm_agent.ddpg.DDPGAgent`), train it on the same schedule as a local learner (one
   training step per ``ddpg.train_every`` received transitions, targets per ``ddpg``), send
@@ -35,8 +35,8 @@ import numpy as np
 from fl_swarm_agent.budget import CommLedger, model_tensors
 from fl_swarm_agent.config import AgentConfig, StrategyName
 from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.fedavg import aggregate
 from fl_swarm_agent.replay_buffer import ReplayBuffer
-from fl_swarm_aggregator.fedavg import aggregate
 from fl_swarm_aggregator.rounds import (
     ClosedRound,
     RoundCollector,

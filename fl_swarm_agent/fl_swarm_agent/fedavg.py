@@ -1,4 +1,9 @@
-"""Weight averaging, pure NumPy (the maths only; strategies orchestrate, transport is elsewhere).
+"""Weight averaging and the soft weight update, pure NumPy (the maths only).
+
+Both ends of FLDDPG use this module: the server averages the round's uploads
+(``fl_swarm_aggregator.strategies``) and every robot merges the average into its own networks
+(:meth:`fl_swarm_agent.ddpg.DDPGAgent.merge_weights`). It lives in the learning library so the
+robot side never imports the server.
 
 ``aggregate`` follows Flower's ``flwr.server.strategy.aggregate.aggregate``: a list of
 ``(weights, num_examples)`` results in, one averaged set of weights out, except that weights are
@@ -56,16 +61,20 @@ def aggregate(
 def soft_update(
     local: NamedArrays, average: NamedArrays, tau: float
 ) -> dict[str, NDArray[np.float32]]:
-    """θ ← τθ_local + (1 - τ)θ_avg for every name of ``local`` (the paper's soft weight update)."""
+    """θ ← τθ_local + (1 - τ)θ_avg for every name of ``local`` (the paper's soft weight update).
+
+    Computed in the tensors' own precision (float32 for network weights, as the robots have
+    always merged: a float64 detour would move the last bit of some weights and with it every
+    recorded run) and returned as float32. ``average`` may hold names ``local`` lacks.
+    """
     if not 0.0 <= tau <= 1.0:
         raise ValueError(f"tau must be in [0, 1], got {tau}")
     missing = sorted(set(local) - set(average))
     if missing:
         raise ValueError(f"average lacks {missing}")
     return {
-        name: (
-            tau * np.asarray(value, dtype=np.float64)
-            + (1.0 - tau) * np.asarray(average[name], dtype=np.float64)
-        ).astype(np.float32)
+        name: np.asarray(
+            tau * np.asarray(value) + (1.0 - tau) * np.asarray(average[name]), dtype=np.float32
+        )
         for name, value in local.items()
     }
