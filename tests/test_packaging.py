@@ -84,6 +84,11 @@ NO_ROSDEP_RULE = {
 }
 
 
+OPTIONALLY_LOADED = {"torch": {"tqdm"}}
+"""Distributions a library imports when they happen to be installed and does without otherwise
+(torch.hub shows downloads with tqdm if it is there): not a requirement of whoever imports it."""
+
+
 def manifest(package: str) -> ET.Element:
     return ET.parse(ROOT / package / "package.xml").getroot()
 
@@ -231,6 +236,8 @@ def test_submodules_that_need_another_distribution_are_declared(package):
     undeclared = {}
     for module, found in report.items():
         allowed = {d for owner in found["owner"] for d in closures[owner]}
+        loaded = allowed | set(found["new"])
+        allowed |= {d for dist in loaded for d in OPTIONALLY_LOADED.get(dist, ())}
         extra = {d for d in found["new"] if d not in allowed}
         # Only the roots need a key: what they require comes with them.
         roots = {d for d in extra if not any(e != d and d in found["new"][e] for e in extra)}
