@@ -12,7 +12,7 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 from fl_swarm_agent.config import AgentConfig, flat_items
 from fl_swarm_bringup.run_config import LaunchError, RunConfig
@@ -20,6 +20,14 @@ from fl_swarm_msgs_py.topics import robot_namespace
 
 AGGREGATOR_RUN_SUBDIR = "aggregator"
 """Where in the run directory the aggregator keeps its ledger and checkpoints."""
+
+DEFAULT_STEP_TIMEOUT_S: Final = 10.0
+"""The sim node's ``step_timeout_s`` in a graph run: how long a lockstep step waits for every
+agent's command (generous: an agent's update after an episode or a round may take seconds)."""
+
+NODE_ENVIRONMENT: Final[Mapping[str, str]] = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+"""Environment of every node process of a graph run: one BLAS thread each (the nodes share
+the machine's cores), and log lines as they happen."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +43,13 @@ class NodeSpec:
     restartable: bool
     """An aggregator or agent resumes from its checkpoints (``resume:=true``); the sim node's
     episodes cannot."""
+
+    def start_parameters(self, *, resume: bool) -> dict[str, Any]:
+        """The parameters this node starts with: a restartable node's also say whether it
+        resumes from its checkpoints."""
+        if self.restartable:
+            return {**self.parameters, "resume": resume}
+        return dict(self.parameters)
 
 
 def learning_overrides(config: AgentConfig) -> list[str]:
