@@ -3,7 +3,15 @@
 Every upload and download is charged its exact encoded size,
 ``fl_swarm_msgs_py.wire.encoded_size(message, encoding)``, in a :class:`CommLedger` (per robot,
 per direction, per strategy, cumulative; :meth:`CommLedger.rows` / :meth:`CommLedger.write_csv`
-export it). Robots and server each keep their own ledger of the same messages.
+export it). Robots and server each keep their own ledger of the same messages
+(:meth:`CommLedger.for_run`).
+
+The budget's acceptance rule is :meth:`CommLedger.affords_cycle`, one rule for both ends of a
+link: a robot sends an upload, and the server takes it, only if the robot's remaining budget
+covers the whole cycle, the upload at its encoded size plus the download it asks for
+(:func:`download_bytes`). A robot that cannot afford a cycle stops syncing for good; the server
+refuses (``over_budget``) an upload its own ledger cannot afford, e.g. under ``scope='total'``,
+where only the server sees what every robot has spent.
 
 Sync period, as the paper chooses it: the smallest period p (episodes between syncs) such that
 ``floor(M / p) * cycle_bytes(p) <= budget``, where a *cycle* is one robot's upload plus its
@@ -44,7 +52,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -110,6 +118,18 @@ class CommLedger:
         self._per_robot: defaultdict[int, int] = defaultdict(int)
         self._total = 0
 
+    @classmethod
+    def for_run(cls, config: AgentConfig, *, auth_key: bytes | None = None) -> Self:
+        """A ledger with ``config.federated``'s budget, scope and encoding: what a robot keeps
+        of its own link and the server of every robot's (``auth_key``: the swarm key)."""
+        fed = config.federated
+        return cls(
+            budget_bytes=fed.budget_bytes,
+            scope=fed.budget_scope,
+            encoding=Encoding(fed.encoding),
+            auth_key=auth_key,
+        )
+
     def charge(
         self,
         robot_id: int,
@@ -164,6 +184,23 @@ class CommLedger:
 
     def can_afford(self, robot_id: int, nbytes: int) -> bool:
         return nbytes <= self.remaining(robot_id)
+
+    def cycle_cost(
+        self, upload: Message, download: int, *, encoding: Encoding | None = None
+    ) -> int:
+        """Bytes a sync with ``upload`` costs its robot: the upload as it travels (``encoding``,
+        default the ledger's, with the swarm key's tag) plus ``download`` bytes down."""
+        enc = encoding or self.encoding
+        return encoded_size(upload, enc, auth_key=self.auth_key) + download
+
+    def affords_cycle(
+        self, robot_id: int, upload: Message, download: int, *, encoding: Encoding | None = None
+    ) -> bool:
+        """The budget's acceptance rule (see the module docstring): whether ``robot_id``'s
+        remaining budget covers :meth:`cycle_cost`; always true without a budget."""
+        return self.budget_bytes == 0 or self.can_afford(
+            robot_id, self.cycle_cost(upload, download, encoding=encoding)
+        )
 
     def rows(self) -> list[dict[str, object]]:
         """Every charge as a dict (CSV rows)."""
@@ -380,3 +417,19 @@ def effective_sync_period(
     if fed.sync_period > 0:
         return fed.sync_period
     return plan(fed.strategy, config, encoding or Encoding(fed.encoding), auth_key=auth_key).period
+
+
+def download_bytes(
+    strategy: StrategyName,
+    config: AgentConfig,
+    encoding: Encoding,
+    *,
+    period: int | None = None,
+    auth_key: bytes | None = None,
+) -> int:
+    """The download one sync of ``strategy`` costs a robot, as robot and server both budget it
+    (:meth:`CommLedger.affords_cycle`): the largest it can be in the run, at sync ``period``
+    (default :func:`effective_sync_period`; no period counts as 1)."""
+    if period is None:
+        period = effective_sync_period(config, encoding, auth_key=auth_key)
+    return cycle_bytes(strategy, period or 1, config, encoding, auth_key=auth_key).down

@@ -44,7 +44,7 @@ from fl_swarm_agent.replay_buffer import Transition
 from fl_swarm_agent.reward import compute_reward, step_outcome
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_agent.strategies import RobotStrategy, make_robot_strategy
-from fl_swarm_msgs_py.wire import Encoding, Message, RoundStatus
+from fl_swarm_msgs_py.wire import Message, RoundStatus
 
 Mode = Literal["train", "eval"]
 ZERO_COMMAND: tuple[float, float] = (0.0, 0.0)
@@ -121,13 +121,7 @@ class RobotController:
         self.mode: Mode = mode
         self._clock = clock
         self.agent = DDPGAgent(config, robot_id=robot_id)
-        fed = config.federated
-        self.ledger = ledger or CommLedger(
-            budget_bytes=fed.budget_bytes,
-            scope=fed.budget_scope,
-            encoding=Encoding(fed.encoding),
-            auth_key=auth_key,
-        )
+        self.ledger = ledger or CommLedger.for_run(config, auth_key=auth_key)
         self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
         self.phase = Phase.STARTING
         self.episodes_done = 0

@@ -15,7 +15,8 @@ the wire messages it returns, and hands every message that comes down to
   θ_i ← τθ_i + (1 - τ)θ_avg with the global model (targets per ``federated.target_merge``).
 
 Round r is the r-th sync: it follows episode r × period. Before an upload, and again after each
-download, the robot checks that its ledger can afford a whole cycle (upload + expected download);
+download, the robot checks that its ledger can afford a whole cycle (upload + expected download,
+:meth:`~fl_swarm_agent.budget.CommLedger.affords_cycle`, the rule the server applies too);
 when it cannot, syncing stops for good and training continues locally. Every message is charged
 to the robot's ledger.
 Downloads that do not fit (wrong round, names or shapes) are rejected and counted, never raised.
@@ -28,7 +29,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from fl_swarm_agent.budget import CommLedger, cycle_bytes, effective_sync_period
+from fl_swarm_agent.budget import CommLedger, download_bytes, effective_sync_period
 from fl_swarm_agent.config import AgentConfig, StrategyName
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_msgs_py.wire import (
@@ -40,7 +41,6 @@ from fl_swarm_msgs_py.wire import (
     ModelUpload,
     WireFormatError,
     decode,
-    encoded_size,
 )
 
 
@@ -112,11 +112,9 @@ class RobotStrategy:
         upload = self._make_upload(round_, metrics or {})
         if upload is None:
             return []
-        cycle = (
-            encoded_size(upload, self.encoding, auth_key=self.ledger.auth_key)
-            + self.expected_download_bytes()
-        )
-        if not self.ledger.can_afford(self.robot_id, cycle):
+        if not self.ledger.affords_cycle(
+            self.robot_id, upload, self.expected_download_bytes(), encoding=self.encoding
+        ):
             self.budget_exhausted = True
             return []
         self._last_upload_bytes = self.ledger.charge(self.robot_id, "up", self.name, upload)
@@ -124,9 +122,13 @@ class RobotStrategy:
         return [upload]
 
     def expected_download_bytes(self) -> int:
-        return cycle_bytes(
-            self.name, self.period or 1, self.config, self.encoding, auth_key=self.ledger.auth_key
-        ).down
+        return download_bytes(
+            self.name,
+            self.config,
+            self.encoding,
+            period=self.period or 1,
+            auth_key=self.ledger.auth_key,
+        )
 
     def _make_upload(self, round_: int, metrics: Mapping[str, float]) -> Message | None:
         return None
@@ -145,7 +147,8 @@ class RobotStrategy:
         if not self.ledger.can_afford(
             self.robot_id, self._last_upload_bytes + self.expected_download_bytes()
         ):
-            # Known now rather than at the next sync: from here on the robot learns alone.
+            # The acceptance rule for the next cycle, its upload sized as the last: known now
+            # rather than at the next sync, from here on the robot learns alone.
             self.budget_exhausted = True
         return True
 

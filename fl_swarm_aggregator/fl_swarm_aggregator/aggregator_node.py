@@ -35,15 +35,15 @@ uploads are dropped, counted per reason (``rejected()``) and logged, throttled; 
 
 Communication budget. Every upload and download is charged to its robot in a byte ledger
 (``federated.budget_bytes``/``budget_scope``; ``<run_dir>/server_ledger.csv`` gets one flushed
-row per charge). The download topics are broadcasts: one publication reaches every subscriber,
-so the server cannot withhold it from one robot. The choice made here: a download is charged to
-the round's contributors only, and an upload from a robot whose remaining budget cannot cover
-the upload plus the download it asks for is refused (``over_budget``), so an exhausted robot is
-never a contributor again and is never charged, or sent, a download meant for it. Its robot
-side stops uploading by the same rule and ignores downloads of rounds it did not upload to, so
-a broadcast that still reaches its reader is not merged and not counted. (With transport
-``chunked`` downloads go per robot, to the round's contributors only, so the radio link does not
-carry them to an exhausted robot either.)
+row per charge). The strategy applies the budget's acceptance rule (see
+:mod:`fl_swarm_aggregator.strategies`, the same code the in-process runner uses): a download is
+charged to the round's contributors only, and an upload from a robot whose remaining budget
+cannot cover the upload plus the download it asks for is refused (``over_budget``), so an
+exhausted robot is never a contributor again and is never charged, or sent, a download meant
+for it. Its robot side stops uploading by the same rule and ignores downloads of rounds it did
+not upload to, so a broadcast that still reaches its reader is not merged and not counted.
+(With transport ``chunked`` downloads go per robot, to the round's contributors only, so the
+radio link does not carry them to an exhausted robot either.)
 
 Transport (``transport``, see :mod:`fl_swarm_msgs_py.transport`): with ``chunked`` one
 :class:`~fl_swarm_msgs_py.transfer_ros.ReliableReceiver` per upload topic reassembles uploads
@@ -95,7 +95,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import UInt8MultiArray
 
-from fl_swarm_agent.budget import cycle_bytes, effective_sync_period
 from fl_swarm_aggregator.aggregator_config import (
     PARAMETER_DESCRIPTIONS,
     AggregatorConfigError,
@@ -118,7 +117,7 @@ from fl_swarm_aggregator.server_checkpoint import (
     read_journal,
     round_row,
 )
-from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
+from fl_swarm_aggregator.strategies import OVER_BUDGET, ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
@@ -136,7 +135,6 @@ CHECKPOINT_DIR = "aggregator"
 """Subdirectory of ``run_dir`` holding the server checkpoints."""
 WIRE_REJECT_PREFIX = "wire_"
 """Payloads that do not decode count as ``wire_<RejectReason>``, as ``handle_bytes`` counts them."""
-OVER_BUDGET = "over_budget"
 SERVER_ERROR = "server_error"
 """An upload the strategy raised on (it should count, not raise); logged as an error."""
 REJECT_LOG_PERIOD_S = 1.0
@@ -165,21 +163,8 @@ class AggregatorNode(Node):
         self.auth_key = swarm_key.key if swarm_key is not None else None
         for warning in swarm_key.warnings if swarm_key is not None else ():
             self.get_logger().warning(warning)
-        self.ledger = ServerLedger(
-            budget_bytes=fed.budget_bytes,
-            scope=fed.budget_scope,
-            encoding=self.encoding,
-            auth_key=self.auth_key,
-        )
+        self.ledger = ServerLedger.for_run(self.config, auth_key=self.auth_key)
         self.strategy: ServerStrategy = make_server_strategy(self.config, ledger=self.ledger)
-        self.expected_download_bytes = cycle_bytes(
-            self.strategy.name,
-            effective_sync_period(self.config, self.encoding, auth_key=self.auth_key) or 1,
-            self.config,
-            self.encoding,
-            auth_key=self.auth_key,
-        ).down
-        """Bytes of the download an accepted upload will cost its robot (the robot's own rule)."""
         self.rx_bytes: Counter[str] = Counter()
         """Payload bytes received per topic, rejected ones included."""
         self.received: Counter[str] = Counter()
@@ -411,12 +396,10 @@ class AggregatorNode(Node):
                 nbytes=len(payload),
             )
             return
-        if self._refuse_over_budget(message, topic, len(payload)):
-            return
         strategy = self.strategy
         collector = strategy.collector
         kept = False
-        if self.checkpointer is not None and self._will_be_accepted(message):
+        if self.checkpointer is not None and strategy.will_accept(message):
             # Kept before the strategy sees it: a crash while the round closes loses nothing.
             try:
                 self.checkpointer.save_pending(message.round, _robot_id(message), payload)
@@ -438,44 +421,16 @@ class AggregatorNode(Node):
         self._log_new_rejections(rejected_before, topic, message, len(payload))
         self._after_strategy(out, closed_before)
 
-    def _will_be_accepted(self, message: wire.Message) -> bool:
-        """Whether the collector will accept ``message`` into the open round (it is pure)."""
-        collector = self.strategy.collector
-        return (
-            isinstance(message, self.strategy.upload_type)
-            and isinstance(message, wire.ModelUpload | wire.ExperienceUpload)
-            and message.round == collector.current_round
-            and message.robot_id in collector.expected
-            and message.robot_id not in collector.payloads
-            and not (collector.check is not None and collector.check(message))
+    def _warn_exhausted_once(self, message: wire.Message) -> None:
+        robot = _robot_id(message)
+        if robot in self._exhausted:
+            return
+        self._exhausted.add(robot)
+        self.get_logger().warning(
+            f"robot {robot} has exhausted its budget ({self.ledger.spent(robot)} B charged; "
+            f"{self.strategy.last_refusal}): its uploads are refused and it is charged and sent "
+            "no more downloads"
         )
-
-    def _refuse_over_budget(self, message: wire.Message, topic: str, nbytes: int) -> bool:
-        if (
-            self.ledger.budget_bytes == 0
-            or not isinstance(message, self.strategy.upload_type)
-            or not isinstance(message, wire.ModelUpload | wire.ExperienceUpload)
-            or message.robot_id not in self.strategy.robot_ids
-        ):
-            return False
-        robot = message.robot_id
-        need = (
-            wire.encoded_size(message, self.encoding, auth_key=self.auth_key)
-            + self.expected_download_bytes
-        )
-        if self.ledger.can_afford(robot, need):
-            return False
-        remaining = self.ledger.remaining(robot)
-        if robot not in self._exhausted:
-            self._exhausted.add(robot)
-            self.get_logger().warning(
-                f"robot {robot} has exhausted its budget ({self.ledger.spent(robot)} B charged, "
-                f"{remaining:.0f} B left, a cycle needs {need} B): its uploads are refused and "
-                "it is charged and sent no more downloads"
-            )
-        detail = f"robot {robot} round {message.round}: needs {need} B, {remaining:.0f} B left"
-        self._reject(OVER_BUDGET, detail, topic=topic, message=message, nbytes=nbytes)
-        return True
 
     # ------------------------------------------------------------------ rounds and downloads
     def _on_poll(self) -> None:
@@ -609,6 +564,9 @@ class AggregatorNode(Node):
             for _ in range(count - before.get(reason, 0)):
                 if reason in verdicts:
                     detail = self.strategy.collector.last_problem
+                elif reason == OVER_BUDGET:
+                    detail = self.strategy.last_refusal
+                    self._warn_exhausted_once(message)
                 elif self.strategy.name == "iddpg":
                     detail = f"iddpg has no communication: {self._describe(message)} on {topic}"
                 else:

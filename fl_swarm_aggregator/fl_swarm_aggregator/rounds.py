@@ -115,32 +115,36 @@ class RoundCollector(Generic[P]):
 
     def offer(self, robot_id: int, round_: int, payload: P, now: float) -> Verdict:
         """Accept or reject one upload; the verdict is also counted in :attr:`counts`."""
-        verdict = self._judge(robot_id, round_, payload)
+        verdict, problem = self._judge(robot_id, round_, payload)
         self.counts[verdict.value] += 1
         if verdict is Verdict.ACCEPTED:
             self.payloads[robot_id] = payload
             self.arrived_at[robot_id] = now
             if self.opened_at is None:
                 self.opened_at = now
+        else:
+            self.last_problem = problem
         return verdict
 
-    def _judge(self, robot_id: int, round_: int, payload: P) -> Verdict:
+    def would_accept(self, robot_id: int, round_: int, payload: P) -> bool:
+        """Whether :meth:`offer` would accept this upload now (changes and counts nothing)."""
+        return self._judge(robot_id, round_, payload)[0] is Verdict.ACCEPTED
+
+    def _judge(self, robot_id: int, round_: int, payload: P) -> tuple[Verdict, str]:
         if robot_id not in self.expected:
-            self.last_problem = f"robot {robot_id} not in {list(self.expected)}"
-            return Verdict.UNKNOWN_ROBOT
+            return Verdict.UNKNOWN_ROBOT, f"robot {robot_id} not in {list(self.expected)}"
         if round_ < self.current_round:
-            self.last_problem = f"robot {robot_id}: round {round_} is closed"
-            return Verdict.LATE
+            return Verdict.LATE, f"robot {robot_id}: round {round_} is closed"
         if round_ > self.current_round:
-            self.last_problem = f"robot {robot_id}: round {round_}, collecting {self.current_round}"
-            return Verdict.FUTURE_ROUND
+            return (
+                Verdict.FUTURE_ROUND,
+                f"robot {robot_id}: round {round_}, collecting {self.current_round}",
+            )
         if robot_id in self.payloads:
-            self.last_problem = f"robot {robot_id}: second upload for round {round_}"
-            return Verdict.DUPLICATE
+            return Verdict.DUPLICATE, f"robot {robot_id}: second upload for round {round_}"
         if self.check is not None and (problems := self.check(payload)):
-            self.last_problem = f"robot {robot_id}: " + "; ".join(problems)
-            return Verdict.BAD_TENSORS
-        return Verdict.ACCEPTED
+            return Verdict.BAD_TENSORS, f"robot {robot_id}: " + "; ".join(problems)
+        return Verdict.ACCEPTED, ""
 
     def due(self, now: float) -> CloseReason | None:
         """Why the current round should close now, or None."""

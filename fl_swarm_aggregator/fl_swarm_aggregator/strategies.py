@@ -12,6 +12,14 @@ Rounds are collected by a :class:`~fl_swarm_aggregator.rounds.RoundCollector` (q
 ``federated.min_participants`` or timeout ``federated.round_timeout_s``; late, unknown, duplicate,
 future and mis-shaped uploads are counted and dropped).
 
+Budget: given a ledger (:meth:`~fl_swarm_agent.budget.CommLedger.for_run`), a strategy charges
+each upload its round takes and each download to the round's contributors, and refuses
+(``over_budget``, before the collector sees it) an upload of a robot whose remaining budget
+cannot cover the cycle, by the rule the robots apply themselves
+(:meth:`~fl_swarm_agent.budget.CommLedger.affords_cycle`). The download topics are broadcasts,
+so the server cannot withhold one from a robot; refusing the upload keeps an exhausted robot out
+of the contributors, so it is never charged, or sent, a download meant for it.
+
 - IDDPG: accepts nothing (there is no communication).
 - FLDDPG: average actor + critic of the contributors (:func:`fl_swarm_agent.fedavg.aggregate`,
   optionally weighted by ``num_samples``) into a GlobalModel; the robots apply the soft update.
@@ -26,13 +34,14 @@ future and mis-shaped uploads are counted and dropped).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections import Counter
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from fl_swarm_agent.budget import CommLedger, model_tensors
+from fl_swarm_agent.budget import CommLedger, download_bytes, model_tensors
 from fl_swarm_agent.config import AgentConfig, StrategyName
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.fedavg import aggregate
@@ -58,6 +67,8 @@ from fl_swarm_msgs_py.wire import (
 
 SERVER_ROBOT_ID = 1000
 """Seed offset of the server-side learner of SNDDPG (seed + 1000), away from any robot's."""
+OVER_BUDGET = "over_budget"
+"""Rejection count of uploads refused because their robot cannot afford the cycle."""
 
 
 class ServerStrategy:
@@ -85,8 +96,42 @@ class ServerStrategy:
             check=self._check,
         )
         self.counts: Counter[str] = Counter()
-        """Messages the collector never saw: wire errors and wrong kinds."""
+        """Messages the collector never saw: wire errors, wrong kinds, over-budget uploads."""
         self.history: list[ClosedRound[Any]] = []
+        self.last_refusal = ""
+        """Why the last over-budget upload was refused, for logs."""
+
+    @functools.cached_property
+    def expected_download_bytes(self) -> int:
+        """What an accepted upload's download costs its robot, as the robot budgets it."""
+        return download_bytes(
+            self.name,
+            self.config,
+            self.encoding,
+            auth_key=self.ledger.auth_key if self.ledger is not None else None,
+        )
+
+    def over_budget(self, upload: ModelUpload | ExperienceUpload) -> bool:
+        """Whether the ledger refuses ``upload`` by the budget's acceptance rule (an upload in
+        the name of a robot this server does not serve is the collector's to reject)."""
+        ledger = self.ledger
+        return (
+            ledger is not None
+            and upload.robot_id in self.robot_ids
+            and not ledger.affords_cycle(
+                upload.robot_id, upload, self.expected_download_bytes, encoding=self.encoding
+            )
+        )
+
+    def will_accept(self, message: Message) -> bool:
+        """Whether :meth:`handle` would take ``message`` into the open round now (changes and
+        counts nothing), e.g. to keep it on disk before it is offered."""
+        return (
+            isinstance(message, self.upload_type)
+            and isinstance(message, ModelUpload | ExperienceUpload)
+            and not self.over_budget(message)
+            and self.collector.would_accept(message.robot_id, message.round, message)
+        )
 
     def _check(self, payload: Any) -> list[str]:
         return []
@@ -108,6 +153,17 @@ class ServerStrategy:
             self.counts["wrong_kind"] += 1
             return []
         robot_id = message.robot_id
+        if self.over_budget(message):
+            assert self.ledger is not None
+            self.counts[OVER_BUDGET] += 1
+            need = self.ledger.cycle_cost(
+                message, self.expected_download_bytes, encoding=self.encoding
+            )
+            self.last_refusal = (
+                f"robot {robot_id} round {message.round}: needs {need} B, "
+                f"{self.ledger.remaining(robot_id):.0f} B left"
+            )
+            return []
         verdict = self.collector.offer(robot_id, message.round, message, now)
         out: list[Message] = []
         if verdict is Verdict.ACCEPTED:

@@ -90,3 +90,24 @@ def test_bad_uploads_are_rejected_and_counted() -> None:
         "duplicate": 1,
     }
     assert rounds.status().received == (0,)
+
+
+def test_would_accept_says_what_offer_would_do_and_changes_nothing() -> None:
+    # Prepare: robot 0 has uploaded to round 1.
+    rounds = _collector()
+    good, bad = {"w": np.zeros((2, 2))}, {"w": np.zeros(3)}
+    rounds.offer(0, 1, good, now=0.0)
+    before = (dict(rounds.counts), rounds.last_problem, dict(rounds.payloads))
+
+    # Execute
+    answers = [
+        rounds.would_accept(1, 1, good),
+        rounds.would_accept(0, 1, good),  # duplicate
+        rounds.would_accept(1, 2, good),  # future round
+        rounds.would_accept(7, 1, good),  # unknown robot
+        rounds.would_accept(1, 1, bad),  # wrong shape
+    ]
+
+    # Assert
+    assert answers == [True, False, False, False, False]
+    assert (dict(rounds.counts), rounds.last_problem, dict(rounds.payloads)) == before

@@ -289,3 +289,42 @@ def test_robot_rejects_downloads_of_the_wrong_round_or_shape(make_config: MakeCo
     assert dict(robot.rejected) == {"wrong_round": 1, "bad_tensors": 1, "wire_truncated": 1}
     after = robot.agent.get_weights()
     assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_the_server_refuses_an_upload_a_shared_budget_no_longer_covers(
+    make_config: MakeConfig,
+) -> None:
+    # Prepare: two robots share one budget (scope 'total') of 1.25 cycles. Robot 0's cycle fits;
+    # robot 1's, on top of robot 0's upload, does not, though robot 1, which sees only its own
+    # bytes, uploads: only the server, which sees every robot's, can refuse it.
+    sections = {"training": {"num_robots": 2}, "federated": {"strategy": "flddpg"}}
+    cycle = cycle_bytes("flddpg", 1, make_config(**sections), Encoding.FLOAT32).total
+    config = make_config(
+        training={"num_robots": 2},
+        federated={
+            "strategy": "flddpg",
+            "sync_period": 1,
+            "budget_scope": "total",
+            "budget_bytes": int(1.25 * cycle),
+        },
+    )
+    robots = [
+        make_robot_strategy(DDPGAgent(config, robot_id=i), ledger=CommLedger.for_run(config))
+        for i in range(2)
+    ]
+    server = make_server_strategy(config, ledger=CommLedger.for_run(config))
+    first, second = (robot.end_of_episode(1, {"reward": 0.0, "steps": 1.0}) for robot in robots)
+
+    # Execute
+    takes = [server.will_accept(first[0])]
+    server.handle(first[0], now=0.0)
+    takes.append(server.will_accept(second[0]))
+    refused = server.handle(second[0], now=0.0)
+
+    # Assert: robot 1 is refused before the collector sees it, and charged nothing.
+    assert takes == [True, False] and refused == []
+    assert server.rejected() == {"over_budget": 1}
+    assert server.last_refusal.startswith("robot 1 round 1: needs ")
+    assert set(server.collector.payloads) == {0}
+    assert server.ledger is not None and server.ledger.spent(1) == 0
+    assert server.ledger.spent() == len(encode(first[0], Encoding.FLOAT32))

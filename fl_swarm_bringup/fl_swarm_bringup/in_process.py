@@ -1,8 +1,9 @@
 """The swarm without ROS: the arena, N robot controllers and the server strategy in one process.
 
 It runs exactly the components the ROS graph runs (:class:`~fl_swarm_agent.robot.RobotController`,
-:mod:`fl_swarm_aggregator.strategies`, :class:`~fl_swarm_sim.arena.Arena`) and mirrors the sim
-node's lockstep protocol step for step, so for the same seed it takes the same decisions:
+:mod:`fl_swarm_aggregator.strategies` with the aggregator's byte ledger and budget,
+:class:`~fl_swarm_sim.arena.Arena`) and mirrors the sim node's lockstep protocol step for step,
+so for the same seed it takes the same decisions:
 
 - every observation ``k`` goes to every robot; a robot answers with a command or a reset;
 - the world steps once with the commands (zero for a robot that asked for a reset), then the
@@ -31,6 +32,7 @@ from fl_swarm_agent.observation import ScanGeometry
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import EpisodeRecord
+from fl_swarm_aggregator.server_checkpoint import ServerLedger
 from fl_swarm_aggregator.strategies import ServerStrategy, make_server_strategy
 from fl_swarm_bringup.snapshot import (
     Resume,
@@ -133,8 +135,11 @@ class InProcessSwarm:
             )
             for i in range(arena_config.num_robots)
         ]
+        # The server keeps the aggregator node's ledger, so it refuses the uploads it refuses.
         self.server: ServerStrategy | None = (
-            make_server_strategy(config) if mode == "train" else None
+            make_server_strategy(config, ledger=ServerLedger.for_run(config, auth_key=auth_key))
+            if mode == "train"
+            else None
         )
         self.encoding = Encoding(config.federated.encoding)
         self.geometry = transmitted_scan_geometry(arena_config.lidar)
