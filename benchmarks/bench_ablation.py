@@ -44,26 +44,26 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "progress_x5": ("reward.progress_factor=20",),
     "approach_x0.1_progress_x5": ("reward.approach_scale=0.1", "reward.progress_factor=20"),
     "update_every_step_batch_64": ("ddpg.train_every=1", "ddpg.batch_size=64"),
-    # The improved recipes (their overrides live in experiment.RECIPES; names are run folders).
-    "approach_x0.1_update_every_step_batch_64": RECIPES["improved"],
+    # The improved recipes (their overrides live in experiment/recipes.yaml; names are run folders).
+    "approach_x0.1_update_every_step_batch_64": RECIPES["improved"].overrides,
     "approach_x0.1_update_every_step_batch_64_100_episodes": (
-        *RECIPES["improved"],
+        *RECIPES["improved"].overrides,
         "training.episodes=100",
         "exploration.random_action_decay=0.99984",
     ),
     "approach_x0.1_update_every_step_batch_64_preactivation_penalty": (
-        *RECIPES["improved"],
+        *RECIPES["improved"].overrides,
         "ddpg.actor_preactivation_penalty=0.01",
     ),
-    "approach_x0.1_update_every_step_batch_64_v_floor_0.05": RECIPES["improved_v_floor"],
+    "approach_x0.1_update_every_step_batch_64_v_floor_0.05": RECIPES["improved_v_floor"].overrides,
     # The v floor's trap (a critic asking for speed through a saturated head) removed.
     "approach_x0.1_update_every_step_batch_64_v_floor_0.05_inverting_gradients": (
-        *RECIPES["improved_v_floor"],
+        *RECIPES["improved_v_floor"].overrides,
         "ddpg.actor_gradient=inverting",
     ),
     # Sees walls up to the LDS-01's 3.5 m, penalised (r_a) as the paper within 0.8 m only.
     "approach_x0.1_update_every_step_batch_64_v_floor_0.05_see_3.5m": (
-        *RECIPES["improved_v_floor"],
+        *RECIPES["improved_v_floor"].overrides,
         "observation.clip_range=3.5",
         "reward.approach_range=0.8",
     ),

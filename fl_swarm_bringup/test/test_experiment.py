@@ -1,15 +1,18 @@
-"""``fl-swarm experiment paper``: the plan, resuming, progress lines, the report of real runs."""
+"""``fl-swarm experiment paper``: the plan and its data files, resuming, the report of real runs."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
 import time
 from collections.abc import Callable
+from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -22,16 +25,17 @@ from fl_swarm_bringup.experiment import (
     CONFIGURATIONS,
     FIGURES,
     PAPER_RESULTS,
+    RECIPES,
     ExperimentError,
-    RunStatus,
     check_plan,
     exploration_end,
     exploration_note,
     gradient_steps_per_network,
     plan_experiment,
     run_state,
-    status_lines,
 )
+from fl_swarm_bringup.experiment.paper import read_paper
+from fl_swarm_bringup.experiment.plan import read_plan_data
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG_DIR = REPO / "fl_swarm_bringup" / "config"
@@ -72,7 +76,7 @@ def test_shorter_plans_say_they_are_not_the_papers_scale():
     # Assert
     assert (shorter.episodes, shorter.steps, len(shorter.runs)) == (10, 64, 5)
     assert not shorter.is_paper_scale
-    make_run_yaml = experiment._load_learning(CONFIG_DIR / "make_run.yaml").training
+    make_run_yaml = experiment.load_learning(CONFIG_DIR / "make_run.yaml").training
     assert (make_run.episodes, make_run.steps) == (
         make_run_yaml.episodes,
         make_run_yaml.steps_per_episode,
@@ -213,25 +217,6 @@ def test_a_folder_of_another_scale_is_refused(tmp_path):
     # Execute / Assert
     with pytest.raises(ExperimentError, match="another scale"):
         check_plan(tmp_path, plan_experiment("smoke", seeds=1, episodes=3))
-
-
-def test_status_lines_show_every_run_with_episodes_and_elapsed_time():
-    # Prepare
-    statuses = [
-        RunStatus("iddpg-s0", "done", 8, 8, started=0.0, finished=65.0),
-        RunStatus("flddpg-s0", "running", 3, 8, started=60.0),
-        RunStatus("seddpg-s0", "pending", 0, 8),
-        RunStatus("snddpg-s0", "skipped", 8, 8),
-    ]
-
-    # Execute
-    lines = status_lines(statuses, now=100.0, started=0.0)
-
-    # Assert
-    assert lines[0].startswith("experiment: 2/4 done, 1 running, 0 failed, 01:40 elapsed")
-    assert "iddpg-s0" in lines[1] and "8/8" in lines[1] and "01:05" in lines[1]
-    assert "running" in lines[2] and "3/8" in lines[2] and "00:40" in lines[2]
-    assert "pending" in lines[3] and "--:--" in lines[3]
 
 
 def fl_swarm(*args: str) -> subprocess.CompletedProcess[str]:
@@ -489,9 +474,9 @@ def test_a_recipe_changes_every_runs_learning_but_not_the_scale(tmp_path):
 
     # Assert: the paper's lengths and seeds, the recipe's overrides on every run's command line.
     assert improved.is_paper_scale and improved.recipe == "improved"
-    assert improved.overrides == experiment.RECIPES["improved"] != ()
+    assert improved.overrides == RECIPES["improved"].overrides != ()
     argv = experiment.train_argv(improved, improved.runs[0], tmp_path, graph=False)
-    for override in experiment.RECIPES["improved"]:
+    for override in RECIPES["improved"].overrides:
         assert argv[argv.index(override) - 1] == "--set"
     assert not tuned.is_paper_scale and tuned.overrides[-1] == "ddpg.gamma=0.98"
     assert "improved recipe" in improved.describe()
@@ -501,7 +486,7 @@ def test_the_v_floor_recipe_is_the_improved_one_with_a_minimum_speed():
     plan = plan_experiment("paper", recipe="improved_v_floor")
     config = apply_overrides(AgentConfig(), list(plan.overrides))
 
-    assert set(experiment.RECIPES["improved"]) < set(plan.overrides)
+    assert set(RECIPES["improved"].overrides) < set(plan.overrides)
     assert config.network.action_low[0] == pytest.approx(0.05)
     assert config.network.action_low[1] == AgentConfig().network.action_low[1]
 
@@ -520,3 +505,107 @@ def test_a_folder_of_another_recipe_is_refused_and_old_folders_are_the_papers(tm
         check_plan(tmp_path, plan_experiment("smoke", seeds=1, recipe="improved"))
     with pytest.raises(ExperimentError, match="recipe"):
         plan_experiment("smoke", recipe="magic")
+
+
+def shipped(name: str) -> Any:
+    """A data file of the experiment as it ships, parsed."""
+    text = resources.files("fl_swarm_bringup.experiment").joinpath(name).read_text()
+    return yaml.safe_load(text)
+
+
+def test_the_data_files_hold_the_recipes_with_their_reasons_and_the_papers_numbers():
+    # Execute
+    plan_data = read_plan_data(shipped("recipes.yaml"), "recipes.yaml")
+    paper = read_paper(shipped("paper.yaml"), "paper.yaml")
+
+    # Assert: what the module constants hold, read once; the text's "approximately 60 %".
+    assert plan_data.recipes == RECIPES and plan_data.configurations == CONFIGURATIONS
+    assert all(recipe.description for recipe in RECIPES.values())
+    assert "γ = 0.99" in RECIPES["improved"].why and RECIPES["paper"].overrides == ()
+    soft = next(c for c in CONFIGURATIONS if c.key == "flddpg")
+    assert soft.tau == FederatedConfig().soft_update_tau
+    assert soft.label == f"FLDDPG (soft, τ = {soft.tau:g})"
+    assert (paper.seeds, paper.evaluation_episodes, paper.results) == (3, 20, PAPER_RESULTS)
+    assert paper.results["flddpg"].completion_time_s == pytest.approx(
+        0.6 * paper.results["seddpg"].completion_time_s
+    )
+    assert paper.results["iddpg"].completion_time_s is None
+
+
+def _set(path: str, value: object) -> Callable[[Any], None]:
+    """An edit of parsed YAML: the dotted ``path`` (list items by index) set to ``value``."""
+
+    def edit(data: Any) -> None:
+        *parents, last = [int(p) if p.isdigit() else p for p in path.split(".")]
+        for part in parents:
+            data = data[part]
+        data[last] = value
+
+    return edit
+
+
+def _drop(path: str) -> Callable[[Any], None]:
+    def edit(data: Any) -> None:
+        *parents, last = path.split(".")
+        for part in parents:
+            data = data[part]
+        del data[last]
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_set("recipes.improved.overides", []), "recipes.improved: unknown key(s) overides"),
+        (_drop("recipes.improved.description"), "recipes.improved: missing field(s) description"),
+        (_drop("scales"), "missing field(s) scales"),
+        (
+            _set("scales.smoke.evaluation_episodes", "one"),
+            "scales.smoke.evaluation_episodes: expected an integer, got str 'one'",
+        ),
+        (
+            _set("recipes.improved.overrides", ["ddpg.gama=0.9"]),
+            "recipes.improved.overrides: unknown key 'ddpg.gama'",
+        ),
+        (_set("recipes.improved.overrides", "ddpg.gamma=0.9"), "overrides: expected a list"),
+        (_set("configurations.0.strategy", "fedprox"), "configurations[0].strategy: unknown"),
+        (_set("configurations.3.tau", "soft"), "configurations[3].tau: expected a number"),
+        (_set("configurations.4.label", "{t}"), "configurations[4].label: '{t}'"),
+        (
+            _set("recipes.improved_v_floor.extends", "better"),
+            "recipes.improved_v_floor.extends: 'better' is not a recipe above it",
+        ),
+        (_set("main_comparison", ["fedprox"]), "main_comparison: unknown configuration(s)"),
+        (_drop("recipes.paper"), "recipes: missing 'paper'"),
+    ],
+)
+def test_a_malformed_recipes_file_is_refused_naming_the_file_and_the_entry(edit, message):
+    # Prepare
+    data = shipped("recipes.yaml")
+    edit(data)
+
+    # Execute / Assert
+    with pytest.raises(ExperimentError, match=re.escape(message)) as raised:
+        read_plan_data(data, "bad.yaml")
+    assert str(raised.value).startswith("bad.yaml: ")
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_set("seed", 3), "bad.yaml: unknown key(s) seed"),
+        (_drop("results.flddpg.success_rate"), "results.flddpg: missing field(s) success_rate"),
+        (_set("results.fedprox", {}), "results.fedprox: not a strategy"),
+        (_set("results.iddpg.failed_agents", "1.2"), "results.iddpg.failed_agents: expected a"),
+        (_set("evaluation_episodes", 0), "must be >= 1"),
+    ],
+)
+def test_a_malformed_paper_file_is_refused_naming_the_file_and_the_entry(edit, message):
+    # Prepare
+    data = shipped("paper.yaml")
+    edit(data)
+
+    # Execute / Assert
+    with pytest.raises(ExperimentError, match=re.escape(message)):
+        read_paper(data, "bad.yaml")
