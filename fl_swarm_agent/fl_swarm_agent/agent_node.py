@@ -65,23 +65,18 @@ import numpy as np
 import torch
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 from std_srvs.srv import Trigger
 
-from fl_swarm_agent.agent_params import (
-    PARAMETER_DESCRIPTIONS,
-    AgentNodeConfig,
-    ParameterError,
-    parameter_defaults,
-)
+from fl_swarm_agent.agent_params import AgentNodeConfig, ParameterError
 from fl_swarm_agent.observation import ScanGeometry, clean_ranges, min_valid_range
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
+from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import (
     COMMAND_QOS,
@@ -111,7 +106,7 @@ class AgentNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("agent", **kwargs)
-        self.params = self._read_parameters()
+        self.params = declare_parameters(self, AgentNodeConfig)
         self.config = self.params.learning_config()
         torch.set_num_threads(self.config.training.torch_threads)
         self._started = time.monotonic()
@@ -215,21 +210,6 @@ class AgentNode(Node):
         )
 
     # ------------------------------------------------------------------ set-up
-    def _read_parameters(self) -> AgentNodeConfig:
-        values: dict[str, Any] = {}
-        for name, default in parameter_defaults().items():
-            descriptor = ParameterDescriptor(description=PARAMETER_DESCRIPTIONS[name])
-            if name == "overrides":
-                from rclpy.parameter import Parameter
-
-                # Declared by type (an empty list would be a byte array); unset, it reads None
-                # (get_parameter would raise ParameterUninitializedException).
-                value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
-                values[name] = list(value) if value else []
-            else:
-                values[name] = self.declare_parameter(name, default, descriptor).value
-        return AgentNodeConfig.from_values(values)
-
     def _load_initial_state(self) -> None:
         if self.params.resume and self.files is not None:
             latest = self.files.latest_checkpoint()

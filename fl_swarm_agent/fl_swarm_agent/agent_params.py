@@ -1,165 +1,202 @@
 """The agent node's parameters: names, defaults, descriptions and validation, without ROS.
 
-The node declares every field of :class:`AgentNodeConfig` with the description in
-:data:`PARAMETER_DESCRIPTIONS`, reads them once, and builds the validated config with
-:meth:`AgentNodeConfig.from_values`; a bad value raises :class:`ParameterError` naming the
-parameter, and the node exits non-zero with that message.
+:class:`AgentNodeConfig` is the parameter table (:mod:`fl_swarm_msgs_py.parameters`): the node
+declares it with :func:`fl_swarm_msgs_py.parameters_ros.declare_parameters`, which reads the
+values once into this typed, validated config; a bad value raises :class:`ParameterError` naming
+the parameter, and the node exits non-zero with that message.
+
+:func:`load_learning_config` turns the ``config_file`` and ``overrides`` parameters the agent and
+the aggregator share into the learning configuration.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from fl_swarm_agent.config import AgentConfig, ConfigError, apply_overrides, load_yaml
-from fl_swarm_msgs_py.swarm_key import SwarmKey, SwarmKeyError, load_swarm_key
-from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, transport_parameter_problem
+from fl_swarm_msgs_py import parameters
+from fl_swarm_msgs_py.parameters import (
+    NodeParameters,
+    at_least,
+    finite_at_least_zero,
+    finite_positive,
+    one_of,
+    parameter,
+)
+from fl_swarm_msgs_py.swarm_key import SwarmKey, optional_swarm_key, swarm_key_file_problem
+from fl_swarm_msgs_py.transport import DDS, DEFAULT_TRANSFER_DEADLINE_S, is_transport
 from fl_swarm_msgs_py.wire import DEFAULT_MAX_BYTES
 
 MODES = ("train", "eval")
 
 
-class ParameterError(ValueError):
+class ParameterError(parameters.ParameterError):
     """A node parameter has a value the agent cannot run with."""
 
 
+def existing_file(path: str) -> str | None:
+    """'' or the path of a file."""
+    return None if not path or Path(path).is_file() else f": no such file {path!r}"
+
+
+def existing_checkpoint(path: str) -> str | None:
+    """'' or a directory: a checkpoint is one (fl_swarm_agent.checkpoint); loading checks the
+    rest."""
+    return None if not path or Path(path).is_dir() else f": no such checkpoint directory {path!r}"
+
+
+def dotted_overrides(overrides: Sequence[str]) -> str | None:
+    """Every override of the learning configuration looks like ``section.key=value``."""
+    for override in overrides:
+        if "=" not in override:
+            return f": {override!r} must look like 'section.key=value'"
+    return None
+
+
+def load_learning_config(
+    config_file: str, overrides: Sequence[str], error: type[parameters.ParameterError]
+) -> AgentConfig:
+    """The learning configuration of a node's ``config_file`` (or the defaults) and its
+    ``overrides``; ``error`` naming the parameter that is wrong."""
+    if config_file:
+        try:
+            base = load_yaml(config_file)
+        except (OSError, yaml.YAMLError, ConfigError) as exc:
+            raise error(f"parameter 'config_file': {exc}") from exc
+    else:
+        base = AgentConfig()
+    try:
+        return apply_overrides(base, overrides)
+    except (ConfigError, yaml.YAMLError) as exc:
+        raise error(f"parameter 'overrides': {exc}") from exc
+
+
 @dataclass(frozen=True)
-class AgentNodeConfig:
+class AgentNodeConfig(NodeParameters):
     """Typed, validated parameters of ``agent_node``, one field per ROS parameter."""
 
-    robot_id: int = 0
-    mode: str = "train"
-    config_file: str = ""
-    overrides: tuple[str, ...] = ()
-    run_dir: str = ""
-    policy: str = ""
-    resume: bool = False
-    lockstep: bool = True
-    checkpoint_every: int = 10
-    max_sensor_age_s: float = 0.5
-    watchdog_period_s: float = 0.05
-    safety_stop_distance: float = 0.0
-    max_linear_speed: float = 0.22
-    max_angular_speed: float = 2.84
-    max_pose_jump_m: float = 0.5
-    swarm_key_file: str = ""
-    transport: str = DDS
-    transfer_deadline_s: float = DEFAULT_TRANSFER_DEADLINE_S
-    max_payload_bytes: int = DEFAULT_MAX_BYTES
+    error = ParameterError
 
-    @classmethod
-    def from_values(cls, values: dict[str, Any]) -> AgentNodeConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ParameterError(f"unknown parameter(s): {unknown}")
-        converted = dict(values)
-        if "overrides" in converted:
-            converted["overrides"] = tuple(converted["overrides"])
-        config = cls(**converted)
-        config.validate()
-        return config
+    robot_id: int = parameter(
+        0, "This robot's id: its seed offset and its id in federated messages.", at_least(0)
+    )
+    mode: str = parameter(
+        "train",
+        "'train' (learn with the configured strategy) or 'eval' (run 'policy', no learning).",
+        one_of(MODES),
+    )
+    config_file: str = parameter(
+        "",
+        "YAML learning configuration (see fl_swarm_agent/config/default.yaml); '' = defaults.",
+        existing_file,
+    )
+    overrides: tuple[str, ...] = parameter(
+        (),
+        "Dotted overrides of the learning configuration, e.g. ['ddpg.batch_size=256'].",
+        dotted_overrides,
+    )
+    run_dir: str = parameter(
+        "",
+        "Directory for this robot's episode and communication CSVs, checkpoints, "
+        "TensorBoard events; '' = write nothing.",
+    )
+    policy: str = parameter(
+        "",
+        "Checkpoint directory to load (e.g. <run>/robot_<i>/checkpoints/robot_<i>_ep.../): "
+        "the policy in eval mode, a warm start in train mode.",
+        existing_checkpoint,
+    )
+    resume: bool = parameter(False, "Continue from this robot's latest checkpoint in run_dir.")
+    lockstep: bool = parameter(
+        True,
+        "Answer every scan on cmd_vel_stamped with its stamp (the sim's lockstep); "
+        "false on hardware.",
+    )
+    checkpoint_every: int = parameter(
+        10,
+        "Save a checkpoint every this many episodes (0 = only at the end).",
+        at_least(0, " (0 = only at the end)"),
+    )
+    max_sensor_age_s: float = parameter(
+        0.5,
+        "Stop the robot (zero Twist) when scan or pose is older than this [s].",
+        finite_positive,
+    )
+    watchdog_period_s: float = parameter(
+        0.05, "How often the sensor-age watchdog runs [s].", finite_positive
+    )
+    safety_stop_distance: float = parameter(
+        0.0,
+        "Forbid forward motion when an obstacle is nearer than this [m] "
+        "(0 = off; on for hardware).",
+        finite_at_least_zero(" (0 = off)"),
+    )
+    max_linear_speed: float = parameter(
+        0.22, "Clamp of |v| sent to the base [m/s] (Turtlebot3 Burger: 0.22).", finite_positive
+    )
+    max_angular_speed: float = parameter(
+        2.84, "Clamp of |ω| sent to the base [rad/s] (Turtlebot3 Burger: 2.84).", finite_positive
+    )
+    max_pose_jump_m: float = parameter(
+        0.5,
+        "With lockstep false: a pose farther than this from the previous one [m] is "
+        "implausible; the robot stops and learns nothing until poses agree again (0 = off).",
+        finite_at_least_zero(" (0 = off)"),
+    )
+    swarm_key_file: str = parameter(
+        "",
+        "File holding the swarm key: every federated message is HMAC-SHA256 tagged with it and "
+        "untagged or wrongly tagged ones are rejected; '' = off.",
+        swarm_key_file_problem,
+    )
+    transport: str = parameter(
+        DDS,
+        "How federated payloads travel: 'dds' (one reliable DDS sample each; simulation) or "
+        "'chunked' (acknowledged chunks for slow or lossy radio links: uploads on "
+        "/fl_swarm/<upload>/chunks, downloads on /robot_<id>/fl_swarm/<download>/chunks). "
+        "Every node of the swarm must use the same.",
+        is_transport,
+    )
+    transfer_deadline_s: float = parameter(
+        DEFAULT_TRANSFER_DEADLINE_S,
+        "With transport 'chunked': seconds an upload may take before it is reported failed "
+        "(counted and logged; the robot then waits for the round's close as when an upload is "
+        "lost) [s].",
+        finite_positive,
+    )
+    max_payload_bytes: int = parameter(
+        DEFAULT_MAX_BYTES,
+        "Largest federated payload this robot decodes or reassembles from chunks; a larger one "
+        "is rejected (oversize) before it is parsed [B].",
+        at_least(1),
+    )
 
     def validate(self) -> None:
-        if self.robot_id < 0:
-            raise ParameterError(f"parameter 'robot_id' must be >= 0, got {self.robot_id}")
-        if self.mode not in MODES:
-            raise ParameterError(f"parameter 'mode' must be one of {MODES}, got {self.mode!r}")
+        super().validate()
         if self.mode == "eval" and not self.policy:
             raise ParameterError(
                 "parameter 'policy' (a checkpoint directory) is required in eval mode"
             )
-        if self.policy and not Path(self.policy).is_dir():
-            # A checkpoint is a directory (fl_swarm_agent.checkpoint); loading checks the rest.
-            raise ParameterError(
-                f"parameter 'policy': no such checkpoint directory {self.policy!r}"
-            )
-        if self.config_file and not Path(self.config_file).is_file():
-            raise ParameterError(f"parameter 'config_file': no such file {self.config_file!r}")
-        if self.checkpoint_every < 0:
-            raise ParameterError("parameter 'checkpoint_every' must be >= 0 (0 = only at the end)")
-        positive = ("max_sensor_age_s", "watchdog_period_s", "max_linear_speed")
-        for name in (*positive, "max_angular_speed"):
-            value = getattr(self, name)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value}")
-        if not (self.safety_stop_distance >= 0.0 and math.isfinite(self.safety_stop_distance)):
-            raise ParameterError("parameter 'safety_stop_distance' must be >= 0 (0 = off)")
-        if not (self.max_pose_jump_m >= 0.0 and math.isfinite(self.max_pose_jump_m)):
-            raise ParameterError("parameter 'max_pose_jump_m' must be >= 0 (0 = off)")
         if self.resume and not self.run_dir:
             raise ParameterError("parameter 'resume' needs 'run_dir' (where the checkpoints are)")
-        problem = transport_parameter_problem(self.transport, self.transfer_deadline_s)
-        if problem is not None:
-            raise ParameterError(problem)
-        if self.max_payload_bytes < 1:
-            raise ParameterError(
-                f"parameter 'max_payload_bytes' must be >= 1, got {self.max_payload_bytes}"
-            )
-        self.swarm_key()
 
     def swarm_key(self) -> SwarmKey | None:
-        """The key of ``swarm_key_file`` (None when it is ''); ParameterError if unusable."""
-        if not self.swarm_key_file:
-            return None
-        try:
-            return load_swarm_key(self.swarm_key_file)
-        except SwarmKeyError as error:
-            raise ParameterError(f"parameter 'swarm_key_file': {error}") from error
+        """The key of ``swarm_key_file`` (None when it is ''); validation has loaded it once."""
+        return optional_swarm_key(self.swarm_key_file)
 
     def learning_config(self) -> AgentConfig:
         """The learning configuration: ``config_file`` (or the defaults) plus ``overrides``."""
-        try:
-            base = load_yaml(self.config_file) if self.config_file else AgentConfig()
-            return apply_overrides(base, list(self.overrides))
-        except ConfigError as error:
-            raise ParameterError(f"learning configuration: {error}") from error
+        return load_learning_config(self.config_file, self.overrides, ParameterError)
 
 
-PARAMETER_DESCRIPTIONS: dict[str, str] = {
-    "robot_id": "This robot's id: its seed offset and its id in federated messages.",
-    "mode": "'train' (learn with the configured strategy) or 'eval' (run 'policy', no learning).",
-    "config_file": "YAML learning configuration (see fl_swarm_agent/config/default.yaml); "
-    "'' = defaults.",
-    "overrides": "Dotted overrides of the learning configuration, e.g. ['ddpg.batch_size=256'].",
-    "run_dir": "Directory for this robot's episode and communication CSVs, checkpoints, "
-    "TensorBoard events; '' = write nothing.",
-    "policy": "Checkpoint directory to load (e.g. <run>/robot_<i>/checkpoints/robot_<i>_ep..."
-    "/): the policy in eval mode, a warm start in train mode.",
-    "resume": "Continue from this robot's latest checkpoint in run_dir.",
-    "lockstep": "Answer every scan on cmd_vel_stamped with its stamp (the sim's lockstep); "
-    "false on hardware.",
-    "checkpoint_every": "Save a checkpoint every this many episodes (0 = only at the end).",
-    "max_sensor_age_s": "Stop the robot (zero Twist) when scan or pose is older than this [s].",
-    "watchdog_period_s": "How often the sensor-age watchdog runs [s].",
-    "safety_stop_distance": "Forbid forward motion when an obstacle is nearer than this [m] "
-    "(0 = off; on for hardware).",
-    "max_linear_speed": "Clamp of |v| sent to the base [m/s] (Turtlebot3 Burger: 0.22).",
-    "max_angular_speed": "Clamp of |ω| sent to the base [rad/s] (Turtlebot3 Burger: 2.84).",
-    "max_pose_jump_m": "With lockstep false: a pose farther than this from the previous one "
-    "[m] is implausible; the robot stops and learns nothing until poses agree again (0 = off).",
-    "swarm_key_file": "File holding the swarm key: every federated message is HMAC-SHA256 "
-    "tagged with it and untagged or wrongly tagged ones are rejected; '' = off.",
-    "transport": "How federated payloads travel: 'dds' (one reliable DDS sample each; "
-    "simulation) or 'chunked' (acknowledged chunks for slow or lossy radio links: uploads on "
-    "/fl_swarm/<upload>/chunks, downloads on /robot_<id>/fl_swarm/<download>/chunks). Every "
-    "node of the swarm must use the same.",
-    "transfer_deadline_s": "With transport 'chunked': seconds an upload may take before it is "
-    "reported failed (counted and logged; the robot then waits for the round's close as when "
-    "an upload is lost) [s].",
-    "max_payload_bytes": "Largest federated payload this robot decodes or reassembles from "
-    "chunks; a larger one is rejected (oversize) before it is parsed [B].",
-}
+PARAMETER_DESCRIPTIONS: dict[str, str] = AgentNodeConfig.descriptions()
 
 
 def parameter_defaults() -> dict[str, Any]:
     """Every parameter's default, in declaration order (string arrays as lists)."""
-    defaults = AgentNodeConfig()
-    return {
-        f.name: list(getattr(defaults, f.name))
-        if f.name == "overrides"
-        else getattr(defaults, f.name)
-        for f in fields(AgentNodeConfig)
-    }
+    return AgentNodeConfig.defaults()

@@ -88,19 +88,11 @@ from typing import Any
 import rclpy
 import rclpy.logging
 import torch
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import UInt8MultiArray
 
-from fl_swarm_aggregator.aggregator_config import (
-    PARAMETER_DESCRIPTIONS,
-    AggregatorConfigError,
-    AggregatorParams,
-    parameter_defaults,
-)
+from fl_swarm_aggregator.aggregator_config import AggregatorConfigError, AggregatorParams
 from fl_swarm_aggregator.rounds import Verdict
 from fl_swarm_aggregator.server_checkpoint import (
     LEDGER_CSV,
@@ -120,6 +112,7 @@ from fl_swarm_aggregator.server_checkpoint import (
 from fl_swarm_aggregator.strategies import OVER_BUDGET, ServerStrategy, make_server_strategy
 from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
+from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
@@ -154,7 +147,7 @@ class AggregatorNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _setup(self) -> None:
-        self.params = self._read_parameters()
+        self.params = declare_parameters(self, AggregatorParams)
         self.config = self.params.agent_config()
         torch.set_num_threads(self.config.training.torch_threads)
         fed = self.config.federated
@@ -248,24 +241,6 @@ class AggregatorNode(Node):
             self._continue(restored)
         else:
             self._publish([self.strategy.collector.status(message=self._idle_text())])
-
-    def _read_parameters(self) -> AggregatorParams:
-        values: dict[str, Any] = {}
-        for name, default in parameter_defaults().items():
-            descriptor = ParameterDescriptor(
-                description=PARAMETER_DESCRIPTIONS[name], read_only=True
-            )
-            try:
-                if name == "overrides":  # an empty list would declare a byte array
-                    value = self.declare_parameter(
-                        name, Parameter.Type.STRING_ARRAY, descriptor
-                    ).value
-                    values[name] = () if value is None else tuple(value)
-                else:
-                    values[name] = self.declare_parameter(name, default, descriptor).value
-            except ParameterException as exc:
-                raise AggregatorConfigError(f"parameter '{name}': {exc}") from exc
-        return AggregatorParams.from_values(values)
 
     def _restore_or_refuse(
         self, run_dir: Path | None

@@ -59,3 +59,19 @@ def load_swarm_key(path: str | Path) -> SwarmKey:
     if len(key) < MIN_KEY_BYTES:
         warnings.append(f"swarm key {file} has only {len(key)} bytes; use at least 32 random bytes")
     return SwarmKey(key=key, path=str(file), warnings=tuple(warnings))
+
+
+def optional_swarm_key(path: str) -> SwarmKey | None:
+    """The key in ``path`` (a node's ``swarm_key_file`` parameter), or None for '' (no key:
+    federated messages are not authenticated)."""
+    return load_swarm_key(path) if path else None
+
+
+def swarm_key_file_problem(path: str) -> str | None:
+    """The check of a ``swarm_key_file`` parameter (:mod:`fl_swarm_msgs_py.parameters`): ''
+    or a key file that loads."""
+    try:
+        optional_swarm_key(path)
+    except SwarmKeyError as error:
+        return f": {error}"
+    return None

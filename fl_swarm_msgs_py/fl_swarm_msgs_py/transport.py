@@ -13,12 +13,15 @@ Every node of a swarm must use the same transport: nothing bridges the two.
 
 from __future__ import annotations
 
-import math
 from typing import Final
+
+from fl_swarm_msgs_py.parameters import finite_positive, named, one_of
 
 DDS: Final = "dds"
 CHUNKED: Final = "chunked"
 TRANSPORTS: Final = (DDS, CHUNKED)
+is_transport: Final = one_of(TRANSPORTS)
+"""The check of a ``transport`` parameter (:mod:`fl_swarm_msgs_py.parameters`)."""
 DEFAULT_TRANSFER_DEADLINE_S: Final = 60.0
 """Room for a 2.2 MB float32 model on a ~1 Mbit/s link: with 5 % loss it crossed in 25 s at p95
 (``benchmarks/bench_links.py``), an int8 model in 6.4 s."""
@@ -26,12 +29,9 @@ DEFAULT_TRANSFER_DEADLINE_S: Final = 60.0
 
 def transport_parameter_problem(transport: str, transfer_deadline_s: float) -> str | None:
     """What is wrong with the ``transport`` / ``transfer_deadline_s`` parameters, naming the
-    parameter, or None if both are usable."""
-    if transport not in TRANSPORTS:
-        return f"parameter 'transport' must be one of {TRANSPORTS}, got {transport!r}"
-    if not (math.isfinite(transfer_deadline_s) and transfer_deadline_s > 0.0):
-        return (
-            "parameter 'transfer_deadline_s' must be a finite number > 0, "
-            f"got {transfer_deadline_s}"
-        )
+    parameter, or None if both are usable (the nodes' parameter tables use the same checks)."""
+    if (problem := is_transport(transport)) is not None:
+        return named("transport", problem)
+    if (problem := finite_positive(transfer_deadline_s)) is not None:
+        return named("transfer_deadline_s", problem)
     return None

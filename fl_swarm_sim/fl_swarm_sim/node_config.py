@@ -1,17 +1,27 @@
 """The sim node's parameters: names, defaults, descriptions and validation, without ROS.
 
-:data:`PARAMETER_DESCRIPTIONS` and the defaults of :class:`SimNodeConfig` are what the node
-declares; :meth:`SimNodeConfig.from_values`
-turns the values read once at start-up into a validated, typed config, raising
-:class:`ConfigError` with the parameter's name for a bad value.
+:class:`SimNodeConfig` is the parameter table (:mod:`fl_swarm_msgs_py.parameters`): the node
+declares it with :func:`fl_swarm_msgs_py.parameters_ros.declare_parameters` (the descriptions
+are what ``ros2 param describe`` shows), which turns the values read once at start-up into this
+validated, typed config, raising :class:`ConfigError` with the parameter's name for a bad value.
+The fl-swarm launcher builds the same config from a run's YAML with
+:meth:`SimNodeConfig.from_values`.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from fl_swarm_msgs_py.parameters import (
+    NodeParameters,
+    ParameterError,
+    at_least,
+    finite_at_least_zero,
+    finite_positive,
+    one_of,
+    parameter,
+)
 from fl_swarm_sim.arena import ArenaConfig
 from fl_swarm_sim.layouts import LayoutError, load_layout
 from fl_swarm_sim.lidar import LidarConfig
@@ -22,70 +32,96 @@ if TYPE_CHECKING:
 MODES = ("lockstep", "free_run")
 
 
-class ConfigError(ValueError):
+class ConfigError(ParameterError):
     """A node parameter has a value the simulator cannot run with."""
 
 
+def known_layout(name: str) -> str | None:
+    """A packaged layout name or a layout YAML that loads."""
+    try:
+        load_layout(name)
+    except LayoutError as exc:
+        return f": {exc}"
+    return None
+
+
 @dataclass(frozen=True)
-class SimNodeConfig:
-    """Typed, validated parameters of ``sim_node``: one field per ROS parameter, described in
-    :data:`PARAMETER_DESCRIPTIONS` (what ``ros2 param describe`` shows)."""
+class SimNodeConfig(NodeParameters):
+    """Typed, validated parameters of ``sim_node``: one field per ROS parameter."""
 
-    num_robots: int = 4
-    layout: str = "train_4x4"
-    seed: int = 0
-    mode: str = "lockstep"
-    control_rate_hz: float = 10.0
-    physics_rate_hz: float = 50.0
-    step_timeout_s: float = 1.0
-    start_timeout_s: float = 30.0
-    command_timeout_s: float = 0.5
-    num_beams: int = 360
-    range_min: float = 0.12
-    range_max: float = 3.5
-    noise_std: float = 0.0
-    goal_radius: float = 0.2
-    min_start_goal_distance: float = 1.0
-    max_episode_steps: int = 0
-    camera: bool = False
-    camera_rate_hz: float = 5.0
-    camera_noise_sigma: float = 2.0
-    publish_ground_truth_pose: bool = True
+    error = ConfigError
 
-    @classmethod
-    def from_values(cls, values: dict[str, Any]) -> SimNodeConfig:
-        """Build and validate from parameter values; unknown keys are an error."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise ConfigError(f"unknown parameter(s): {sorted(unknown)}")
-        config = cls(**values)
-        config.validate()
-        return config
+    num_robots: int = parameter(
+        4, "Robots; robot i is served under /robot_<i> and lives in arena i % arenas.", at_least(1)
+    )
+    layout: str = parameter(
+        "train_4x4",
+        "Packaged layout name (train_4x4, eval_real_4x3, empty_4x4) or a YAML path.",
+        known_layout,
+    )
+    seed: int = parameter(0, "Seeds start/goal sampling and lidar noise.")
+    mode: str = parameter(
+        "lockstep",
+        "'lockstep' (step when all robots answered or timed out) or 'free_run' (real time).",
+        one_of(MODES),
+    )
+    control_rate_hz: float = parameter(
+        10.0,
+        "Control steps per simulated second (scan, pose and command rate).",
+        finite_positive,
+    )
+    physics_rate_hz: float = parameter(
+        50.0,
+        "Integration and contact checks per simulated second; multiple of above.",
+        finite_positive,
+    )
+    step_timeout_s: float = parameter(
+        1.0,
+        "Lockstep: wall seconds to wait for every answer; then zero for the missing.",
+        finite_positive,
+    )
+    start_timeout_s: float = parameter(
+        30.0,
+        "Lockstep: wall seconds to wait for all agents to connect before step 1.",
+        finite_at_least_zero(),
+    )
+    command_timeout_s: float = parameter(
+        0.5,
+        "Free-run: a command older than this (wall clock) is replaced by zero.",
+        finite_positive,
+    )
+    num_beams: int = parameter(360, "Lidar beams per revolution (360: LDS-01, 720: RPLidar A2).")
+    range_min: float = parameter(0.12, "Lidar minimum range [m]; closer hits read -inf (REP 117).")
+    range_max: float = parameter(3.5, "Lidar maximum range [m]; no hit within it reads +inf.")
+    noise_std: float = parameter(0.0, "Gaussian lidar range noise, standard deviation [m].")
+    goal_radius: float = parameter(0.2, "Distance [m] within which the goal counts as reached.")
+    min_start_goal_distance: float = parameter(
+        1.0, "Smallest start-to-goal distance [m] of sampled episodes."
+    )
+    max_episode_steps: int = parameter(
+        0, "Sim-side episode limit in control steps; 0 = none (agent resets).", at_least(0)
+    )
+    camera: bool = parameter(
+        False,
+        "Publish the overhead camera (1080p mono8 Image + CameraInfo) of a one-room layout, "
+        "and every robot's ground_truth_pose.",
+    )
+    camera_rate_hz: float = parameter(
+        5.0,
+        "Camera frames per simulated second; divides control_rate_hz (a frame on every k-th step).",
+    )
+    camera_noise_sigma: float = parameter(
+        2.0, "Camera sensor noise, standard deviation [grey levels]."
+    )
+    publish_ground_truth_pose: bool = parameter(
+        True,
+        "Publish each robot's true pose on 'pose'; false = hardware-like: poses come only from "
+        "the localiser (needs camera).",
+    )
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first bad parameter."""
-        if self.num_robots < 1:
-            raise ConfigError(f"parameter 'num_robots' must be >= 1, got {self.num_robots}")
-        if self.mode not in MODES:
-            raise ConfigError(f"parameter 'mode' must be one of {MODES}, got {self.mode!r}")
-        for name in ("control_rate_hz", "physics_rate_hz", "step_timeout_s", "command_timeout_s"):
-            value = getattr(self, name)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ConfigError(f"parameter '{name}' must be a finite number > 0, got {value}")
-        if not (self.start_timeout_s >= 0.0 and math.isfinite(self.start_timeout_s)):
-            raise ConfigError(
-                f"parameter 'start_timeout_s' must be a finite number >= 0, "
-                f"got {self.start_timeout_s}"
-            )
-        if self.max_episode_steps < 0:
-            raise ConfigError(
-                f"parameter 'max_episode_steps' must be >= 0, got {self.max_episode_steps}"
-            )
-        try:
-            load_layout(self.layout)
-        except LayoutError as exc:
-            raise ConfigError(f"parameter 'layout': {exc}") from exc
+        super().validate()
         try:
             self.to_arena_config()
         except ValueError as exc:
@@ -170,32 +206,8 @@ class SimNodeConfig:
 
 def parameter_defaults() -> dict[str, Any]:
     """Parameter name → default value (its type is the parameter's type)."""
-    defaults = SimNodeConfig()
-    return {f.name: getattr(defaults, f.name) for f in fields(SimNodeConfig)}
+    return SimNodeConfig.defaults()
 
 
-PARAMETER_DESCRIPTIONS = {
-    "num_robots": "Robots; robot i is served under /robot_<i> and lives in arena i % arenas.",
-    "layout": "Packaged layout name (train_4x4, eval_real_4x3, empty_4x4) or a YAML path.",
-    "seed": "Seeds start/goal sampling and lidar noise.",
-    "mode": "'lockstep' (step when all robots answered or timed out) or 'free_run' (real time).",
-    "control_rate_hz": "Control steps per simulated second (scan, pose and command rate).",
-    "physics_rate_hz": "Integration and contact checks per simulated second; multiple of above.",
-    "step_timeout_s": "Lockstep: wall seconds to wait for every answer; then zero for the missing.",
-    "start_timeout_s": "Lockstep: wall seconds to wait for all agents to connect before step 1.",
-    "command_timeout_s": "Free-run: a command older than this (wall clock) is replaced by zero.",
-    "num_beams": "Lidar beams per revolution (360: LDS-01, 720: RPLidar A2).",
-    "range_min": "Lidar minimum range [m]; closer hits read -inf (REP 117).",
-    "range_max": "Lidar maximum range [m]; no hit within it reads +inf.",
-    "noise_std": "Gaussian lidar range noise, standard deviation [m].",
-    "goal_radius": "Distance [m] within which the goal counts as reached.",
-    "min_start_goal_distance": "Smallest start-to-goal distance [m] of sampled episodes.",
-    "max_episode_steps": "Sim-side episode limit in control steps; 0 = none (agent resets).",
-    "camera": "Publish the overhead camera (1080p mono8 Image + CameraInfo) of a one-room layout, "
-    "and every robot's ground_truth_pose.",
-    "camera_rate_hz": "Camera frames per simulated second; divides control_rate_hz (a frame on "
-    "every k-th step).",
-    "camera_noise_sigma": "Camera sensor noise, standard deviation [grey levels].",
-    "publish_ground_truth_pose": "Publish each robot's true pose on 'pose'; false = hardware-like: "
-    "poses come only from the localiser (needs camera).",
-}
+PARAMETER_DESCRIPTIONS: dict[str, str] = SimNodeConfig.descriptions()
+"""What ``ros2 param describe sim_node <name>`` shows."""

@@ -77,9 +77,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
@@ -87,6 +85,7 @@ from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.node_main import run_node
+from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import (
     CAMERA_FRAME_QOS,
@@ -98,12 +97,7 @@ from fl_swarm_msgs_py.qos import (
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.camera import CAMERA_FRAME, OverheadCamera
 from fl_swarm_sim.lockstep import Answer, LockstepGate, RobotCounters
-from fl_swarm_sim.node_config import (
-    PARAMETER_DESCRIPTIONS,
-    ConfigError,
-    SimNodeConfig,
-    parameter_defaults,
-)
+from fl_swarm_sim.node_config import ConfigError, SimNodeConfig
 
 _NS_PER_S = 1_000_000_000
 _WARN_PERIOD_S = 5.0
@@ -127,7 +121,7 @@ class SimNode(Node):
         # and not served (no parameter services).
         kwargs.setdefault("start_parameter_services", False)
         super().__init__("sim_node", **kwargs)
-        self.config = self._read_parameters()
+        self.config = declare_parameters(self, SimNodeConfig)
         cfg = self.config
         self.arena = Arena(cfg.to_arena_config())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -228,17 +222,6 @@ class SimNode(Node):
         # what start-up made and collect the young generation every 20,000 allocations, not 700.
         gc.freeze()
         gc.set_threshold(20_000, 10, 10)
-
-    # ------------------------------------------------------------------ parameters
-    def _read_parameters(self) -> SimNodeConfig:
-        values: dict[str, Any] = {}
-        for name, default in parameter_defaults().items():
-            descriptor = ParameterDescriptor(description=PARAMETER_DESCRIPTIONS[name])
-            try:
-                values[name] = self.declare_parameter(name, default, descriptor).value
-            except ParameterException as exc:
-                raise ConfigError(f"parameter '{name}': {exc}") from exc
-        return SimNodeConfig.from_values(values)
 
     @property
     def counters(self) -> list[RobotCounters]:

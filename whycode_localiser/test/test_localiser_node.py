@@ -252,7 +252,7 @@ def test_bad_frames_are_reported_not_fatal(make_node, rclpy_context, scene) -> N
     [
         ({"bits": 2}, "bits must be"),
         ({"robot_ids": [0, 1, 2]}, "same length"),
-        ({"arena_size": [4.0]}, "arena_size needs 2"),
+        ({"arena_size": [4.0]}, "'arena_size' needs 2"),
         ({"robot_marker_ids": [1, 6]}, "both corners and robots"),
         ({"marker_diameter": -0.1}, "marker_diameter"),
         ({"heights_marker_ids": [5], "heights_m": [0.1, 0.2]}, "heights"),

@@ -19,6 +19,8 @@ are lost before they reach any reader: start the camera publisher (and this node
 
 and offers ``~/recalibrate`` (std_srvs/Trigger) to re-fix the arena from the corner markers.
 Names and QoS come from :mod:`fl_swarm_msgs_py.topics` and :mod:`fl_swarm_msgs_py.qos`.
+Parameters (read once, validated; a bad value stops the node with exit code 2): see
+:mod:`whycode_localiser.localiser_config`.
 """
 
 from __future__ import annotations
@@ -28,14 +30,11 @@ import json
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
@@ -43,6 +42,7 @@ from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.node_main import run_node
+from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.planar import yaw_to_quaternion
 from fl_swarm_msgs_py.qos import (
     CAMERA_FRAME_QOS,
@@ -51,103 +51,12 @@ from fl_swarm_msgs_py.qos import (
     SENSOR_QOS,
     TF_QOS,
 )
-from whycode_localiser.detector import DetectorConfig, image_to_gray
+from whycode_localiser.detector import image_to_gray
 from whycode_localiser.geometry import CameraModel
-from whycode_localiser.localiser import (
-    DEFAULT_CORNER_IDS,
-    DEFAULT_ROBOT_MARKER_IDS,
-    MIRROR_PAIR_POLICIES,
-    ArenaConfig,
-    FrameResult,
-    Localiser,
-    robot_transforms,
-)
-from whycode_localiser.tracker import TrackerConfig
+from whycode_localiser.localiser import FrameResult, Localiser, robot_transforms
+from whycode_localiser.localiser_config import LocaliserNodeConfig
 
 _THROTTLE_S = 5.0
-
-
-@dataclass(frozen=True)
-class NodeConfig:
-    detector: DetectorConfig
-    tracker: TrackerConfig
-    arena: ArenaConfig
-    debug_image_period: float
-    video_source: str
-    video_fps: float
-    camera_matrix: tuple[float, ...]
-    dist_coeffs: tuple[float, ...]
-
-
-# name: (default, description)
-_PARAMS: dict[str, tuple[object, str]] = {
-    "marker_diameter": (0.12, "outer black disc diameter of the markers [m]"),
-    "bits": (12, "code bits of the WhyCode markers"),
-    "hamming": (3, "minimum Hamming distance of the ID table"),
-    "correct_errors": (True, "correct up to (hamming-1)//2 misread bits"),
-    "arena_size": ([4.0, 3.0], "arena extent along x and y [m]"),
-    "corner_ids": (list(DEFAULT_CORNER_IDS), "marker IDs at corners (0,0) (W,0) (W,H) (0,H)"),
-    "corner_height": (0.0, "height of the corner markers above the floor [m]"),
-    "default_height": (0.0, "height of markers without an entry in heights_marker_ids [m]"),
-    "heights_marker_ids": ([0], "marker IDs with their own height (0 = none), see heights_m"),
-    "heights_m": ([0.0], "heights above the floor of heights_marker_ids [m]"),
-    "robot_ids": (
-        list(range(len(DEFAULT_ROBOT_MARKER_IDS))),
-        "robot indices, published as /robot_<i>/pose",
-    ),
-    "robot_marker_ids": (list(DEFAULT_ROBOT_MARKER_IDS), "marker ID carried by each of robot_ids"),
-    "search_period": (15, "full-frame search every N frames while tracking"),
-    "reacquire_period": (3, "full-frame search period while markers are missing"),
-    "expected_markers": (-1, "markers normally in view (-1 = corners + robots)"),
-    "max_misses": (3, "frames a track survives undetected"),
-    "search_scale": (0.5, "downscale factor of the full-frame search"),
-    "min_radius_px": (6.0, "smallest marker radius to detect [px]"),
-    "max_radius_px": (250.0, "largest marker radius to detect [px]"),
-    "calibration_frames": (5, "frames of corner centres averaged per calibration"),
-    "max_residual_px": (1.5, "corner reprojection RMS that raises a warning [px]"),
-    "debug_image_period": (1.0, "seconds between debug images (0 = never)"),
-    "reliable_frames": (
-        False,
-        "subscribe to the camera reliably (a publisher offering reliable, e.g. the sim node)",
-    ),
-    "mirror_pairs": (
-        "warn",
-        f"corner/robot IDs whose mirrored prints read as each other: {MIRROR_PAIR_POLICIES}",
-    ),
-    "publish_tf": (False, "also publish arena -> robot_<i>/whycode_marker on /tf (tf2_msgs)"),
-    "video_source": ("", "'' = subscribe to the camera topics; else a device index or file"),
-    "video_fps": (30.0, "frame rate at which video_source is read"),
-    "camera_matrix": ([0.0], "row-major 3x3 K for video_source (unused with camera_info)"),
-    "dist_coeffs": ([0.0], "OpenCV distortion coefficients for video_source"),
-}
-
-
-def _type_hint(default: object) -> str:
-    """What a value for a parameter whose default is ``default`` must look like on the CLI."""
-    if isinstance(default, bool):
-        return "true or false"
-    if isinstance(default, float):
-        return f"a number with a decimal point, e.g. {default!r}"
-    if isinstance(default, int):
-        return f"an integer, e.g. {default}"
-    if isinstance(default, str):
-        return "a string"
-    if isinstance(default, list) and default and isinstance(default[0], float):
-        return f"a list of numbers with decimal points, e.g. {default}"
-    if isinstance(default, list):
-        return f"a list of integers, e.g. {default}"
-    return type(default).__name__
-
-
-def _pairs(keys: list[int], values: list[float], what: str) -> dict[int, float]:
-    """Parallel ID / value arrays as a dict; ``[0]`` / ``[0.0]`` (the defaults) mean none."""
-    if list(keys) == [0] and list(values) == [0.0]:
-        return {}
-    if len(keys) != len(values):
-        raise ValueError(f"{what}: {len(keys)} marker IDs but {len(values)} values")
-    if any(int(k) < 1 for k in keys):
-        raise ValueError(f"{what}: marker IDs must be >= 1, got {list(keys)}")
-    return {int(k): float(v) for k, v in zip(keys, values, strict=True)}
 
 
 class LocaliserNode(Node):
@@ -155,13 +64,12 @@ class LocaliserNode(Node):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("whycode_localiser", **kwargs)  # type: ignore[arg-type]
-        for name, (default, text) in _PARAMS.items():
-            try:
-                self.declare_parameter(name, default, ParameterDescriptor(description=text))
-            except ParameterException as e:  # a wrong-typed override: run_node exits cleanly
-                raise ValueError(f"parameter '{name}' must be {_type_hint(default)} ({e})") from e
-        self.config = self._read_config()
-        self.localiser = Localiser(self.config.detector, self.config.tracker, self.config.arena)
+        self.config = declare_parameters(self, LocaliserNodeConfig)
+        self.localiser = Localiser(
+            self.config.detector_config(),
+            self.config.tracker_config(),
+            self.config.arena_config(),
+        )
         if self.localiser.mirror_conflicts:
             self.get_logger().warning(
                 "marker IDs "
@@ -171,7 +79,7 @@ class LocaliserNode(Node):
             )
         self._tf_pub = None
         self._tf_message: type | None = None
-        if self.get_parameter("publish_tf").value:
+        if self.config.publish_tf:
             try:
                 # Imported by name: optional, and absent from the PyPI ROS wheels.
                 self._tf_message = importlib.import_module("tf2_msgs.msg").TFMessage
@@ -187,7 +95,7 @@ class LocaliserNode(Node):
             robot: self.create_publisher(
                 PoseStamped, topics.robot_topic(robot, topics.POSE), SENSOR_QOS
             )
-            for robot in self.config.arena.robots.values()
+            for robot in self.localiser.arena.robots.values()
         }
         self._summary_pub = self.create_publisher(String, topics.MARKER_DETECTIONS, SENSOR_QOS)
         self._debug_pub = self.create_publisher(Image, topics.LOCALISER_DEBUG_IMAGE, SENSOR_QOS)
@@ -208,78 +116,13 @@ class LocaliserNode(Node):
         else:
             # A best-effort reader matches any camera driver; a reliable one only a reliable
             # writer, but gets every fragment of the latest frame repaired.
-            frames = (
-                CAMERA_FRAME_QOS
-                if self.get_parameter("reliable_frames").value
-                else LATEST_FRAME_QOS
-            )
+            frames = CAMERA_FRAME_QOS if self.config.reliable_frames else LATEST_FRAME_QOS
             self.create_subscription(CameraInfo, topics.CAMERA_INFO, self._on_info, frames)
             self.create_subscription(Image, topics.CAMERA_IMAGE, self._on_image, frames)
         self.get_logger().info(
             f"WhyCode localiser: {self.localiser.detector.table.num_ids} IDs "
-            f"({self.config.detector.bits} bits, hamming {self.config.detector.hamming}), "
-            f"corners {self.config.arena.corner_ids}, robots {dict(self.config.arena.robots)}"
-        )
-
-    # ------------------------------------------------------------------ configuration
-    def _read_config(self) -> NodeConfig:
-        p = {name: self.get_parameter(name).value for name in _PARAMS}
-        robot_ids = list(p["robot_ids"])
-        marker_ids = list(p["robot_marker_ids"])
-        if len(robot_ids) != len(marker_ids):
-            raise ValueError(
-                f"robot_ids ({len(robot_ids)}) and robot_marker_ids ({len(marker_ids)}) "
-                "must have the same length"
-            )
-        heights = _pairs(list(p["heights_marker_ids"]), list(p["heights_m"]), "heights")
-        size = tuple(float(v) for v in p["arena_size"])
-        corners = tuple(int(v) for v in p["corner_ids"])
-        if len(size) != 2:
-            raise ValueError(f"arena_size needs 2 values [m], got {list(size)}")
-        if len(corners) != 4:
-            raise ValueError(f"corner_ids needs 4 IDs, got {list(corners)}")
-        arena = ArenaConfig(
-            size=(size[0], size[1]),
-            corner_ids=(corners[0], corners[1], corners[2], corners[3]),
-            corner_height=float(p["corner_height"]),
-            default_height=float(p["default_height"]),
-            heights=heights,
-            robots=dict(
-                zip((int(m) for m in marker_ids), (int(r) for r in robot_ids), strict=True)
-            ),
-            calibration_frames=int(p["calibration_frames"]),
-            max_residual_px=float(p["max_residual_px"]),
-            mirror_pairs=str(p["mirror_pairs"]),
-        )
-        detector = DetectorConfig(
-            bits=int(p["bits"]),
-            hamming=int(p["hamming"]),
-            correct_errors=bool(p["correct_errors"]),
-            marker_diameter=float(p["marker_diameter"]),
-            search_scale=float(p["search_scale"]),
-            min_radius_px=float(p["min_radius_px"]),
-            max_radius_px=float(p["max_radius_px"]),
-        )
-        expected = int(p["expected_markers"])
-        tracker = TrackerConfig(
-            search_period=int(p["search_period"]),
-            reacquire_period=int(p["reacquire_period"]),
-            expected_markers=4 + len(arena.robots) if expected < 0 else expected,
-            max_misses=int(p["max_misses"]),
-        )
-        period = float(p["debug_image_period"])
-        fps = float(p["video_fps"])
-        if period < 0 or not fps > 0:
-            raise ValueError(f"need debug_image_period >= 0 and video_fps > 0, got {period}, {fps}")
-        return NodeConfig(
-            detector,
-            tracker,
-            arena,
-            period,
-            str(p["video_source"]),
-            fps,
-            tuple(float(v) for v in p["camera_matrix"]),
-            tuple(float(v) for v in p["dist_coeffs"]),
+            f"({self.config.bits} bits, hamming {self.config.hamming}), "
+            f"corners {self.config.corner_ids}, robots {dict(self.localiser.arena.robots)}"
         )
 
     # ------------------------------------------------------------------ inputs
@@ -307,10 +150,7 @@ class LocaliserNode(Node):
         self._camera_key = key
 
     def _open_video(self) -> None:
-        src = self.config.video_source
-        k = self.config.camera_matrix
-        if len(k) != 9:
-            raise ValueError("video_source needs camera_matrix (9 values, row-major K)")
+        src = self.config.video_source  # its camera_matrix is checked with the parameters
         self._capture = cv2.VideoCapture(int(src) if src.isdigit() else src)
         if not self._capture.isOpened():
             raise ValueError(f"cannot open video_source {src!r}")
@@ -417,7 +257,7 @@ class LocaliserNode(Node):
         if result.residual_warning:
             self.get_logger().warning(
                 f"arena calibration residual {result.residual_px:.2f} px exceeds "
-                f"{self.config.arena.max_residual_px} px: check corner_ids / arena_size, or "
+                f"{self.config.max_residual_px} px: check corner_ids / arena_size, or "
                 f"call {self.get_fully_qualified_name()}/recalibrate if the camera moved",
                 throttle_duration_sec=_THROTTLE_S,
             )
@@ -473,8 +313,8 @@ class LocaliserNode(Node):
         self._calibration_announced = False
         response.success = True
         response.message = (
-            f"recalibrating from corners {self.config.arena.corner_ids} over "
-            f"{self.config.arena.calibration_frames} frames"
+            f"recalibrating from corners {self.config.corner_ids} over "
+            f"{self.config.calibration_frames} frames"
         )
         return response
 
