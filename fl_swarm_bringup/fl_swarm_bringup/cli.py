@@ -32,6 +32,7 @@ from typing import Any
 
 from fl_swarm_bringup.compare import write_comparison
 from fl_swarm_bringup.evaluation import evaluate_run
+from fl_swarm_bringup.experiment.plan import RECIPES, SCALES
 from fl_swarm_bringup.reports import EVALUATION_JSON
 from fl_swarm_bringup.run_config import (
     CONFIG_YAML,
@@ -162,7 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="in-process runs snapshot themselves every S seconds, so a rerun resumes them "
         f"(default {DEFAULT_SNAPSHOT_EVERY_S:g})",
     )
-    experiment.add_argument("--scale", default="paper", help="paper (default), make_run, smoke")
+    experiment.add_argument(
+        "--scale",
+        default="paper",
+        choices=sorted(SCALES),
+        help="how long each run is: "
+        + "; ".join(f"{name}: {scale.description}" for name, scale in SCALES.items()),
+    )
     experiment.add_argument("--episodes", type=int, help="override the scale's episodes")
     experiment.add_argument("--steps", type=int, help="override the scale's steps per episode")
     experiment.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (paper: 3)")
@@ -170,7 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument(
         "--recipe",
         default="paper",
-        help="paper (default: the paper's method), improved or improved_v_floor",
+        choices=sorted(RECIPES),
+        help="learning recipe (experiment/recipes.yaml): "
+        + "; ".join(f"{name}: {recipe.description}" for name, recipe in RECIPES.items()),
     )
     experiment.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="any config key, for every run"
