@@ -16,16 +16,18 @@ from __future__ import annotations
 
 import json
 import random
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+from torch import nn
 
-from fl_swarm_agent.config import to_dict
-
-if TYPE_CHECKING:
-    from fl_swarm_agent.ddpg import DDPGAgent
+from fl_swarm_agent.config import AgentConfig, to_dict
+from fl_swarm_agent.noise import Exploration
+from fl_swarm_agent.replay_buffer import ReplayBuffer
 
 FORMAT_NAME = "fl_swarm_agent.checkpoint"
 FORMAT_VERSION = 1
@@ -35,6 +37,48 @@ STATE_FILE = "state.json"
 
 class CheckpointError(ValueError):
     """A checkpoint is missing, of another format or version, or does not fit the agent."""
+
+
+class Learner(Protocol):
+    """What a checkpoint holds of a learner, the :class:`~fl_swarm_agent.ddpg.DDPGAgent` whose
+    ``save`` and ``load`` call this module (named here so this module needs nothing of it)."""
+
+    robot_id: int
+    seed: int
+
+    @property
+    def config(self) -> AgentConfig: ...
+
+    @property
+    def actor(self) -> nn.Module: ...
+
+    @property
+    def critic(self) -> nn.Module: ...
+
+    @property
+    def target_actor(self) -> nn.Module: ...
+
+    @property
+    def target_critic(self) -> nn.Module: ...
+
+    @property
+    def actor_optimizer(self) -> torch.optim.Optimizer: ...
+
+    @property
+    def critic_optimizer(self) -> torch.optim.Optimizer: ...
+
+    @property
+    def replay(self) -> ReplayBuffer: ...
+
+    @property
+    def exploration(self) -> Exploration: ...
+
+    @property
+    def rng(self) -> np.random.Generator: ...
+
+    def counters(self) -> dict[str, Any]: ...
+
+    def set_counters(self, counters: Mapping[str, Any]) -> None: ...
 
 
 def checkpoint_name(robot_id: int, episode: int, step: int) -> str:
@@ -76,7 +120,7 @@ def _load_optimizer(
     optimizer.load_state_dict({"state": state, "param_groups": groups})
 
 
-def save_agent(agent: DDPGAgent, path: str | Path, *, include_replay: bool = True) -> None:
+def save_agent(agent: Learner, path: str | Path, *, include_replay: bool = True) -> None:
     """Write the checkpoint directory ``path`` (created if needed)."""
     directory = Path(path)
     directory.mkdir(parents=True, exist_ok=True)
@@ -123,7 +167,7 @@ def save_agent(agent: DDPGAgent, path: str | Path, *, include_replay: bool = Tru
     tmp.replace(directory / STATE_FILE)
 
 
-def load_agent(agent: DDPGAgent, path: str | Path, *, restore_global_rng: bool = True) -> None:
+def load_agent(agent: Learner, path: str | Path, *, restore_global_rng: bool = True) -> None:
     """Restore ``agent`` in place from the checkpoint directory ``path``.
 
     With ``restore_global_rng`` torch's and Python's process-global RNG states are restored too

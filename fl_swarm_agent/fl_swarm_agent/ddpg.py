@@ -29,6 +29,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from fl_swarm_agent.checkpoint import load_agent, save_agent
 from fl_swarm_agent.config import AgentConfig, TargetMergePolicy
 from fl_swarm_agent.fedavg import soft_update
 from fl_swarm_agent.networks import Actor, Critic
@@ -356,13 +357,9 @@ class DDPGAgent:
 
     def save(self, path: str, *, include_replay: bool = True) -> None:
         """Everything needed to resume exactly: see :mod:`fl_swarm_agent.checkpoint`."""
-        from fl_swarm_agent.checkpoint import save_agent
-
         save_agent(self, path, include_replay=include_replay)
 
     def load(self, path: str, *, restore_global_rng: bool = True) -> None:
-        from fl_swarm_agent.checkpoint import load_agent
-
         load_agent(self, path, restore_global_rng=restore_global_rng)
 
     def counters(self) -> dict[str, Any]:

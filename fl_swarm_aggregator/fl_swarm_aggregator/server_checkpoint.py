@@ -33,8 +33,9 @@ Layout of a checkpoint directory (the node uses ``<run_dir>/aggregator``)::
     pending/round_000008_robot_2.flsw    wire payload
 
 A checkpoint is written into ``round_000007.partial/``, renamed to ``round_000007/``, and
-committed by replacing ``latest.json`` (``os.replace``), every file fsync'ed first: a crash at
-any moment leaves the previous or the new checkpoint, never a torn one. Tensors are stored with
+committed by replacing ``latest.json`` (``os.replace``), every file fsync'ed first
+(:class:`fl_swarm_agent.durable.CommittedDirectories`): a crash at any moment leaves the
+previous or the new checkpoint, never a torn one. Tensors are stored with
 safetensors and everything else as JSON; nothing is ever unpickled. The newest ``keep``
 checkpoints stay on disk.
 """
@@ -45,9 +46,7 @@ import csv
 import dataclasses
 import io
 import json
-import os
 import re
-import shutil
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -59,20 +58,19 @@ import safetensors.numpy
 
 from fl_swarm_agent.budget import CommLedger, LedgerRow
 from fl_swarm_agent.config import to_dict
+from fl_swarm_agent.durable import CommittedDirectories, write_atomic
 from fl_swarm_aggregator.rounds import ClosedRound, Verdict
 from fl_swarm_aggregator.strategies import SEDDPGServer, ServerStrategy, SNDDPGServer
 from fl_swarm_msgs_py.wire import ExperienceUpload, ModelUpload, WireFormatError, decode
 
 FORMAT_NAME: Final = "fl_swarm_aggregator.server_checkpoint"
 FORMAT_VERSION: Final = 1
-LATEST_FILE: Final = "latest.json"
 STATE_FILE: Final = "state.json"
 SHARED_MEMORY_FILE: Final = "shared_memory.safetensors"
 LEARNER_DIR: Final = "learner"
 DOWNLOAD_FILE: Final = "download.flsw"
 STATUS_FILE: Final = "status.flsw"
 PENDING_DIR: Final = "pending"
-PARTIAL_SUFFIX: Final = ".partial"
 
 _CHECKPOINT_PATTERN = re.compile(r"round_(\d{6,})")
 _PENDING_PATTERN = re.compile(r"round_(\d{6,})_robot_(\d+)\.flsw")
@@ -92,72 +90,8 @@ def pending_name(round_: int, robot_id: int) -> str:
     return f"round_{round_:06d}_robot_{robot_id}.flsw"
 
 
-def _fsync_directory(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_file(path: Path) -> None:
-    with open(path, "rb") as stream:
-        os.fsync(stream.fileno())
-
-
-def fsync_tree(root: Path) -> None:
-    """Flush every file and directory under ``root``, and ``root`` itself (before a pointer
-    names it, so a power cut cannot leave a committed checkpoint torn)."""
-    for path in sorted(root.rglob("*")):
-        if path.is_file():
-            _fsync_file(path)
-        else:
-            _fsync_directory(path)
-    _fsync_directory(root)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a fsync'ed temporary file and ``os.replace``."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as stream:
-        stream.write(data)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
-    _fsync_directory(path.parent)
-
-
 # ---------------------------------------------------------------------------------------------
 # The ledger: restorable from its rows, and written to CSV row by row.
-
-
-def read_pointer(
-    path: Path,
-    *,
-    format_name: str,
-    version: int,
-    key: str,
-    error: type[ValueError],
-    pattern: re.Pattern[str] | None = None,
-) -> str | None:
-    """The name a ``latest.json`` pointer commits (``{"format", "version", key: name}``), or
-    None if there is no pointer; ``error`` if it is unreadable or of another format."""
-    try:
-        pointer = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError) as exc:
-        raise error(f"{path} is unreadable: {exc}") from exc
-    if (
-        not isinstance(pointer, dict)
-        or pointer.get("format") != format_name
-        or pointer.get("version") != version
-        or not isinstance(pointer.get(key), str)
-        or (pattern is not None and not pattern.fullmatch(pointer[key]))
-    ):
-        raise error(f"{path} is not a {format_name} v{version} pointer: {pointer!r}")
-    name: str = pointer[key]
-    return name
 
 
 def _typed_row(row: Mapping[str, object]) -> LedgerRow:
@@ -377,19 +311,20 @@ class ServerCheckpointer:
             raise ValueError(f"keep must be >= 1, got {keep}")
         self.directory = Path(directory)
         self.keep = keep
-
-    # -- committed checkpoints -----------------------------------------------------------------
-
-    def latest(self) -> str | None:
-        """The name of the committed checkpoint, or None if there is none."""
-        return read_pointer(
-            self.directory / LATEST_FILE,
+        self._committed = CommittedDirectories(
+            self.directory,
             format_name=FORMAT_NAME,
             version=FORMAT_VERSION,
             key="checkpoint",
             pattern=_CHECKPOINT_PATTERN,
             error=CheckpointError,
         )
+
+    # -- committed checkpoints -----------------------------------------------------------------
+
+    def latest(self) -> str | None:
+        """The name of the committed checkpoint, or None if there is none."""
+        return self._committed.latest()
 
     def save(
         self,
@@ -411,14 +346,25 @@ class ServerCheckpointer:
             )
         closed = collector.current_round - 1
         name = checkpoint_name(closed)
-        final = self.directory / name
         if name == self.latest():
-            raise CheckpointError(f"{final} is the committed checkpoint; refusing to overwrite it")
-        self.directory.mkdir(parents=True, exist_ok=True)
-        staging = self.directory / (name + PARTIAL_SUFFIX)
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir()
+            raise CheckpointError(
+                f"{self.directory / name} is the committed checkpoint; refusing to overwrite it"
+            )
+        final = self._committed.commit(
+            name, lambda staging: self._write(staging, strategy, last_download, last_status)
+        )
+        self._committed.prune(self.keep)
+        self._drop_pending(lambda round_: round_ <= closed)
+        return final
 
+    @staticmethod
+    def _write(
+        staging: Path,
+        strategy: ServerStrategy,
+        last_download: bytes | None,
+        last_status: bytes | None,
+    ) -> None:
+        """Everything of a checkpoint of ``strategy`` into the new directory ``staging``."""
         ledger = strategy.ledger
         state: dict[str, Any] = {
             "format": FORMAT_NAME,
@@ -427,7 +373,7 @@ class ServerCheckpointer:
             "strategy": strategy.name,
             "robot_ids": list(strategy.robot_ids),
             "config": to_dict(strategy.config),
-            "collector": collector.state_dict(),
+            "collector": strategy.collector.state_dict(),
             "counts": dict(strategy.counts),
             "rejections_total": sum(strategy.rejected().values()),
             "ledger": None if ledger is None else ledger.rows(),
@@ -451,27 +397,6 @@ class ServerCheckpointer:
         if last_status is not None:
             (staging / STATUS_FILE).write_bytes(last_status)
         (staging / STATE_FILE).write_text(json.dumps(state, indent=1), encoding="utf-8")
-        fsync_tree(staging)
-
-        if final.exists():  # a torn attempt from before a restart, never the committed one
-            shutil.rmtree(final)
-        os.replace(staging, final)
-        _fsync_directory(self.directory)
-        pointer = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "checkpoint": name}
-        write_atomic(self.directory / LATEST_FILE, json.dumps(pointer).encode("utf-8"))
-        self._prune(name)
-        self._drop_pending(lambda round_: round_ <= closed)
-        return final
-
-    def _prune(self, committed: str) -> None:
-        names = sorted(
-            path.name
-            for path in self.directory.iterdir()
-            if path.is_dir() and _CHECKPOINT_PATTERN.fullmatch(path.name)
-        )
-        for name in names[: max(len(names) - self.keep, 0)]:
-            if name != committed:
-                shutil.rmtree(self.directory / name, ignore_errors=True)
 
     def load(
         self,

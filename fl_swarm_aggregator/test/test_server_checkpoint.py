@@ -12,9 +12,9 @@ import pytest
 
 from fl_swarm_agent.budget import model_tensors
 from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.durable import LATEST_FILE
 from fl_swarm_aggregator.aggregator_config import AggregatorConfigError, AggregatorParams
 from fl_swarm_aggregator.server_checkpoint import (
-    LATEST_FILE,
     LEDGER_FIELDS,
     REJECTION_FIELDS,
     CheckpointError,

@@ -21,7 +21,8 @@ Layout, in ``<run_dir>/snapshot/``::
     step_0012345/server/             the server strategy (fl_swarm_aggregator.server_checkpoint)
 
 A snapshot is written into ``step_<N>.partial/``, renamed, then committed by replacing
-``latest.json``; the previous one is removed after the commit, so a kill at any moment leaves a
+``latest.json`` (:class:`fl_swarm_agent.durable.CommittedDirectories`, the server checkpoints'
+writer too); the previous one is removed after the commit, so a kill at any moment leaves a
 whole snapshot. Tensors are safetensors, the rest JSON: nothing is unpickled.
 
 The robots' logs (``episodes.csv``, ``communication.csv``) are cut back to the snapshot on
@@ -33,42 +34,36 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import re
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final, Protocol
 
 import numpy as np
 import safetensors.numpy
 
+from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.durable import CommittedDirectories
 from fl_swarm_agent.robot import (
+    RobotController,
     load_controller,
     load_episode_state,
     save_controller,
     save_episode_state,
 )
 from fl_swarm_agent.run_log import EpisodeRecord
-from fl_swarm_aggregator.server_checkpoint import (
-    ServerCheckpointer,
-    fsync_tree,
-    read_pointer,
-    write_atomic,
-)
-from fl_swarm_sim.arena import Observation
-
-if TYPE_CHECKING:
-    from fl_swarm_bringup.in_process import InProcessSwarm
+from fl_swarm_aggregator.server_checkpoint import ServerCheckpointer
+from fl_swarm_aggregator.strategies import ServerStrategy
+from fl_swarm_sim.arena import Arena, Observation
 
 FORMAT_NAME: Final = "fl_swarm_bringup.snapshot"
 FORMAT_VERSION: Final = 1
 SNAPSHOT_DIR: Final = "snapshot"
-LATEST_FILE: Final = "latest.json"
 SWARM_FILE: Final = "swarm.json"
 OBSERVATION_FILE: Final = "observation.safetensors"
 SERVER_DIR: Final = "server"
-PARTIAL_SUFFIX: Final = ".partial"
 _SNAPSHOT_PATTERN: Final = re.compile(r"step_\d{7,}")
 
 _OBSERVATION_ARRAYS: Final = (
@@ -86,6 +81,38 @@ _OBSERVATION_ARRAYS: Final = (
 
 class SnapshotError(ValueError):
     """A snapshot is missing, torn, of another format, or of another run's configuration."""
+
+
+class _Finished(Protocol):
+    @property
+    def episodes(self) -> Sequence[EpisodeRecord]:
+        """Every episode finished so far, in the order they ended."""
+        ...
+
+
+class Swarm(Protocol):
+    """What a snapshot holds of an in-process run, the
+    :class:`~fl_swarm_bringup.in_process.InProcessSwarm` that takes it (named here so this
+    module needs nothing of the runner)."""
+
+    @property
+    def config(self) -> AgentConfig: ...
+
+    @property
+    def arena(self) -> Arena: ...
+
+    @property
+    def controllers(self) -> Sequence[RobotController]: ...
+
+    @property
+    def server(self) -> ServerStrategy | None: ...
+
+    @property
+    def result(self) -> _Finished: ...
+
+    def elapsed(self) -> float:
+        """Training wall time so far [s]."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -137,26 +164,29 @@ def snapshot_dir(run_dir: Path) -> Path:
     return run_dir / SNAPSHOT_DIR
 
 
-def snapshot_name(step: int) -> str:
-    return f"step_{step:07d}"
-
-
-def latest_snapshot(run_dir: Path) -> Path | None:
-    """The committed snapshot of ``run_dir``, or None if it has none."""
-    pointer = snapshot_dir(run_dir) / LATEST_FILE
-    name = read_pointer(
-        pointer,
+def _snapshots(run_dir: Path) -> CommittedDirectories:
+    return CommittedDirectories(
+        snapshot_dir(run_dir),
         format_name=FORMAT_NAME,
         version=FORMAT_VERSION,
         key="snapshot",
         pattern=_SNAPSHOT_PATTERN,
         error=SnapshotError,
     )
+
+
+def snapshot_name(step: int) -> str:
+    return f"step_{step:07d}"
+
+
+def latest_snapshot(run_dir: Path) -> Path | None:
+    """The committed snapshot of ``run_dir``, or None if it has none."""
+    name = _snapshots(run_dir).latest()
     if name is None:
         return None
     path = snapshot_dir(run_dir) / name
     if not path.is_dir():
-        raise SnapshotError(f"{pointer} names {path.name}, which is not there")
+        raise SnapshotError(f"{snapshot_dir(run_dir)}'s pointer names {name}, which is not there")
     return path
 
 
@@ -165,13 +195,13 @@ def discard_snapshots(run_dir: Path) -> None:
     shutil.rmtree(snapshot_dir(run_dir), ignore_errors=True)
 
 
-def can_snapshot(swarm: InProcessSwarm) -> bool:
+def can_snapshot(swarm: Swarm) -> bool:
     """Whether the swarm's server is between rounds (holds no uploads), as snapshots need."""
     return swarm.server is None or not swarm.server.collector.payloads
 
 
 def save_snapshot(
-    swarm: InProcessSwarm,
+    swarm: Swarm,
     run_dir: Path,
     *,
     step: int,
@@ -183,52 +213,44 @@ def save_snapshot(
     far, kept in the snapshot so the run's summary can name them all."""
     if not can_snapshot(swarm):
         raise SnapshotError("the server holds uploads of an open round: snapshot between rounds")
-    root = snapshot_dir(run_dir)
     name = snapshot_name(step)
     previous = latest_snapshot(run_dir)
     if previous is not None and previous.name == name:
         return previous
-    root.mkdir(parents=True, exist_ok=True)
-    staging = root / (name + PARTIAL_SUFFIX)
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
-    for controller in swarm.controllers:
-        robot = staging / f"robot_{controller.robot_id}"
-        save_controller(controller, robot)
-        save_episode_state(controller, robot)
-    if swarm.server is not None:
-        ServerCheckpointer(staging / SERVER_DIR, keep=1).save(swarm.server)
-    safetensors.numpy.save_file(  # type: ignore[no-untyped-call]
-        {key: np.ascontiguousarray(getattr(observation, key)) for key in _OBSERVATION_ARRAYS},
-        str(staging / OBSERVATION_FILE),
-    )
-    state: dict[str, Any] = {
-        "format": FORMAT_NAME,
-        "version": FORMAT_VERSION,
-        "step": step,
-        "elapsed_s": swarm.elapsed(),
-        "num_robots": len(swarm.controllers),
-        "strategy": swarm.config.federated.strategy,
-        "seed": swarm.config.seed,
-        "observation": {"step_index": observation.step_index, "time": observation.time},
-        "arena": swarm.arena.state_dict(),
-        "episodes": [dataclasses.asdict(record) for record in swarm.result.episodes],
-        "resumes": [dataclasses.asdict(resume) for resume in resumes],
-    }
-    (staging / SWARM_FILE).write_text(json.dumps(state), encoding="utf-8")
-    fsync_tree(staging)
-    final = root / name
-    shutil.rmtree(final, ignore_errors=True)  # a torn attempt, never the committed one
-    os.replace(staging, final)
-    pointer = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "snapshot": name}
-    write_atomic(root / LATEST_FILE, json.dumps(pointer).encode("utf-8"))
-    for old in root.iterdir():
-        if old.is_dir() and old.name != name:
-            shutil.rmtree(old, ignore_errors=True)
+
+    def write(staging: Path) -> None:
+        for controller in swarm.controllers:
+            robot = staging / f"robot_{controller.robot_id}"
+            save_controller(controller, robot)
+            save_episode_state(controller, robot)
+        if swarm.server is not None:
+            ServerCheckpointer(staging / SERVER_DIR, keep=1).save(swarm.server)
+        safetensors.numpy.save_file(  # type: ignore[no-untyped-call]
+            {key: np.ascontiguousarray(getattr(observation, key)) for key in _OBSERVATION_ARRAYS},
+            str(staging / OBSERVATION_FILE),
+        )
+        state: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "step": step,
+            "elapsed_s": swarm.elapsed(),
+            "num_robots": len(swarm.controllers),
+            "strategy": swarm.config.federated.strategy,
+            "seed": swarm.config.seed,
+            "observation": {"step_index": observation.step_index, "time": observation.time},
+            "arena": swarm.arena.state_dict(),
+            "episodes": [dataclasses.asdict(record) for record in swarm.result.episodes],
+            "resumes": [dataclasses.asdict(resume) for resume in resumes],
+        }
+        (staging / SWARM_FILE).write_text(json.dumps(state), encoding="utf-8")
+
+    snapshots = _snapshots(run_dir)
+    final = snapshots.commit(name, write)
+    snapshots.prune(keep=1)
     return final
 
 
-def load_snapshot(swarm: InProcessSwarm, path: Path) -> Restored:
+def load_snapshot(swarm: Swarm, path: Path) -> Restored:
     """Put a freshly built ``swarm`` (same configuration as the saved one) into the state of
     the snapshot ``path``; raises :class:`SnapshotError` if it does not fit."""
     try:
