@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from swarm_learner import SwarmLearner  # beside this script
 from torch.utils.flop_counter import FlopCounterMode
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.networks import parameter_count
-from fl_swarm_agent.swarm_learner import SwarmLearner
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -1,18 +1,42 @@
+"""The batched learner of ``benchmarks/bench_learning.py`` equals N independent learners."""
+
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 
-from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.config import AgentConfig, from_dict
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.replay_buffer import Transition
-from fl_swarm_agent.swarm_learner import SwarmLearner
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from swarm_learner import SwarmLearner
 
 MakeConfig = Callable[..., AgentConfig]
+
+
+@pytest.fixture
+def make_config() -> MakeConfig:
+    """Small networks and batches, as the agent package's tests use."""
+
+    def small_config(**sections: dict[str, Any]) -> AgentConfig:
+        data: dict[str, dict[str, Any]] = {
+            "network": {"hidden_sizes": [32, 32]},
+            "ddpg": {"batch_size": 16, "learning_starts": 16},
+            "replay": {"capacity": 256},
+        }
+        for name, values in sections.items():
+            data.setdefault(name, {}).update(values)
+        return from_dict(data)
+
+    return small_config
 
 
 def _step_all(agents: list[DDPGAgent], streams: list[np.random.Generator]) -> None:

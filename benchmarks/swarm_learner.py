@@ -16,9 +16,9 @@ were due. The result equals N independent learners within float rounding (a test
 Measured (benchmarks/bench_learning.py, one core): at the paper's sizes (512-512, batch 256/512)
 the update is FLOP-bound and batching is *not* faster (the batched matmuls run at the same
 GFLOP/s as per-robot ones, and elementwise work on the 4x larger activations falls out of cache);
-with small networks (64-64) it is ~1.8x faster because per-call overhead dominates there. The
-in-process runner may use it for small configurations; per-robot ``agent.update()`` is the
-default.
+with small networks (64-64) it is ~1.8x faster because per-call overhead dominates there. So the
+shipped runners update robots one by one (``agent.update()``) and this lives with the benchmark
+that measures it; ``tests/test_swarm_learner.py`` checks it still equals independent learners.
 
 While a SwarmLearner drives the agents, it holds the Adam moments; call
 :meth:`SwarmLearner.sync_optimizers_to_agents` before ``agent.save`` so a checkpoint is complete.
