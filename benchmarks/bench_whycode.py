@@ -47,6 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("whycode_localiser", "fl_swarm_msgs_py"):  # the source tree, with or without a build
     sys.path.insert(0, str(ROOT / _pkg))
+sys.path.insert(0, str(ROOT / "tests"))  # graph_wait and whycode_scenarios, test helpers
 
 from fl_swarm_msgs_py.isolation import isolate_ros_environment  # noqa: E402
 from whycode_localiser import marker_format as mf  # noqa: E402
@@ -61,8 +62,9 @@ from whycode_localiser.render import (  # noqa: E402
     render_scene,
     rotation_z,
 )
-from whycode_localiser.scenarios import arena_scene, soak_sequence  # noqa: E402
 from whycode_localiser.tracker import TrackerConfig  # noqa: E402
+
+from whycode_scenarios import arena_scene, soak_sequence  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 TARGETS = {
@@ -198,8 +200,9 @@ def _node_latency_run(seconds: float, rng: np.random.Generator) -> dict[str, Any
     from sensor_msgs.msg import CameraInfo, Image
 
     from fl_swarm_msgs_py import topics
-    from fl_swarm_msgs_py.graph_wait import wait_until
     from fl_swarm_msgs_py.qos import SENSOR_QOS
+
+    from graph_wait import wait_until
 
     scene, frames = _moving_arena_frames(8, rng)
     h5, h6 = scene.arena.heights[5], scene.arena.heights[6]

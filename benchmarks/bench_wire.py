@@ -37,6 +37,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "fl_swarm_msgs_py"))  # the source tree, with or without a build
+sys.path.insert(0, str(ROOT / "tests"))  # graph_wait, a test helper
 
 from fl_swarm_msgs_py import wire  # noqa: E402
 from fl_swarm_msgs_py.isolation import isolate_ros_environment  # noqa: E402
@@ -186,9 +187,10 @@ def bench_dds(payloads: dict[str, bytes], trips: int) -> dict[str, object]:
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import UInt8MultiArray
 
-    from fl_swarm_msgs_py.graph_wait import wait_for_publishers, wait_for_subscribers
     from fl_swarm_msgs_py.qos import FEDERATED_QOS
     from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+    from graph_wait import wait_for_publishers, wait_for_subscribers
 
     child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo"])
     rclpy.init()

@@ -32,13 +32,14 @@ from fl_swarm_bringup import node_set
 from fl_swarm_bringup.reports import load_episodes
 from fl_swarm_bringup.supervisor import ProcessSpec, Supervisor
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_until
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_sim.camera import ROBOT_MARKER_HEIGHT_M, pose_errors
 from fl_swarm_sim.layouts import load_layout
 from whycode_localiser.frame_transport import frames_environment
 from whycode_localiser.localiser import DEFAULT_ROBOT_MARKER_IDS
+
+from graph_wait import wait_until
 
 LAYOUT = "eval_real_4x3"
 ROBOT = 0

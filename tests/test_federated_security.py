@@ -27,9 +27,10 @@ from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_aggregator.aggregator_node import AggregatorNode
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+from graph_wait import wait_for_subscribers, wait_until
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

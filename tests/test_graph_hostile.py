@@ -41,9 +41,10 @@ from fl_swarm_bringup.reports import load_episodes, load_transfers
 from fl_swarm_bringup.run_config import RunConfig
 from fl_swarm_bringup.supervisor import ProcessSpec
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+from graph_wait import wait_for_subscribers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

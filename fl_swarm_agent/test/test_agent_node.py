@@ -16,9 +16,10 @@ from std_msgs.msg import UInt8MultiArray
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.ros_bridge import to_ros
+
+from graph_wait import wait_for_subscribers, wait_until
 
 pytestmark = pytest.mark.ros
 

@@ -23,9 +23,10 @@ from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
 from fl_swarm_agent.robot import Phase
 from fl_swarm_msgs_py import topics, transfer, wire
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
+
+from graph_wait import wait_for_subscribers, wait_until
 
 pytestmark = pytest.mark.ros
 

@@ -18,9 +18,10 @@ from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE, Phase
 from fl_swarm_agent.run_artifacts import latest_checkpoint
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.graph_wait import wait_for_publishers, wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+
+from graph_wait import wait_for_publishers, wait_for_subscribers, wait_until
 
 pytestmark = pytest.mark.ros
 

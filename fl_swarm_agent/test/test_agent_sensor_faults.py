@@ -19,8 +19,9 @@ from sensor_msgs.msg import LaserScan
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
 from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
+
+from graph_wait import wait_for_subscribers
 
 pytestmark = pytest.mark.ros
 

@@ -23,7 +23,6 @@ import pytest
 from fl_swarm_agent.budget import model_tensors
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.wire import (
     ExperienceDownload,
     ExperienceUpload,
@@ -34,6 +33,8 @@ from fl_swarm_msgs_py.wire import (
     decode,
     encode,
 )
+
+from graph_wait import wait_for_subscribers, wait_until
 
 pytestmark = pytest.mark.ros
 

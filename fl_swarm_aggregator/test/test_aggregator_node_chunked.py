@@ -19,7 +19,8 @@ import pytest
 from fl_swarm_agent.budget import model_tensors
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_msgs_py import topics, transfer, wire
-from fl_swarm_msgs_py.graph_wait import wait_until
+
+from graph_wait import wait_until
 
 pytestmark = pytest.mark.ros
 

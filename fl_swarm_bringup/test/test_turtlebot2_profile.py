@@ -182,8 +182,9 @@ def test_agent_node_with_the_profile_drives_the_kobuki_topic_and_stops_when_the_
 
     from fl_swarm_msgs_py import topics
     from fl_swarm_msgs_py.executables import find_node_executable
-    from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
     from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
+
+    from graph_wait import wait_for_subscribers, wait_until
 
     installed = Path(get_package_share_directory("fl_swarm_bringup")) / "config" / PROFILE.name
     assert installed.read_text() == PROFILE.read_text(), "run `make build`"

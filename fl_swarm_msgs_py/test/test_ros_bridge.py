@@ -9,7 +9,6 @@ import pytest
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_QOS, FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 from fl_swarm_msgs_py.wire import (
@@ -22,6 +21,8 @@ from fl_swarm_msgs_py.wire import (
     messages_equal,
     tensor_spec,
 )
+
+from graph_wait import wait_for_subscribers, wait_until
 
 
 def paper_size_upload() -> ModelUpload:

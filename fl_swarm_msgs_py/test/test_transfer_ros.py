@@ -6,8 +6,9 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 
 from fl_swarm_msgs_py import transfer
-from fl_swarm_msgs_py.graph_wait import wait_until
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
+
+from graph_wait import wait_until
 
 pytestmark = pytest.mark.ros
 

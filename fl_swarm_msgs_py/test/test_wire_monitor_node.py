@@ -16,7 +16,6 @@ import pytest
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import to_ros
 from fl_swarm_msgs_py.wire import (
@@ -29,6 +28,8 @@ from fl_swarm_msgs_py.wire import (
     encode,
 )
 from fl_swarm_msgs_py.wire_monitor_node import MonitorConfig, WireMonitorNode
+
+from graph_wait import wait_for_subscribers, wait_until
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 

@@ -105,7 +105,7 @@ class Agents:
         self._trigger = Trigger
 
     def spin_until(self, condition: Any, timeout_s: float, what: str) -> None:
-        from fl_swarm_msgs_py.graph_wait import wait_until
+        from graph_wait import wait_until
 
         wait_until(condition, timeout_s, what, lambda t: self.executor.spin_once(timeout_sec=t))
 
@@ -121,7 +121,7 @@ class Agents:
         self.cmd_pubs[robot].publish(msg)
 
     def reset(self, robot: int) -> Any:
-        from fl_swarm_msgs_py.graph_wait import wait_until
+        from graph_wait import wait_until
 
         client = self.reset_clients[robot]
         wait_until(client.service_is_ready, 15.0, "reset_episode service")
@@ -190,7 +190,7 @@ def run_prompt_episode(
     agents.spin_until(lambda: len(agents.goals[0]) >= 1, 20.0, "the first goal")
     # Discover the reset service now: found mid-loop under CI load, its discovery outlasted the
     # 5 s step timeout once, robot 0 missed step 15 and the reset began at step 17.
-    from fl_swarm_msgs_py.graph_wait import wait_until
+    from graph_wait import wait_until
 
     wait_until(agents.reset_clients[0].service_is_ready, 30.0, "reset_episode service")
     trace: list[tuple[float, ...]] = []
@@ -245,8 +245,9 @@ def test_lockstep_publishes_clock_first_on_every_step_with_its_stamp(
     from sensor_msgs.msg import LaserScan
 
     from fl_swarm_msgs_py import topics
-    from fl_swarm_msgs_py.graph_wait import wait_until
     from fl_swarm_msgs_py.qos import CLOCK_QOS, SENSOR_QOS
+
+    from graph_wait import wait_until
 
     # Prepare: two robots; record each message's stamp and when its writer sent it. The sim
     # waits for its agents' subscriptions only, so the recorder is matched before they exist.
@@ -311,8 +312,9 @@ def test_free_run_steps_in_real_time_on_plain_cmd_vel(
     from geometry_msgs.msg import Twist
 
     from fl_swarm_msgs_py import topics
-    from fl_swarm_msgs_py.graph_wait import wait_for_subscribers
     from fl_swarm_msgs_py.qos import COMMAND_QOS
+
+    from graph_wait import wait_for_subscribers
 
     # Prepare
     start_sim(num_robots=1, layout="empty_4x4", mode="free_run", command_timeout_s=5.0)

@@ -21,8 +21,9 @@ from whycode_localiser.render import (
     render_scene,
     rotation_z,
 )
-from whycode_localiser.scenarios import arena_scene, soak_sequence
 from whycode_localiser.tracker import TrackerConfig
+
+from whycode_scenarios import arena_scene, soak_sequence
 
 TABLE = mf.CodeTable()
 HARD = RenderOptions(blur_sigma=0.7, noise_sigma=2.5, gradient=0.35, vignetting=0.2, clutter=30)

@@ -18,11 +18,12 @@ from std_srvs.srv import Trigger
 
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.executables import find_node_executable
-from fl_swarm_msgs_py.graph_wait import wait_for_subscribers, wait_until
 from fl_swarm_msgs_py.qos import DIAGNOSTICS_QOS, SENSOR_QOS
 from whycode_localiser import marker_format as mf
 from whycode_localiser.render import RenderOptions, default_camera
-from whycode_localiser.scenarios import arena_scene
+
+from graph_wait import wait_for_subscribers, wait_until
+from whycode_scenarios import arena_scene
 
 pytestmark = pytest.mark.ros
 

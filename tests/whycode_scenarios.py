@@ -1,4 +1,5 @@
-"""Reusable synthetic scenarios for tests and benchmarks (pure; built on :mod:`render`)."""
+"""Synthetic WhyCode arena scenes for the tests and benchmarks (pure; built on
+:mod:`whycode_localiser.render`): a test helper, not part of the shipped package."""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Wait for DDS discovery instead of sleeping: poll match counts until a deadline.
 
 Discovery on this machine sometimes takes ~2.6 s, so a message published before its subscriber
-has matched is lost; nodes, tests and the launcher wait on these conditions instead.
+has matched is lost; tests and benchmarks wait on these conditions instead. A test helper (on
+pytest's ``pythonpath``), not part of a shipped package.
 """
 
 from __future__ import annotations
