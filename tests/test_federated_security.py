@@ -1,13 +1,12 @@
 """Authenticated and hostile federated traffic against a real agent node and aggregator node.
 
 Both nodes run in this process on the session's isolated domain, spun by one executor with a
-feeder (the robot's scan, pose and goal) and an intruder node that publishes on every federated
-topic. Every wait is on a condition.
+fake robot (its scan, pose and goal: :mod:`fake_robot`) and an intruder node that publishes on
+every federated topic. Every wait is on a condition.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections import Counter
@@ -17,20 +16,19 @@ from typing import Any
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_aggregator.aggregator_node import AggregatorNode
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 
-from graph_wait import wait_for_subscribers, wait_until
+from fake_robot import FakeRobot
+from graph_wait import wait_for_subscribers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -58,7 +56,7 @@ def write_key(path: Path, key: bytes) -> Path:
 
 
 class Swarm:
-    """Agent node (robot 0), aggregator node, feeder and intruder on one executor."""
+    """Agent node (robot 0), aggregator node, fake robot and intruder on one executor."""
 
     def __init__(self, context: Any, make_node: Any, learning: list[str], **keys: str) -> None:
         self.config: AgentConfig = apply_overrides(AgentConfig(), learning)
@@ -79,10 +77,6 @@ class Swarm:
                 Parameter("swarm_key_file", value=keys.get("agent_key", "")),
             ],
         )
-        self.feeder = make_node("feeder", namespace=topics.robot_namespace(0))
-        self.scan_pub = self.feeder.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
-        self.pose_pub = self.feeder.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
-        self.goal_pub = self.feeder.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
         self.intruder = make_node("intruder")
         self.pubs = {
             topic: self.intruder.create_publisher(
@@ -98,39 +92,17 @@ class Swarm:
                 lambda msg, topic=topic: self.wire[topic].append(from_ros(msg)),
                 FEDERATED_TOPIC_QOS[topic],
             )
-        for node in (self.aggregator, self.agent, self.feeder, self.intruder):
+        for node in (self.aggregator, self.agent, self.intruder):
             self.executor.add_node(node)
-        for publisher in (self.scan_pub, self.pose_pub, *self.pubs.values()):
+        self.robot = FakeRobot(
+            make_node("feeder", namespace=topics.robot_namespace(0)), self.executor
+        )
+        self.robot.wait_matched()
+        for publisher in self.pubs.values():
             wait_for_subscribers(publisher)
-        self._next_feed = time.monotonic()
-
-    def feed(self) -> None:
-        """One scan/pose/goal at 20 Hz: open space, the goal 3 m ahead (episodes time out)."""
-        now = time.monotonic()
-        if now < self._next_feed:
-            return
-        self._next_feed = now + 0.05
-        stamp = self.feeder.get_clock().now().to_msg()
-        scan = LaserScan()
-        scan.header.stamp = stamp
-        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
-        scan.range_min, scan.range_max = 0.12, 3.5
-        scan.ranges = [math.inf] * 360
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        goal = PoseStamped()
-        goal.header.stamp = stamp
-        goal.pose.position.x = 3.0
-        self.goal_pub.publish(goal)
-        self.pose_pub.publish(pose)
-        self.scan_pub.publish(scan)
 
     def spin_until(self, condition: Callable[[], bool], what: str, timeout_s: float = WAIT_S):
-        def spin(timeout: float) -> None:
-            self.feed()
-            self.executor.spin_once(timeout_sec=min(timeout, 0.01))
-
-        wait_until(condition, timeout_s, what, spin)
+        self.robot.spin_until(condition, what, timeout_s)
 
     def send(self, topic: str, payload: bytes) -> None:
         self.pubs[topic].publish(to_ros(payload))
@@ -293,7 +265,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
             topic, what, payload = catalogue[sum(sent.values()) % len(catalogue)]
             harness.send(topic, resolve(payload))
             sent[f"{topic} {what}"] += 1
-        harness.feed()
+        harness.robot.feed()
         harness.executor.spin_once(timeout_sec=0.002)
     flood_round = harness.applied_round
     closed_at_flood_end = len(aggregator.strategy.history)

@@ -1,4 +1,4 @@
-"""The agent node on a real (isolated, localhost) ROS graph, fed by a test node."""
+"""The agent node on a real (isolated, localhost) ROS graph, fed by a fake robot."""
 
 from __future__ import annotations
 
@@ -7,18 +7,17 @@ import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import to_ros
 
+from fake_robot import FakeRobot
 from graph_wait import wait_for_subscribers, wait_until
 
 pytestmark = pytest.mark.ros
@@ -35,53 +34,14 @@ def agent(context, **params):
     )
 
 
-class Feeder:
-    """Publishes a robot's scan, pose and goal, and records its commands."""
+class Feeder(FakeRobot):
+    """Robot 0's fake sensors, and a publisher of global models to it."""
 
     def __init__(self, make_node, executor):
-        self.node = make_node("feeder", namespace="/robot_0")
-        self.scan_pub = self.node.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
-        self.pose_pub = self.node.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
-        self.goal_pub = self.node.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
+        super().__init__(make_node("feeder", namespace="/robot_0"), executor)
         self.model_pub = self.node.create_publisher(
             UInt8MultiArray, topics.GLOBAL_MODEL, FEDERATED_TOPIC_QOS[topics.GLOBAL_MODEL]
         )
-        self.commands: list[tuple[float, float, float]] = []
-        self.node.create_subscription(
-            Twist,
-            topics.CMD_VEL,
-            lambda m: self.commands.append((time.monotonic(), m.linear.x, m.angular.z)),
-            COMMAND_QOS,
-        )
-        self.executor = executor
-        executor.add_node(self.node)
-        self.ranges = np.full(360, np.inf, dtype=np.float32)
-
-    def publish(self):
-        stamp = self.node.get_clock().now().to_msg()
-        scan = LaserScan()
-        scan.header.stamp = stamp
-        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
-        scan.range_min, scan.range_max = 0.12, 3.5
-        scan.ranges = self.ranges.tolist()
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        pose.pose.orientation.w = 1.0
-        goal = PoseStamped()
-        goal.header.stamp = stamp
-        goal.pose.position.x = 3.0
-        self.goal_pub.publish(goal)
-        self.pose_pub.publish(pose)
-        self.scan_pub.publish(scan)
-
-    def run(self, seconds, publish=True, period=0.05):
-        deadline = time.monotonic() + seconds
-        next_publish = time.monotonic()
-        while time.monotonic() < deadline:
-            if publish and time.monotonic() >= next_publish:
-                self.publish()
-                next_publish += period
-            self.executor.spin_once(timeout_sec=0.01)
 
 
 @pytest.fixture
@@ -112,7 +72,7 @@ def test_the_agent_acts_on_scans_and_stops_when_they_stop(graph):
     # The sensors go quiet: a zero Twist must follow within max_sensor_age_s + one period.
     stopped_at = time.monotonic()
     feeder.commands.clear()
-    feeder.run(1.0, publish=False)
+    feeder.run(1.0, scan=False, pose=False)
     zeros = [t for t, v, w in feeder.commands if v == 0.0 and w == 0.0]
     assert zeros, "no zero Twist after the sensors stopped"
     latency = zeros[0] - stopped_at
@@ -174,7 +134,7 @@ def test_the_agent_leaves_the_robot_stopped_when_it_shuts_down(rclpy_context, ma
     executor = SingleThreadedExecutor(context=rclpy_context)
     node = agent(rclpy_context)
     executor.add_node(node)
-    feeder = Feeder(make_node, executor)
+    feeder = FakeRobot(make_node("feeder", namespace="/robot_0"), executor)
     wait_for_subscribers(feeder.scan_pub)
     deadline = time.monotonic() + 10
     while not feeder.commands or feeder.commands[-1][1:] == (0.0, 0.0):
@@ -192,5 +152,5 @@ def test_the_agent_leaves_the_robot_stopped_when_it_shuts_down(rclpy_context, ma
         spin_once=lambda t: executor.spin_once(timeout_sec=t),
     )
     assert len(feeder.commands) > received
-    feeder.run(0.5, publish=False)
+    feeder.run(0.5, scan=False, pose=False)
     assert feeder.commands[-1][1:] == (0.0, 0.0)

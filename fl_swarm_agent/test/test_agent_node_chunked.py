@@ -6,7 +6,6 @@ upload topic, a ReliableSender on the robot's own download topic.
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys
@@ -14,19 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import LaserScan
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.agent_params import ParameterError
 from fl_swarm_agent.robot import Phase
 from fl_swarm_msgs_py import topics, transfer, wire
-from fl_swarm_msgs_py.qos import LATEST_STATE_QOS, SENSOR_QOS
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
 
-from graph_wait import wait_for_subscribers, wait_until
+from fake_robot import FakeRobot
+from graph_wait import wait_for_subscribers
 
 pytestmark = pytest.mark.ros
 
@@ -41,37 +38,11 @@ FLDDPG_EVERY_EPISODE = [
     "federated.budget_bytes=0",
     "federated.soft_update_tau=0.0",  # the merged weights are exactly the global model's
 ]
-WAIT_S = 20.0
-
-
-class Sensors:
-    """Publishes robot 0's scan, pose and goal at 20 Hz while the test spins."""
-
-    def __init__(self, make_node, executor: SingleThreadedExecutor) -> None:
-        self.node = make_node("sensors", namespace="/robot_0")
-        self.scan_pub = self.node.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
-        self.pose_pub = self.node.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
-        self.goal_pub = self.node.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
-        self.node.create_timer(0.05, self.publish)
-        executor.add_node(self.node)
-
-    def publish(self) -> None:
-        stamp = self.node.get_clock().now().to_msg()
-        goal, pose, scan = PoseStamped(), PoseStamped(), LaserScan()
-        goal.header.stamp = pose.header.stamp = scan.header.stamp = stamp
-        goal.pose.position.x = 3.0
-        pose.pose.orientation.w = 1.0
-        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
-        scan.range_min, scan.range_max = 0.12, 3.5
-        scan.ranges = [math.inf] * 360
-        self.goal_pub.publish(goal)
-        self.pose_pub.publish(pose)
-        self.scan_pub.publish(scan)
 
 
 @pytest.fixture
 def swarm(rclpy_context, make_node):
-    """``swarm(**params)``: a chunked agent for robot 0 fed by :class:`Sensors`, one executor."""
+    """``swarm(**params)``: a chunked agent for robot 0 and its fake robot, on one executor."""
     executor = SingleThreadedExecutor(context=rclpy_context)
     agents: list[AgentNode] = []
 
@@ -89,9 +60,9 @@ def swarm(rclpy_context, make_node):
         )
         agents.append(node)
         executor.add_node(node)
-        sensors = Sensors(make_node, executor)
-        wait_for_subscribers(sensors.scan_pub)
-        return node, executor
+        robot = FakeRobot(make_node("sensors", namespace="/robot_0"), executor)
+        wait_for_subscribers(robot.scan_pub)
+        return node, robot
 
     yield start
     for node in agents:
@@ -99,33 +70,29 @@ def swarm(rclpy_context, make_node):
     executor.shutdown()
 
 
-def spin_until(executor, condition, what):
-    wait_until(condition, WAIT_S, what, lambda t: executor.spin_once(timeout_sec=t))
-
-
 def test_upload_goes_as_chunks_and_the_global_model_comes_back_on_the_robots_topic(
     swarm, make_node
 ):
     # Prepare: the aggregator's side of the chunked transfer, in a test node.
-    node, executor = swarm()
+    node, robot = swarm()
     server = make_node("server_side")
-    executor.add_node(server)
+    robot.executor.add_node(server)
     uploads: list[bytes] = []
     ReliableReceiver(server, topics.MODEL_UPLOAD, uploads.append)
     download = ReliableSender(server, topics.robot_download_topic(0, topics.GLOBAL_MODEL))
-    spin_until(executor, download.matched, "the robot's download receiver")
+    robot.spin_until(download.matched, "the robot's download receiver")
 
     # Execute: the robot ends its first episode and uploads; the server answers round 1.
-    spin_until(executor, lambda: uploads, "robot 0's upload, reassembled from chunks")
-    spin_until(executor, lambda: node.transfers["delivered"] == 1, "the upload acknowledged")
+    robot.spin_until(lambda: uploads, "robot 0's upload, reassembled from chunks")
+    robot.spin_until(lambda: node.transfers["delivered"] == 1, "the upload acknowledged")
     upload = wire.decode(uploads[0], expected_kind=wire.Kind.MODEL_UPLOAD)
     waiting = node.controller.phase
     average = {name: tensor + 0.25 for name, tensor in upload.tensors.items()}
     model = wire.GlobalModel(round=1, strategy="flddpg", tensors=average, contributors=(0,))
     outcomes: list[transfer.Outcome] = []
     download.send(wire.encode(model), deadline_s=10.0, on_result=outcomes.append)
-    spin_until(executor, lambda: node.applied[topics.GLOBAL_MODEL] == 1, "the model merged")
-    spin_until(executor, lambda: outcomes, "the download's outcome")
+    robot.spin_until(lambda: node.applied[topics.GLOBAL_MODEL] == 1, "the model merged")
+    robot.spin_until(lambda: outcomes, "the download's outcome")
 
     # Assert: only chunk topics carried it, the robot merged exactly the global model and went on.
     assert (upload.robot_id, upload.round) == (0, 1)
@@ -143,14 +110,13 @@ def test_upload_goes_as_chunks_and_the_global_model_comes_back_on_the_robots_top
 
 def test_a_failed_upload_does_not_stop_the_robot(swarm):
     # Prepare: nobody receives uploads; a round timeout of 1 s gives the robot 2 s of patience.
-    node, executor = swarm(
+    node, robot = swarm(
         overrides=[*FLDDPG_EVERY_EPISODE, "federated.round_timeout_s=1.0"],
         transfer_deadline_s=0.5,
     )
 
     # Execute
-    spin_until(
-        executor,
+    robot.spin_until(
         lambda: node.controller.episodes_done >= 2 and node.transfers["failed"] >= 1,
         "a failed upload, then another episode",
     )

@@ -4,24 +4,22 @@ aggregator, whatever the rounds did and however soon after its start it uploads.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import pytest
-from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 
 from fl_swarm_agent.agent_node import AgentNode
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE, Phase
 from fl_swarm_agent.run_artifacts import latest_checkpoint
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS, LATEST_STATE_QOS, SENSOR_QOS
+from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 
-from graph_wait import wait_for_publishers, wait_for_subscribers, wait_until
+from fake_robot import FakeRobot
+from graph_wait import wait_for_publishers, wait_for_subscribers
 
 pytestmark = pytest.mark.ros
 
@@ -40,7 +38,7 @@ LEARNING = [
 
 
 class Robot:
-    """Agent node 0 (no aggregator) with a feeder for its sensors and a fake round status."""
+    """Agent node 0 (no aggregator) with a fake robot for its sensors and a fake round status."""
 
     def __init__(self, context, make_node, run_dir: Path, learning: list[str]) -> None:
         self.executor = SingleThreadedExecutor(context=context)
@@ -53,42 +51,20 @@ class Robot:
                 Parameter("run_dir", value=str(run_dir)),
             ],
         )
-        self.feeder = make_node("feeder", namespace=topics.robot_namespace(0))
-        self.scan_pub = self.feeder.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
-        self.pose_pub = self.feeder.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
-        self.goal_pub = self.feeder.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
-        self.status_pub = self.feeder.create_publisher(
+        self.executor.add_node(self.agent)
+        self.sensors = FakeRobot(
+            make_node("feeder", namespace=topics.robot_namespace(0)), self.executor
+        )
+        self.status_pub = self.sensors.node.create_publisher(
             UInt8MultiArray, topics.ROUND_STATUS, FEDERATED_TOPIC_QOS[topics.ROUND_STATUS]
         )
-        for node in (self.agent, self.feeder):
-            self.executor.add_node(node)
-        for publisher in (self.scan_pub, self.pose_pub, self.goal_pub, self.status_pub):
+        for publisher in (self.sensors.scan_pub, self.sensors.pose_pub, self.sensors.goal_pub):
             wait_for_subscribers(publisher)
+        wait_for_subscribers(self.status_pub)
         self.run_dir = run_dir
 
-    def feed(self) -> None:
-        stamp = self.feeder.get_clock().now().to_msg()
-        scan = LaserScan()
-        scan.header.stamp = stamp
-        scan.angle_min, scan.angle_increment = 0.0, 2 * math.pi / 360
-        scan.range_min, scan.range_max = 0.12, 3.5
-        scan.ranges = [math.inf] * 360
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        pose.pose.orientation.w = 1.0
-        goal = PoseStamped()
-        goal.header.stamp = stamp
-        goal.pose.position.x = 3.0
-        self.goal_pub.publish(goal)
-        self.pose_pub.publish(pose)
-        self.scan_pub.publish(scan)
-
     def run_until(self, condition, what: str, timeout_s: float = 20.0) -> None:
-        def spin(timeout: float) -> None:
-            self.feed()
-            self.executor.spin_once(timeout_sec=timeout)
-
-        wait_until(condition, timeout_s, what, spin)
+        self.sensors.spin_until(condition, what, timeout_s)
 
     def checkpointed_episodes(self) -> int:
         latest = latest_checkpoint(self.run_dir, 0)

@@ -1,92 +1,29 @@
 """Sensor faults on the hardware path (lockstep:=false): stopped streams, NaN/inf, pose jumps.
 
-The agent node runs in this process on the isolated domain, fed by a test node that can stop
-either stream and corrupt what it sends; every command the agent publishes is recorded.
+The agent node runs in this process on the isolated domain, fed by a fake robot
+(``tests/fake_robot.py``) that can stop either stream and corrupt what it sends; every command
+the agent publishes is recorded.
 """
 
 from __future__ import annotations
 
 import math
 import statistics
-import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import LaserScan
 
 from fl_swarm_agent.agent_node import AgentNode
-from fl_swarm_msgs_py import topics
-from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
 
-from graph_wait import wait_for_subscribers
+from fake_robot import FakeRobot
 
 pytestmark = pytest.mark.ros
 
 TINY = ["network.hidden_sizes=[16,16]", "ddpg.batch_size=8", "ddpg.learning_starts=8"]
 MAX_AGE_S = 0.3
 WATCHDOG_S = 0.05
-GOAL_X = 3.0
-
-
-class Robot:
-    """Scan, pose and goal of robot 0 at 20 Hz, each stream switchable; commands recorded."""
-
-    def __init__(self, make_node, executor):
-        self.node = make_node("faulty_robot", namespace="/robot_0")
-        self.scan_pub = self.node.create_publisher(LaserScan, topics.SCAN, SENSOR_QOS)
-        self.pose_pub = self.node.create_publisher(PoseStamped, topics.POSE, SENSOR_QOS)
-        self.goal_pub = self.node.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
-        self.commands: list[tuple[float, float, float]] = []
-        self.node.create_subscription(
-            Twist,
-            topics.CMD_VEL,
-            lambda m: self.commands.append((time.monotonic(), m.linear.x, m.angular.z)),
-            COMMAND_QOS,
-        )
-        self.executor = executor
-        executor.add_node(self.node)
-        self.ranges = np.full(360, np.inf, dtype=np.float32)
-        self.xy = (0.0, 0.0)
-        self.quaternion = (0.0, 0.0, 0.0, 1.0)
-        self.last_scan = self.last_pose = -math.inf
-
-    def publish(self, scan=True, pose=True):
-        stamp = self.node.get_clock().now().to_msg()
-        goal = PoseStamped()
-        goal.header.stamp = stamp
-        goal.pose.position.x = GOAL_X
-        self.goal_pub.publish(goal)
-        if pose:
-            msg = PoseStamped()
-            msg.header.stamp = stamp
-            msg.pose.position.x, msg.pose.position.y = self.xy
-            o = msg.pose.orientation
-            o.x, o.y, o.z, o.w = self.quaternion
-            self.pose_pub.publish(msg)
-            self.last_pose = time.monotonic()
-        if scan:
-            msg = LaserScan()
-            msg.header.stamp = stamp
-            msg.angle_min, msg.angle_increment = 0.0, 2 * math.pi / 360
-            msg.range_min, msg.range_max = 0.12, 3.5
-            msg.ranges = self.ranges.tolist()
-            self.scan_pub.publish(msg)
-            self.last_scan = time.monotonic()
-
-    def run(self, seconds, scan=True, pose=True, period=0.05):
-        """Publish for ``seconds``; the commands received meanwhile."""
-        first = len(self.commands)
-        deadline = time.monotonic() + seconds
-        next_publish = time.monotonic()
-        while time.monotonic() < deadline:
-            if (scan or pose) and time.monotonic() >= next_publish:
-                self.publish(scan, pose)
-                next_publish += period
-            self.executor.spin_once(timeout_sec=0.005)
-        return self.commands[first:]
 
 
 @pytest.fixture
@@ -109,9 +46,8 @@ def robot(rclpy_context, make_node):
         )
         nodes.append(node)
         executor.add_node(node)
-        feeder = Robot(make_node, executor)
-        wait_for_subscribers(feeder.scan_pub)
-        wait_for_subscribers(feeder.pose_pub)
+        feeder = FakeRobot(make_node("faulty_robot", namespace="/robot_0"), executor)
+        feeder.wait_matched()
         return node, feeder
 
     yield start
