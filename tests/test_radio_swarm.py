@@ -3,7 +3,7 @@
 Each test builds ``tests/netns.py``'s star: the aggregator in a hub namespace, the sim node in a
 world namespace, each agent in its own namespace with a radio to the hub (1 Mbit/s, 5 % frame
 loss both ways, shaped with tbf and nftables) and an unshaped sensor bus to the world. The
-swarm is started by ``fl_swarm_bringup.launcher.train_graph`` itself, each node placed in its
+swarm is started by ``fl_swarm_bringup.training.train_graph`` itself, each node placed in its
 namespace, with ``transport=chunked``. Paper-size networks (26-512-512-2 actor) encoded int8
 (0.56 MB per model) keep a round to ~15 s of air time; the networks only act (too few steps
 to reach ``ddpg.learning_starts``): these tests are about the links, the rounds and the

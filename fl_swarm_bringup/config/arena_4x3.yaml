@@ -1,14 +1,18 @@
 # localiser_node for the real 4 x 3 m arena (the one fl_swarm_sim's eval_real_4x3 layout
 # resembles), four Turtlebot2 robots, 12-bit WhyCode markers (hamming 3: IDs 1-16):
 #
+#   ros2 launch fl_swarm_bringup camera.launch.py
+#
+# or, without launch:
+#
 #   ros2 run whycode_localiser localiser_node --ros-args \
-#     --params-file $(ros2 pkg prefix --share whycode_localiser)/config/arena_4x3.yaml
+#     --params-file $(ros2 pkg prefix --share fl_swarm_bringup)/config/arena_4x3.yaml
 #
 # Camera topics are fixed names (fl_swarm_msgs_py.topics): /overhead_camera/image_raw and
 # /overhead_camera/camera_info. Start the camera driver in namespace /overhead_camera, or remap:
 # -r /overhead_camera/image_raw:=/<driver>/image_raw -r /overhead_camera/camera_info:=...
-# Print the markers with generate_markers (README, "On Turtlebot2 robots: bring-up").
-# whycode_localiser/test/test_arena_profile.py starts the node with this file.
+# Print the markers with generate_markers (docs/localiser.md).
+# fl_swarm_bringup/test/test_arena_profile.py starts the node with this file.
 /**:
   ros__parameters:
     marker_diameter: 0.12       # the black disc [m]; printed on a 154 mm sheet (9/7 x disc)

@@ -1,16 +1,20 @@
 # agent_node on a Turtlebot2 (Kobuki base, RPLidar A2 on top, pose from the overhead camera):
 #
+#   ros2 launch fl_swarm_bringup robot.launch.py namespace:=robot_0
+#
+# or, without launch:
+#
 #   ros2 run fl_swarm_agent agent_node --ros-args -r __ns:=/robot_0 \
-#     --params-file $(ros2 pkg prefix fl_swarm_agent)/share/fl_swarm_agent/config/turtlebot2.yaml \
+#     --params-file $(ros2 pkg prefix --share fl_swarm_bringup)/config/turtlebot2.yaml \
 #     -p robot_id:=0 -r cmd_vel:=commands/velocity
 #
 # The namespace (/robot_<i>) and robot_id must agree: the localiser publishes /robot_<i>/pose.
 # Kobuki's driver (kobuki_node) listens on <namespace>/commands/velocity, hence the remap; the
 # RPLidar driver publishes `scan`, which is the agent's topic already when it runs in the same
-# namespace. The two paths below are placeholders the bring-up guide (README, "On Turtlebot2
-# robots: bring-up") says how to fill; override them with -p after --params-file.
+# namespace. The two paths below are placeholders the bring-up guide (docs/hardware.md,
+# "3. Each robot") says how to fill; override them with -p after --params-file.
 # Every value is checked by the node (AgentNodeConfig.validate) and keeps its parameter's type
-# (write 1.0, not 1, for a double), and fl_swarm_agent/test/test_turtlebot2_profile.py does both.
+# (write 1.0, not 1, for a double), and fl_swarm_bringup/test/test_turtlebot2_profile.py does both.
 /**:
   ros__parameters:
     mode: eval                  # run `policy` greedily, learn nothing; -p mode:=train to learn

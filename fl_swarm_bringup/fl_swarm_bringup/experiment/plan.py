@@ -81,7 +81,7 @@ class Scale:
 @dataclasses.dataclass(frozen=True)
 class Recipe:
     """Learning overrides on top of a scale, what they are and why they help (measured by
-    ablation: README, "Beyond the paper")."""
+    ablation: docs/experiments.md, "Beyond the paper")."""
 
     name: str
     description: str
@@ -208,7 +208,7 @@ STRATEGY_KEYS: tuple[str, ...] = _DATA.main_comparison
 SCALES: dict[str, Scale] = _DATA.scales
 RECIPES: dict[str, Recipe] = _DATA.recipes
 """Learning recipes on top of a scale: ``paper`` is the paper's method as it stands; the others
-are overrides whose effect is measured by ablation (README, "Beyond the paper")."""
+are overrides whose effect is measured by ablation (docs/experiments.md, "Beyond the paper")."""
 
 
 # ------------------------------------------------------------------------------ the plan

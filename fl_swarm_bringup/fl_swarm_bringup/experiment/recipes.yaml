@@ -48,7 +48,7 @@ scales:
     evaluation_episodes: 1
 
 # Learning recipes on top of a scale: `paper` is the paper's method as it stands; the others are
-# overrides whose effect is measured by ablation (README, "Beyond the paper"). `extends` puts
+# overrides whose effect is measured by ablation (docs/experiments.md, "Beyond the paper"). `extends` puts
 # another recipe's overrides before a recipe's own.
 recipes:
   paper:
@@ -70,7 +70,7 @@ recipes:
     why: >-
       With v free to reach 0, robots started near a wall learn to stand there for the whole
       episode (measured as stalls); a robot that must creep turns away. Not a cure: 1 of 3
-      seeds learned to creep at the floor instead (README, "Beyond the paper").
+      seeds learned to creep at the floor instead (docs/experiments.md, "Beyond the paper").
     extends: improved
     overrides:
       - network.action_low=[0.05,-1.5707963267948966]

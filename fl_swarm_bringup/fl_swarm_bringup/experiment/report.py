@@ -269,7 +269,7 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
             "",
             f"Recipe: **{recipe}** — the paper's method with "
             + ", ".join(f"`{o}`" for o in (RECIPES[recipe].overrides if recipe in RECIPES else ()))
-            + ' (why, with ablations: README, "Beyond the paper").',
+            + ' (why, with ablations: docs/experiments.md, "Beyond the paper").',
         ]
     note = exploration_note(ExperimentPlan(**{**plan, "runs": ()}))
     if note:
