@@ -151,7 +151,7 @@ class RewardConfig:
     approach_lambda: float = math.log(2.0)
     """λ: r_a = -exp(λ·max(s_laser)) when any inverted laser reading is > 0."""
     approach_scale: float = 1.0
-    """Multiplier of r_a (paper: 1; see docs/experiments.md, "Beyond the paper" for why less than 1 helps)."""
+    """Multiplier of r_a (paper: 1; docs/experiments.md, "Beyond the paper": why less helps)."""
     approach_range: float = 0.0
     """r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper)."""
     goal_radius: float = 0.2

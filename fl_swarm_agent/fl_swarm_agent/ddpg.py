@@ -99,8 +99,8 @@ def saturation_penalty(pre: torch.Tensor, weight: float) -> torch.Tensor:
     """weight · mean(pre²) over the last two dims of the actor's pre-squash outputs.
 
     Without it the sigmoid v head can drift to pre ≈ -50, where its gradient is ~e^-50: the
-    robot stands still for good whatever the critic learns (measured: docs/experiments.md, "Beyond the
-    paper")."""
+    robot stands still for good whatever the critic learns (measured: docs/experiments.md,
+    "Beyond the paper")."""
     return weight * (pre**2).mean(dim=(-2, -1))
 
 
@@ -112,9 +112,9 @@ def inverting_gradient(
     gradients", Hausknecht & Stone 2016, for squashed heads).
 
     Through a saturated sigmoid the chain rule passes ~e^-|pre| of dQ/da, so a robot whose critic
-    asks for more speed can stay at v_min for good (measured: docs/experiments.md, "Beyond the paper"). Here
-    the step towards the bound shrinks only as the action nears it, and a step away from a
-    bound is never damped by how far the head is saturated."""
+    asks for more speed can stay at v_min for good (measured: docs/experiments.md, "Beyond the
+    paper"). Here the step towards the bound shrinks only as the action nears it, and a step
+    away from a bound is never damped by how far the head is saturated."""
     span = high - low
     room = torch.where(dq_da > 0, (high - action) / span, (action - low) / span)
     return -dq_da * span * room

@@ -94,7 +94,7 @@ reward:
   progress_factor: 4.0
   # λ: r_a = -exp(λ·max(s_laser)) when any inverted laser reading is > 0.
   approach_lambda: 0.6931471805599453
-  # Multiplier of r_a (paper: 1; see docs/experiments.md, "Beyond the paper" for why less than 1 helps).
+  # Multiplier of r_a (paper: 1; docs/experiments.md, "Beyond the paper": why less helps).
   approach_scale: 1.0
   # r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper).
   approach_range: 0.0
