@@ -28,18 +28,20 @@ def test_the_localiser_node_reads_the_arena_file_as_the_eval_real_4x3_arena(
         context=rclpy_context, cli_args=["--ros-args", "--params-file", str(PROFILE)]
     )
     try:
-        config = node.config
+        arena_config = node.config.arena_config()
+        tracker_config = node.config.tracker_config()
+        detector_config = node.config.detector_config()
         published = sorted(node._pose_pubs)
     finally:
         node.destroy_node()
 
     # Assert: the layout's size, four robots besides the corners, and every marker ID printable
     # and unmistakable: none of them is what a mirrored print of another reads as.
-    assert config.arena.size == arena.size
+    assert arena_config.size == arena.size
     assert published == [0, 1, 2, 3]
-    assert config.tracker.expected_markers == 4 + 4
-    table = mf.CodeTable(config.detector.bits, config.detector.hamming)
-    ids = [*config.arena.corner_ids, *config.arena.robots]
+    assert tracker_config.expected_markers == 4 + 4
+    table = mf.CodeTable(detector_config.bits, detector_config.hamming)
+    ids = [*arena_config.corner_ids, *arena_config.robots]
     mirror_reads = {
         i: int(table.exact_ids[mf.mirror_code(table.code_for_id(i), table.bits)]) for i in ids
     }  # code_for_id raises for an ID outside the table
