@@ -67,9 +67,14 @@ def require_ros2() -> str:
 
 
 def ros2_environment(tmp_path: Path) -> dict[str, str]:
-    """This test's environment (its isolated domain, localhost discovery) with ROS logs under
-    ``tmp_path`` and unbuffered Python output."""
-    return {**os.environ, "ROS_LOG_DIR": str(tmp_path / "ros_log"), "PYTHONUNBUFFERED": "1"}
+    """This test's environment (its isolated domain, localhost discovery) with ROS logs and
+    temporary files (launch_ros' parameter files) under ``tmp_path``, and unbuffered Python."""
+    return {
+        **os.environ,
+        "ROS_LOG_DIR": str(tmp_path / "ros_log"),
+        "TMPDIR": str(tmp_path),
+        "PYTHONUNBUFFERED": "1",
+    }
 
 
 # ------------------------------------------------------------------------------ processes

@@ -110,6 +110,26 @@ def spin_until(executor: Any, condition: Callable[[], bool], command: Command, w
     )
 
 
+def node_parameters(
+    command: Command, observer: Any, executor: Any, node: str, names: list[str]
+) -> dict[str, Any]:
+    """The values of parameters ``names`` of the node ``node`` (full name) that ``command``
+    started, once it answers: a node serves parameter requests only when it is built and
+    spinning, so this is also the event "it has started" (Ctrl-C before would interrupt its
+    construction)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    client = observer.create_client(GetParameters, f"{node}/get_parameters")
+    command.wait_for(lambda: client.wait_for_service(timeout_sec=0.1), f"node {node}", 120)
+    future = client.call_async(GetParameters.Request(names=names))
+    spin_until(executor, future.done, command, f"{node}'s answer to get_parameters")
+    values = future.result().values
+    return {
+        name: parameter_value_to_python(value) for name, value in zip(names, values, strict=True)
+    }
+
+
 # ------------------------------------------------------------------------------ sim_swarm
 @pytest.mark.ros
 @pytest.mark.slow
@@ -227,48 +247,64 @@ def test_robot_launch_drives_the_kobuki_topic_with_the_simulator_as_the_hardware
 # ------------------------------------------------------------------------------ camera, server
 @pytest.mark.ros
 @pytest.mark.slow
-def test_camera_launch_reads_the_camera_in_its_namespace(tmp_path, commands, make_node):
+def test_camera_launch_reads_the_camera_in_its_namespace_with_the_arena_profile(
+    tmp_path, commands, make_node, rclpy_context
+):
     # Prepare
     ros2 = require_ros2()
     installed_launch_file("camera.launch.py")
+    from rclpy.executors import SingleThreadedExecutor
+
     argv = [ros2, "launch", BRINGUP, "camera.launch.py", "camera_namespace:=/test_camera"]
     observer = make_node("camera_observer")
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(observer)
     topics_wanted = ("/test_camera/image_raw", "/test_camera/camera_info")
 
-    # Execute
+    # Execute: the localiser is up when it answers (/whycode_localiser: the README's name).
     camera = Command(argv, tmp_path / "camera.log", ros2_environment(tmp_path))
     commands.append(camera)
-    camera.wait_for(
-        lambda: all(observer.count_subscribers(name) == 1 for name in topics_wanted),
-        f"the localiser's subscriptions to {topics_wanted}",
-        timeout_s=120,
+    profile = node_parameters(
+        camera, observer, executor, "/whycode_localiser", ["arena_size", "corner_ids"]
     )
+    subscribed = {name: observer.count_subscribers(name) for name in topics_wanted}
+    executor.shutdown()
     code = stop(camera, whole_session=False)
 
-    # Assert: the arena profile's markers, stopped on SIGINT, nothing left.
-    assert "(12 bits, hamming 3)" in camera.output()
-    assert "robots {5: 0, 6: 1, 7: 2, 8: 3}" in camera.output()
+    # Assert: the arena profile, the camera's topics in its namespace, stopped on SIGINT.
+    assert profile == {"arena_size": [4.0, 3.0], "corner_ids": [1, 2, 3, 4]}
+    assert subscribed == dict.fromkeys(topics_wanted, 1)
     assert code == 0, camera.tail()
     assert camera.left_over() == []
 
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_aggregator_launch_serves_a_run_alone(tmp_path, tiny_config, commands):
+def test_aggregator_launch_serves_a_run_alone(
+    tmp_path, tiny_config, commands, make_node, rclpy_context
+):
     # Prepare
     ros2 = require_ros2()
     installed_launch_file("aggregator.launch.py")
+    from rclpy.executors import SingleThreadedExecutor
+
     run_dir = tmp_path / "server"
     argv = [ros2, "launch", BRINGUP, "aggregator.launch.py", "robots:=3", "strategy:=flddpg"]
     argv += [f"config:={tiny_config}", f"run_dir:={run_dir}"]
+    observer = make_node("server_observer")
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(observer)
 
     # Execute
     server = Command(argv, tmp_path / "aggregator.log", ros2_environment(tmp_path))
     commands.append(server)
-    server.wait_for_output("flddpg for robots [0, 1, 2]", timeout_s=120)
+    served = node_parameters(server, observer, executor, "/aggregator", ["run_dir", "transport"])
+    executor.shutdown()
     code = stop(server, whole_session=False)
 
     # Assert: one node, its run's config written, its journals under aggregator/.
+    assert served == {"run_dir": str(run_dir / "aggregator"), "transport": "dds"}
+    assert "flddpg for robots [0, 1, 2]" in server.output()
     assert server.output().count("process started with pid") == 1
     assert yaml.safe_load((run_dir / CONFIG_YAML).read_text())["training"]["num_robots"] == 3
     assert (run_dir / "aggregator" / "rounds.csv").is_file()
@@ -327,7 +363,6 @@ def test_ros2_run_starts_every_executable(
         assert "usage:" in tool.output()
         assert tool.left_over() == []
         return
-    from rcl_interfaces.srv import ListParameters
     from rclpy.executors import SingleThreadedExecutor
 
     name = f"probe_{executable}"
@@ -341,18 +376,15 @@ def test_ros2_run_starts_every_executable(
     commands.append(node)
 
     # Execute: the node is up when it answers a parameter request (it spins only once built),
-    # a lean node when what it creates last is in the graph; then Ctrl-C, as in a terminal.
+    # a lean node as LEAN_NODES says; then Ctrl-C, as in a terminal.
     node.wait_for(
         lambda: ("/", name) in _names_and_namespaces(observer), f"node /{name}", timeout_s=120
     )
     if lean:
-        node.wait_for(lambda: lean[1](observer), f"/{name}'s last entity", timeout_s=120)
+        node.wait_for(lambda: lean[1](observer, node), f"/{name} built", timeout_s=120)
     else:
-        client = observer.create_client(ListParameters, f"/{name}/list_parameters")
-        node.wait_for(lambda: client.wait_for_service(timeout_sec=0.1), "its parameters", 120)
-        future = client.call_async(ListParameters.Request())
-        spin_until(executor, future.done, node, f"/{name}'s answer to list_parameters")
-        assert "use_sim_time" in future.result().result.names
+        answer = node_parameters(node, observer, executor, f"/{name}", ["use_sim_time"])
+        assert answer == {"use_sim_time": False}
     executor.shutdown()
     code = stop(node, whole_session=True)
 
@@ -365,16 +397,19 @@ def _names_and_namespaces(node: Any) -> set[tuple[str, str]]:
     return {(namespace, name) for name, namespace in node.get_node_names_and_namespaces()}
 
 
-LEAN_NODES: dict[str, tuple[list[str], Callable[[Any], bool]]] = {
-    # Nodes on the lockstep hot path serve no parameter services: (their extra arguments, "it
-    # has created what it creates last").
+LEAN_NODES: dict[str, tuple[list[str], Callable[[Any, Command], bool]]] = {
+    # The lockstep hot path's nodes serve no parameter services; (their extra arguments, "it
+    # is built": its start-up line, or what it creates last). They spin with the events
+    # executor, whose SIGINT handler only asks the spin to stop, so even an early Ctrl-C ends
+    # them cleanly.
     "sim_node": (
         ["-p", "num_robots:=1"],
-        lambda observer: any(
-            name == "/robot_0/reset_episode" for name, _ in observer.get_service_names_and_types()
-        ),
+        lambda observer, command: "1 robots in layout" in command.output(),
     ),
-    "responder_node": ([], lambda observer: observer.count_subscribers("/robot_0/scan") == 1),
+    "responder_node": (
+        [],
+        lambda observer, command: observer.count_subscribers("/robot_0/scan") == 1,
+    ),
 }
 
 

@@ -114,9 +114,9 @@ def start_run(arguments: Mapping[str, str]) -> LaunchedRun:
         raise LaunchError(str(error)) from error
     try:
         prepare_run_dir(run, resume=False)
-    except LaunchError:
+    except LaunchError as error:
         claim.release()
-        raise
+        raise LaunchError(f"{error} (launch: give another run_dir)") from error
     return LaunchedRun(run, claim)
 
 
