@@ -22,7 +22,7 @@ observation from an RPLidar A2 (720 beams, 0.2–10 m) without any rescaling: no
 ``clip_range``, never by ``range_max``, so a 5 m return and a 3.5 m LDS "no return" both read 0;
 the beam count only changes how many beams each sector's minimum is taken over. What differs is
 ``range_min``: the A2 is blind below ~0.2 m (its driver reports "no return" as +inf), so keep
-the collision distance and the safety stop above it (``fl_swarm_agent/config/turtlebot2.yaml``).
+the collision distance and the safety stop above it (``fl_swarm_bringup/config/turtlebot2.yaml``).
 """
 
 from __future__ import annotations

@@ -18,7 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from fl_swarm_agent.run_log import EpisodeRecord
-from fl_swarm_bringup.node_set import NodeSpec, graph_nodes, node_argv
+from fl_swarm_bringup.node_set import (
+    DEFAULT_STEP_TIMEOUT_S,
+    NODE_ENVIRONMENT,
+    NodeSpec,
+    graph_nodes,
+    node_argv,
+)
 from fl_swarm_bringup.progress import LiveMetrics, Progress, clock
 from fl_swarm_bringup.reports import SUMMARY_JSON, episodes_done, write_report
 from fl_swarm_bringup.run_config import LaunchError, RunConfig
@@ -135,7 +141,6 @@ def graph_specs(
     """The swarm's processes (:func:`~fl_swarm_bringup.node_set.graph_nodes`) as ``ros2 run``
     would start them; aggregator and agents carry the command that resumes them after a crash."""
     logs = run.run_dir / "logs"
-    threads = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     specs = []
     for node in graph_nodes(
         run,
@@ -145,7 +150,7 @@ def graph_specs(
     ):
 
         def argv(resumed: bool, node: NodeSpec = node) -> list[str]:
-            params = {**node.parameters, "resume": resumed} if node.restartable else node.parameters
+            params = node.start_parameters(resume=resumed)
             return node_argv(node.package, node.executable, node.namespace, params)
 
         specs.append(
@@ -153,7 +158,7 @@ def graph_specs(
                 node.name,
                 argv(resume),
                 logs / f"{node.name}.log",
-                threads,
+                NODE_ENVIRONMENT,
                 restart_argv=argv(True) if node.restartable else None,
             )
         )
@@ -164,7 +169,7 @@ def train_graph(
     run: RunConfig,
     *,
     resume: bool,
-    step_timeout_s: float = 10.0,
+    step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
     domain_id: int | None = None,
     swarm_key_file: str = "",
     transport: str = DDS,
