@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from fl_swarm_bringup.node_set import NodeSpec
+from fl_swarm_bringup.node_set import DEFAULT_STEP_TIMEOUT_S, NodeSpec, graph_nodes
 from fl_swarm_bringup.run_config import LaunchError, RunConfig, prepare_run_dir, resolve_config
 from fl_swarm_bringup.run_lock import RunBusyError, RunClaim, claim_run
 from fl_swarm_msgs_py.topics import ROBOT_NAMESPACE_PREFIX, robot_namespace
@@ -137,6 +137,19 @@ def federated_parameters(transport: str, swarm_key_file: str) -> dict[str, Any]:
             raise LaunchError(f"launch argument swarm_key_file: {error}") from error
         parameters["swarm_key_file"] = str(path)
     return parameters
+
+
+def start_graph(arguments: Mapping[str, str]) -> tuple[LaunchedRun, list[NodeSpec]]:
+    """Start a run from the launch ``arguments`` (the run's and ``transport``,
+    ``swarm_key_file``) and give the node set ``fl-swarm train`` would start for it."""
+    launched = start_run(arguments)
+    federated = federated_parameters(
+        arguments.get("transport", "dds"), arguments.get("swarm_key_file", "")
+    )
+    nodes = graph_nodes(
+        launched.run, step_timeout_s=DEFAULT_STEP_TIMEOUT_S, federated_params=federated
+    )
+    return launched, nodes
 
 
 _ROBOT_NAMESPACE = re.compile(rf"/?{ROBOT_NAMESPACE_PREFIX}(\d+)")

@@ -34,18 +34,11 @@ RUN_ARGUMENTS = {
 
 
 def aggregator_node(context: LaunchContext) -> list:
-    from fl_swarm_bringup.launch_config import federated_parameters, node_action, start_run
-    from fl_swarm_bringup.node_set import DEFAULT_STEP_TIMEOUT_S, graph_nodes
+    from fl_swarm_bringup.launch_config import node_action, start_graph
 
-    names = ("config", *RUN_ARGUMENTS)
-    launched = start_run({name: context.launch_configurations[name] for name in names})
+    names = ("config", *RUN_ARGUMENTS, "transport", "swarm_key_file")
+    launched, nodes = start_graph({name: context.launch_configurations[name] for name in names})
     context.extend_globals({"fl_swarm_run_claim": launched.claim})
-    federated = federated_parameters(
-        context.launch_configurations["transport"], context.launch_configurations["swarm_key_file"]
-    )
-    nodes = graph_nodes(
-        launched.run, step_timeout_s=DEFAULT_STEP_TIMEOUT_S, federated_params=federated
-    )
     return [node_action(node) for node in nodes if node.executable == "aggregator_node"]
 
 

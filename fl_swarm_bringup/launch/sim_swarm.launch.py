@@ -58,18 +58,14 @@ RUN_ARGUMENTS = {
 
 
 def swarm_nodes(context: LaunchContext) -> list:
-    from fl_swarm_bringup.launch_config import federated_parameters, node_action, start_run
-    from fl_swarm_bringup.node_set import DEFAULT_STEP_TIMEOUT_S, NODE_ENVIRONMENT, graph_nodes
+    from fl_swarm_bringup.launch_config import node_action, start_graph
+    from fl_swarm_bringup.node_set import NODE_ENVIRONMENT
 
-    arguments = {name: context.launch_configurations[name] for name in ("config", *RUN_ARGUMENTS)}
-    launched = start_run(arguments)
+    names = ("config", *RUN_ARGUMENTS, "transport", "swarm_key_file")
+    launched, nodes = start_graph({name: context.launch_configurations[name] for name in names})
     # The claim on the run directory lasts as long as this launch (as fl-swarm train's).
     context.extend_globals({"fl_swarm_run_claim": launched.claim})
     run = launched.run
-    federated = federated_parameters(
-        context.launch_configurations["transport"], context.launch_configurations["swarm_key_file"]
-    )
-    nodes = graph_nodes(run, step_timeout_s=DEFAULT_STEP_TIMEOUT_S, federated_params=federated)
     training = run.learning.training
     return [
         *(SetEnvironmentVariable(name, value) for name, value in NODE_ENVIRONMENT.items()),
