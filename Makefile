@@ -63,7 +63,7 @@ system-deps:
 		apt-get install -y -qq --no-install-recommends nftables >/dev/null 2>&1 || \
 		{ apt-get update -qq >/dev/null 2>&1 && \
 		  apt-get install -y -qq --no-install-recommends nftables >/dev/null 2>&1; } || \
-		echo "==> nftables not installed: the lossy-link tests will skip"; \
+		echo "==> nftables not installed: the lossy-link and radio tests will skip (fail under .ci/run)"; \
 	fi
 
 pytest: $(BUILD_STAMP) system-deps

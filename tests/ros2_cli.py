@@ -1,9 +1,9 @@
 """The real ROS 2 command line in tests: find it (or skip, or fail in CI), run it, clean up.
 
 ``ros2`` comes from the PATH: an apt-installed ROS 2 Jazzy, or the upstream sources
-``../shared/ros2-tools/install.sh`` installs beside the PyPI-wheel ROS (.ci/run does that and
-sets :data:`REQUIRED_VARIABLE`). Without it the tests that need it skip and say how to get it;
-in CI (``CI=true`` or :data:`REQUIRED_VARIABLE` set) they fail instead.
+``../shared/ros2-tools/install.sh`` installs beside the PyPI-wheel ROS (.ci/run does that).
+Without it the tests that need it skip and say how to get it; in CI they fail instead
+(:mod:`capabilities`).
 
 :class:`Command` runs one ``ros2`` command in its own session, as a terminal runs it, with its
 output in a file, and finds every process it started through ``/proc`` (session id and parent
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import pytest
 
-REQUIRED_VARIABLE = "FL_SWARM_REQUIRE_ROS2_CLI"
-"""Set (to anything but '' or 0) by .ci/run: a missing ``ros2`` fails the tests that need it."""
+import capabilities
+
 INSTALL_HINT = (
     "install the real ROS 2 command line with `../shared/ros2-tools/install.sh .venv/bin/python "
     ".ros2-tools` and `export PATH=$PWD/.ros2-tools/bin:$PATH "
@@ -34,17 +34,8 @@ INSTALL_HINT = (
 )
 
 
-def required() -> bool:
-    """Whether a missing ``ros2`` is a failure here (CI) rather than a skip."""
-    flag = os.environ.get(REQUIRED_VARIABLE, "").strip().lower()
-    return flag not in ("", "0", "false") or os.environ.get("CI", "").lower() == "true"
-
-
 def _missing(problem: str) -> None:
-    reason = f"{problem}: {INSTALL_HINT}"
-    if required():
-        pytest.fail(f"{reason} ({REQUIRED_VARIABLE} or CI is set: this test must run)")
-    pytest.skip(reason)
+    capabilities.missing(f"{problem}: {INSTALL_HINT}")
 
 
 def require_launch_packages() -> None:

@@ -18,6 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import netns
 
+import capabilities
+
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 UPLOADS = 10
@@ -28,7 +30,7 @@ DEADLINE_S = 25.0
 def lossy_link():
     reason = netns.unavailable_reason()
     if reason is not None:
-        pytest.skip(reason)
+        capabilities.missing(reason)
     with netns.point_to_point(rate_mbit=1.0, loss_percent=5) as link:
         yield link
     assert not any(ns in netns._run(["ip", "netns", "list"]) for ns in link.namespaces)

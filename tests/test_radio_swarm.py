@@ -35,6 +35,8 @@ from fl_swarm_agent.run_artifacts import LATEST
 from fl_swarm_bringup import cli, training
 from fl_swarm_bringup.run_config import RunConfig, prepare_run_dir, resolve_config
 
+import capabilities
+
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 ROBOTS = 2
@@ -55,7 +57,7 @@ LINK_TEST = [
 def star() -> Iterator[netns.SwarmNet]:
     reason = netns.unavailable_reason()
     if reason is not None:
-        pytest.skip(reason)
+        capabilities.missing(reason)
     with netns.swarm_star(ROBOTS) as net:
         for robot in range(ROBOTS):
             net.shape_radio(robot, **RADIO)
