@@ -75,23 +75,16 @@ def evaluate(agent: DDPGAgent, episodes: int, seed: int) -> list[float]:
     return returns
 
 
-def main(argv: list[str] | None = None) -> dict[str, object]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=int, default=10)
-    parser.add_argument("overrides", nargs="*")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    config = pendulum_config([f"seed={args.seed}", *args.overrides])
+def train_pendulum(config: AgentConfig, steps: int, seed: int) -> tuple[DDPGAgent, list[float]]:
+    """Train a fresh learner for ``steps`` environment steps, a gradient step after each;
+    return it and the episodic returns of training."""
     agent = DDPGAgent(config)
     env = gym.make("Pendulum-v1")
-    obs, _ = env.reset(seed=args.seed)
-    env.action_space.seed(args.seed)
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
     returns: list[float] = []
     episode_return = 0.0
-    start = time.perf_counter()
-    for _ in range(args.steps):
+    for _ in range(steps):
         action = agent.act(obs, explore=True)
         next_obs, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
         agent.observe(Transition(obs, action, float(reward), next_obs, terminated, truncated))
@@ -102,8 +95,22 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
             returns.append(episode_return)
             episode_return = 0.0
             obs, _ = env.reset()
-    wall = time.perf_counter() - start
     env.close()
+    return agent, returns
+
+
+def main(argv: list[str] | None = None) -> dict[str, object]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    config = pendulum_config([f"seed={args.seed}", *args.overrides])
+    start = time.perf_counter()
+    agent, returns = train_pendulum(config, args.steps, args.seed)
+    wall = time.perf_counter() - start
     evaluation = evaluate(agent, args.eval_episodes, seed=10_000 + args.seed)
     final_train = float(np.mean(returns[-10:]))
     smooth: list[float] = (
