@@ -205,6 +205,27 @@ def typed_parameters(values: Mapping[str, Any]) -> dict[str, Any]:
     return typed
 
 
+def federated_arguments() -> list[Any]:
+    """The launch arguments every node of a swarm shares, as ``fl-swarm train``'s options:
+    ``transport`` and ``swarm_key_file`` (``DeclareLaunchArgument`` actions)."""
+    from launch.actions import DeclareLaunchArgument
+
+    return [
+        DeclareLaunchArgument(
+            "transport",
+            default_value=TRANSPORTS[0],
+            choices=list(TRANSPORTS),
+            description="how federated payloads travel, the same for every node of the swarm "
+            "(fl-swarm train --transport)",
+        ),
+        DeclareLaunchArgument(
+            "swarm_key_file",
+            default_value="",
+            description="HMAC-SHA256 key file for every federated message ('': none)",
+        ),
+    ]
+
+
 def node_action(spec: NodeSpec, *, output: str = "screen") -> Any:
     """``spec`` as a ``launch_ros.actions.Node``: the package, executable, namespace and
     parameters ``fl-swarm train`` starts a new run's node with."""

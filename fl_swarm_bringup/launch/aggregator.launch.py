@@ -43,6 +43,8 @@ def aggregator_node(context: LaunchContext) -> list:
 
 
 def generate_launch_description() -> LaunchDescription:
+    from fl_swarm_bringup.launch_config import federated_arguments
+
     share = FindPackageShare("fl_swarm_bringup")
     return LaunchDescription(
         [
@@ -60,17 +62,7 @@ def generate_launch_description() -> LaunchDescription:
                 DeclareLaunchArgument(name, default_value="", description=text)
                 for name, text in RUN_ARGUMENTS.items()
             ),
-            DeclareLaunchArgument(
-                "transport",
-                default_value="dds",
-                choices=["dds", "chunked"],
-                description="how federated payloads travel; every node of the swarm the same",
-            ),
-            DeclareLaunchArgument(
-                "swarm_key_file",
-                default_value="",
-                description="HMAC-SHA256 key file for every federated message ('': none)",
-            ),
+            *federated_arguments(),
             OpaqueFunction(function=aggregator_node),
         ]
     )

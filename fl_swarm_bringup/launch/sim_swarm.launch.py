@@ -79,6 +79,8 @@ def swarm_nodes(context: LaunchContext) -> list:
 
 
 def generate_launch_description() -> LaunchDescription:
+    from fl_swarm_bringup.launch_config import federated_arguments
+
     share = FindPackageShare("fl_swarm_bringup")
     return LaunchDescription(
         [
@@ -97,17 +99,7 @@ def generate_launch_description() -> LaunchDescription:
                 DeclareLaunchArgument(name, default_value="", description=text)
                 for name, text in RUN_ARGUMENTS.items()
             ),
-            DeclareLaunchArgument(
-                "transport",
-                default_value="dds",
-                choices=["dds", "chunked"],
-                description="how federated payloads travel (fl-swarm train --transport)",
-            ),
-            DeclareLaunchArgument(
-                "swarm_key_file",
-                default_value="",
-                description="HMAC-SHA256 key file for every federated message ('': none)",
-            ),
+            *federated_arguments(),
             OpaqueFunction(function=swarm_nodes),
         ]
     )
