@@ -21,12 +21,13 @@ ENV := source install/setup.bash &&
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := install/.built
 
-.PHONY: help venv build run test lint typecheck pytest bench clean system-deps
+.PHONY: help venv build run test lint typecheck pytest bench tables clean system-deps
 
 help:
 	@echo "make run    - train a simulated swarm and evaluate it (bootstraps everything)"
 	@echo "make test   - ruff, mypy and the whole pytest suite (bootstraps everything)"
 	@echo "make bench  - benchmarks; results land in benchmarks/results/"
+	@echo "make tables - regenerate the results tables in README.md and docs/ from those results"
 	@echo "make build  - colcon build of the six packages into install/"
 	@echo "make clean  - remove build/, install/, log/ (keeps .venv)"
 
@@ -80,6 +81,11 @@ run: $(BUILD_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(ENV) $(VPY) benchmarks/run_all.py
+
+# Every results table in README.md and docs/*.md is made from benchmarks/results/ by this;
+# tests/test_doc_tables.py fails when a committed table differs from what its files give.
+tables: $(VENV_STAMP)
+	$(VPY) benchmarks/tables.py
 
 clean:
 	rm -rf build install log
