@@ -90,12 +90,13 @@ class FakeRobot:
             self.scan_pub.publish(msg)
             self.last_scan = time.monotonic()
 
-    def feed(self) -> None:
-        """:meth:`publish` if a sensor period has passed since the last feed."""
+    def feed(self, scan: bool = True, pose: bool = True) -> None:
+        """:meth:`publish` (the switched-on streams) if a sensor period has passed since the
+        last feed."""
         now = time.monotonic()
         if now >= self._next_feed:
             self._next_feed = now + FEED_PERIOD_S
-            self.publish()
+            self.publish(scan, pose)
 
     def run(
         self, seconds: float, scan: bool = True, pose: bool = True, period: float = FEED_PERIOD_S
@@ -112,12 +113,19 @@ class FakeRobot:
             self.executor.spin_once(timeout_sec=0.005)
         return self.commands[first:]
 
-    def spin_until(self, condition: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-        """Spin, feeding the sensors at 20 Hz, until ``condition()``; TimeoutError naming
-        ``what`` after ``timeout_s``."""
+    def spin_until(
+        self,
+        condition: Callable[[], bool],
+        what: str,
+        timeout_s: float = 20.0,
+        scan: bool = True,
+        pose: bool = True,
+    ) -> None:
+        """Spin, feeding the switched-on sensors at 20 Hz, until ``condition()`` (checked after
+        every callback); TimeoutError naming ``what`` after ``timeout_s``."""
 
         def spin(timeout: float) -> None:
-            self.feed()
+            self.feed(scan, pose)
             self.executor.spin_once(timeout_sec=min(timeout, 0.01))
 
         wait_until(condition, timeout_s, what, spin)

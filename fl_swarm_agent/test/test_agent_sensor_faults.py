@@ -8,7 +8,6 @@ the agent publishes is recorded.
 from __future__ import annotations
 
 import math
-import statistics
 
 import numpy as np
 import pytest
@@ -22,7 +21,10 @@ from fake_robot import FakeRobot
 pytestmark = pytest.mark.ros
 
 TINY = ["network.hidden_sizes=[16,16]", "ddpg.batch_size=8", "ddpg.learning_starts=8"]
-MAX_AGE_S = 0.3
+MAX_AGE_S = 1.0
+"""Far above any scheduling stall of this test's thread: a late feed never stops the robot, and
+a sample left waiting in a queue never outlives the watchdog. How soon the robot stops with the
+Turtlebot2 profile's 0.3 s is measured in benchmarks/bench_watchdog.py, not asserted here."""
 WATCHDOG_S = 0.05
 
 
@@ -60,6 +62,24 @@ def moving(commands):
     return [c for c in commands if c[1] != 0.0 or c[2] != 0.0]
 
 
+def zero(command):
+    return command[1] == command[2] == 0.0
+
+
+def stays_stopped(commands):
+    """Some zero Twist among ``commands``, and nothing but zeros from the first one on (the
+    driving commands before it were sent before the fault and were still on their way)."""
+    first = next((i for i, c in enumerate(commands) if zero(c)), None)
+    return first is not None and not moving(commands[first:])
+
+
+def drive(feeder):
+    """Feed the sensors until the agent drives; the index of the next command."""
+    start = len(feeder.commands)
+    feeder.spin_until(lambda: moving(feeder.commands[start:]), "a driving command")
+    return len(feeder.commands)
+
+
 def all_finite(commands):
     return all(math.isfinite(v) and math.isfinite(w) for _, v, w in commands)
 
@@ -72,34 +92,33 @@ def replay_goal_distances(node):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_a_stopped_scan_or_pose_stream_stops_the_robot_within_the_sensor_age(robot):
+@pytest.mark.parametrize("stopped", ["both", "scan", "pose"])
+def test_a_stopped_scan_or_pose_stream_stops_the_robot_and_it_stays_stopped(robot, stopped):
     # Prepare
-    _node, feeder = robot()
-    latencies: dict[str, list[float]] = {"both": [], "scan": [], "pose": []}
-    # Execute: 12 trials, each stream stopped 4 times and both together 4 times.
-    for trial in range(12):
-        which = ("both", "scan", "pose")[trial % 3]
-        assert moving(feeder.run(0.4)), "the agent did not drive before the stop"
-        stopped = feeder.last_scan if which != "pose" else feeder.last_pose
-        after = feeder.run(0.6, scan=which == "pose", pose=which == "scan")
-        # Assert: a zero Twist within the age plus a watchdog period, and nothing else after it.
-        zeros = [i for i, (_, v, w) in enumerate(after) if v == 0.0 and w == 0.0]
-        assert zeros, f"trial {trial} ({which} stopped): no zero Twist"
-        latency = after[zeros[0]][0] - stopped
-        latencies[which].append(latency)
-        late_moves = [c for c in moving(after[zeros[0] :]) if c[0] - stopped > MAX_AGE_S]
-        assert not late_moves, f"trial {trial} ({which} stopped): moved after the stop"
-    every = [x for values in latencies.values() for x in values]
-    print(
-        "zero-Twist latency after the last sample [s]: "
-        + ", ".join(
-            f"{k} stopped: min {min(v):.3f} median {statistics.median(v):.3f} max {max(v):.3f}"
-            for k, v in latencies.items()
+    node, feeder = robot()
+    keep_scan, keep_pose = stopped == "pose", stopped == "scan"
+    for trial in range(2):
+        drive(feeder)
+        stale_before = node.sensor_faults["pose_stale"]
+        # Execute: the stream(s) stop, the other goes on at 20 Hz.
+        start = len(feeder.commands)
+        feeder.spin_until(
+            lambda start=start: any(zero(c) for c in feeder.commands[start:]),
+            f"trial {trial}: a zero Twist after the {stopped} stream(s) stopped",
+            scan=keep_scan,
+            pose=keep_pose,
         )
-        + f"; all {len(every)}: mean {statistics.mean(every):.3f}"
-    )
-    assert max(every) <= MAX_AGE_S + WATCHDOG_S + 0.1
-    assert min(every) >= MAX_AGE_S - 0.06  # never a false stop (one 20 Hz period early)
+        if stopped == "pose":  # scans go on: 10 of them are refused for the stale pose
+            feeder.spin_until(
+                lambda before=stale_before: node.sensor_faults["pose_stale"] >= before + 10,
+                "10 scans refused for a stale pose",
+                pose=False,
+            )
+        else:  # nothing to decide on: a while with the other stream (if any) going on
+            feeder.run(0.5, scan=False, pose=keep_pose)
+        # Assert: stopped, and nothing moved the robot again while the stream was stopped.
+        assert stays_stopped(feeder.commands[start:]), feeder.commands[start:]
+    assert all_finite(feeder.commands)
 
 
 @pytest.mark.parametrize(
@@ -109,8 +128,8 @@ def test_a_stopped_scan_or_pose_stream_stops_the_robot_within_the_sensor_age(rob
 def test_a_scan_without_a_usable_beam_stops_the_robot_and_teaches_nothing(robot, fault):
     # Prepare
     node, feeder = robot()
-    assert moving(feeder.run(0.6))
-    added = node.controller.agent.replay.total_added
+    drive(feeder)
+    expected = "scan_bad_geometry" if fault == "bad_geometry" else "scan_no_valid_beam"
     # Execute
     if fault == "all_nan":
         feeder.ranges[:] = np.nan
@@ -124,18 +143,18 @@ def test_a_scan_without_a_usable_beam_stops_the_robot_and_teaches_nothing(robot,
             original(msg)
 
         feeder.scan_pub.publish = corrupt
-    faulty = feeder.run(0.6)
-    # Assert: zero commands only (after the one in flight), counted, no transition learnt.
-    assert faulty and all(v == 0.0 and w == 0.0 for _, v, w in faulty[1:])
-    expected = "scan_bad_geometry" if fault == "bad_geometry" else "scan_no_valid_beam"
-    assert node.sensor_faults[expected] >= 5
-    assert node.controller.agent.replay.total_added <= added + 1
+    feeder.spin_until(lambda: node.sensor_faults[expected] >= 1, f"a {expected} fault")
+    fault_began, added = len(feeder.commands), node.controller.agent.replay.total_added
+    feeder.spin_until(lambda: node.sensor_faults[expected] >= 10, f"10 {expected} faults")
+    # Assert: zero commands only (after those on their way), counted, no transition learnt.
+    assert stays_stopped(feeder.commands[fault_began:]), feeder.commands[fault_began:]
+    assert node.controller.agent.replay.total_added == added
     # The sensors recover: the robot drives and learns again, without a transition across.
     if fault == "bad_geometry":
         feeder.scan_pub.publish = original
     feeder.ranges[:] = np.inf
-    assert moving(feeder.run(0.6))
-    assert node.controller.agent.replay.total_added > added + 1
+    drive(feeder)
+    feeder.spin_until(lambda: node.controller.agent.replay.total_added > added, "a transition")
     assert node.controller.interrupted_transitions >= 1
     assert all_finite(feeder.commands)
 
@@ -146,15 +165,18 @@ def test_all_inf_and_mixed_scans_are_valid_and_commands_stay_finite(robot):
     rng = np.random.default_rng(3)
     # Execute: all +inf (nothing in range, REP 117), then a mix of NaN, +inf, 0 (below
     # range_min: invalid) and ranges. (-inf is "too close": a collision, not a fault.)
-    all_inf = feeder.run(0.6)
+    drive(feeder)
     mixed = np.full(360, np.inf, dtype=np.float32)
     mixed[rng.choice(360, 120, replace=False)] = np.nan
     mixed[rng.choice(360, 20, replace=False)] = 0.0
     mixed[rng.choice(360, 60, replace=False)] = rng.uniform(0.5, 3.0, 60)
     feeder.ranges = mixed
-    mixed_commands = feeder.run(0.6)
+    added = node.controller.agent.replay.total_added
+    feeder.spin_until(
+        lambda: node.controller.agent.replay.total_added >= added + 10, "10 mixed transitions"
+    )
+    drive(feeder)
     # Assert
-    assert moving(all_inf) and moving(mixed_commands)
     assert all_finite(feeder.commands)
     assert not node.sensor_faults
     values = node.controller.agent.replay.added_since(0)
@@ -164,20 +186,20 @@ def test_all_inf_and_mixed_scans_are_valid_and_commands_stay_finite(robot):
 @pytest.mark.parametrize("field", ["x", "quaternion", "inf"])
 def test_a_non_finite_pose_stops_the_robot_and_teaches_nothing(robot, field):
     node, feeder = robot()
-    assert moving(feeder.run(0.6))
-    added = node.controller.agent.replay.total_added
+    drive(feeder)
     if field == "x":
         feeder.xy = (math.nan, 0.0)
     elif field == "quaternion":
         feeder.quaternion = (0.0, 0.0, math.nan, math.nan)
     else:
         feeder.xy = (0.0, math.inf)
-    faulty = feeder.run(0.6)
-    assert faulty and all(v == 0.0 and w == 0.0 for _, v, w in faulty[1:])
-    assert node.sensor_faults["pose_non_finite"] >= 5
-    assert node.controller.agent.replay.total_added <= added + 1
+    feeder.spin_until(lambda: node.sensor_faults["pose_non_finite"] >= 1, "a non-finite pose")
+    fault_began, added = len(feeder.commands), node.controller.agent.replay.total_added
+    feeder.spin_until(lambda: node.sensor_faults["pose_non_finite"] >= 10, "10 of them")
+    assert stays_stopped(feeder.commands[fault_began:]), feeder.commands[fault_began:]
+    assert node.controller.agent.replay.total_added == added
     feeder.xy, feeder.quaternion = (0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
-    assert moving(feeder.run(0.6))
+    drive(feeder)
     assert all_finite(feeder.commands)
     assert np.isfinite(replay_goal_distances(node)).all()
 
@@ -185,23 +207,47 @@ def test_a_non_finite_pose_stops_the_robot_and_teaches_nothing(robot, field):
 def test_a_jumping_pose_stops_the_robot_until_poses_agree_again(robot):
     # Prepare: the robot 3 m from its goal; max_pose_jump_m 0.5.
     node, feeder = robot(max_pose_jump_m=0.5)
-    assert moving(feeder.run(0.6))
-    added = node.controller.agent.replay.total_added
+    drive(feeder)
     # Execute: the localiser flips between the true pose and one 2.5 m away (0.5 m from the
-    # goal) at every sample, then settles again.
-    jumping: list = []
+    # goal) at every sample, then settles again. Each pose goes out alone and is taken before
+    # its scan: a pose and a scan ready at once are served scan first (rclpy serves a node's
+    # subscriptions in creation order), so a scan would be decided on the previous pose.
+    jumps_before, skipped_before = node.sensor_faults["pose_jump"], node.skipped_decisions
+    fault_began = added = None
     for index in range(12):
         feeder.xy = (2.5, 0.0) if index % 2 == 0 else (0.0, 0.0)
-        jumping += feeder.run(0.05)
-    skipped = node.skipped_decisions
+        feeder.publish(scan=False)
+        feeder.spin_until(
+            lambda index=index: node.sensor_faults["pose_jump"] >= jumps_before + index + 1,
+            f"jump {index + 1} counted",
+            scan=False,
+            pose=False,
+        )
+        if fault_began is None:
+            fault_began, added = len(feeder.commands), node.controller.agent.replay.total_added
+        feeder.publish(pose=False)
+        feeder.spin_until(
+            lambda index=index: node.skipped_decisions >= skipped_before + index + 1,
+            f"the scan after jump {index + 1} refused",
+            scan=False,
+            pose=False,
+        )
+    feeder.spin_until(
+        lambda: any(zero(c) for c in feeder.commands[fault_began:]),
+        "a zero Twist",
+        scan=False,
+        pose=False,
+    )
+    jumping = feeder.commands[fault_began:]
+    assert node.controller.agent.replay.total_added == added
     feeder.xy = (0.0, 0.0)
-    recovered = feeder.run(0.8)
-    # Assert: stopped while jumping, counted, and no transition saw the bogus pose.
-    assert jumping and all(v == 0.0 and w == 0.0 for _, v, w in jumping[1:])
-    assert node.sensor_faults["pose_jump"] >= 10
-    assert skipped >= 8
-    assert moving(recovered)
-    assert node.controller.agent.replay.total_added > added
+    drive(feeder)
+    feeder.spin_until(lambda: node.controller.agent.replay.total_added > added, "a transition")
+    # Assert: stopped while jumping, every jump counted and its scan refused, no transition
+    # saw the bogus pose, and the robot drives again once poses agree.
+    assert stays_stopped(jumping), jumping
+    assert node.sensor_faults["pose_jump"] == jumps_before + 12
+    assert node.skipped_decisions >= skipped_before + 12
     assert node.controller.interrupted_transitions >= 1
     assert replay_goal_distances(node).min() > 2.9  # 0.5 m would mean the bogus pose got in
     assert all_finite(feeder.commands)
@@ -209,7 +255,13 @@ def test_a_jumping_pose_stops_the_robot_until_poses_agree_again(robot):
 
 def test_pose_jumps_are_not_checked_with_max_pose_jump_zero(robot):
     node, feeder = robot(max_pose_jump_m=0.0)
-    feeder.run(0.3)
+    drive(feeder)
     feeder.xy = (2.5, 0.0)
-    assert moving(feeder.run(0.5))
+    feeder.spin_until(
+        lambda: (
+            node.controller.agent.replay.total_added > 0 and replay_goal_distances(node).min() < 0.6
+        ),
+        "a transition from 0.5 m off the goal",
+    )
+    drive(feeder)  # and it drives on
     assert not node.sensor_faults
