@@ -20,6 +20,7 @@ folder's constant below (``PAPER_SCALE``, ``IMPROVED_BEST``, ...) and run this s
 from __future__ import annotations
 
 import argparse
+import csv
 import difflib
 import json
 import re
@@ -349,6 +350,54 @@ def paper_scale() -> str:
     return learning_table(header, rows, [PAPER_SCALE] * len(rows))
 
 
+def collisions_timeouts(runs: Sequence[Mapping[str, Any]]) -> str:
+    """Per seed, '29/64, 10/90 %': an episode ends at the goal, in a collision or timed out."""
+    return (
+        ", ".join(
+            f"{points(r['collision_train'])}/"
+            f"{points(max(0.0, 1 - r['success_train'] - r['collision_train']))}"
+            for r in runs
+        )
+        + " %"
+    )
+
+
+@table("paper-250-steps", PAPER_250_STEPS)
+def paper_250_steps() -> str:
+    results = experiment(PAPER_250_STEPS)
+    rows = []
+    for key, c in results["configurations"].items():
+        runs, stats = c["runs"], c["stats"]
+        rows.append(
+            [
+                c["label"],
+                seed_pcts([r["success_train"] for r in runs])
+                + f" ({pct_pm(stats['success_train'])})",
+                seed_pcts([r["success_unseen"] for r in runs])
+                + f" ({pct_pm(stats['success_unseen'])})",
+                seed_pcts([r["stalled_train"] for r in runs]),
+                collisions_timeouts(runs),
+                num_pm(stats["final_average_reward"]),
+            ]
+        )
+        if key == "flddpg" and c["paper"]:
+            rows[-1][1] += f"; paper {pct(c['paper']['success_rate'])}"
+    plan = results["plan"]
+    header = [
+        "configuration",
+        "success, training arenas (per seed)",
+        "success, unseen",
+        "stalls (train)",
+        "collisions / timeouts (train)",
+        "final avg reward",
+    ]
+    scale = (
+        f"{plan['robots']} robots × {plan['episodes']} episodes ≤ {plan['steps']} steps, "
+        f"the `{plan['recipe']}` recipe, {plan['seeds']} seeds."
+    )
+    return learning_table(header, rows, [PAPER_250_STEPS] * len(rows), scale)
+
+
 @table("make-run-scale", MAKE_RUN_SCALE)
 def make_run_scale() -> str:
     results = experiment(MAKE_RUN_SCALE)
@@ -367,6 +416,7 @@ def make_run_scale() -> str:
                 bold(pct_pm(stats["success_train"]), top),
                 bold(pct_pm(stats["success_unseen"]), top),
                 num(stats["completion_train_s"]["mean"], 1),
+                collisions_timeouts(c["runs"]),
                 num(stats["megabytes_per_robot"]["mean"]),
             ]
         )
@@ -378,6 +428,7 @@ def make_run_scale() -> str:
         "success (train)",
         "success (unseen)",
         "t_comp train [s]",
+        "collisions / timeouts (train), per seed",
         "MB / robot",
     ]
     scale = (
@@ -387,22 +438,22 @@ def make_run_scale() -> str:
     return learning_table(header, rows, [MAKE_RUN_SCALE] * len(rows), scale)
 
 
-ABLATION_ROWS = (  # (what the variant changes, its ablation.json names, seed 0)
-    ("the paper's method", ("paper",)),
-    ("100 episodes instead of 50", ("longer_100_episodes",)),
-    ("Polyak targets (τ = 0.005)", ("polyak_targets",)),
-    ("progress reward × 5 (a = 20)", ("progress_x5",)),
-    ("r_a × 0.1", ("approach_x0.1",)),
-    ("r_a × 0", ("approach_x0",)),
-    ("r_a × 0.1 with a = 20", ("approach_x0.1_progress_x5",)),
-    ("actor pre-activation penalty 0.01", ("preactivation_penalty",)),
-    ("r_a × 0.1 + pre-activation penalty", ("approach_x0.1_preactivation_penalty",)),
-    ("a gradient step every control step, batch 64", ("update_every_step_batch_64",)),
+ABLATION_ROWS = (  # (what the variant changes, its name in ablation.json), seed 0
+    ("the paper's method", "paper"),
+    ("100 episodes instead of 50", "longer_100_episodes"),
+    ("Polyak targets (τ = 0.005)", "polyak_targets"),
+    ("progress reward × 5 (a = 20)", "progress_x5"),
+    ("r_a × 0.1", "approach_x0.1"),
+    ("r_a × 0", "approach_x0"),
+    ("r_a × 0.1 with a = 20", "approach_x0.1_progress_x5"),
+    ("actor pre-activation penalty 0.01", "preactivation_penalty"),
+    ("r_a × 0.1 + pre-activation penalty", "approach_x0.1_preactivation_penalty"),
+    ("a gradient step every control step, batch 64", "update_every_step_batch_64"),
     (
         "**r_a × 0.1 + a step every control step, batch 64 (`improved`)**",
-        ("approach_x0.1_update_every_step_batch_64",),
+        "approach_x0.1_update_every_step_batch_64",
     ),
-    ("`improved`, 100 episodes", ("approach_x0.1_update_every_step_batch_64_100_episodes",)),
+    ("`improved`, 100 episodes", "approach_x0.1_update_every_step_batch_64_100_episodes"),
 )
 
 
@@ -416,7 +467,7 @@ def ablation_run(variant: str, seed: int) -> dict[str, Any]:
 @table("ablation-variants", ABLATION, IMPROVED_MAKE_RUN)
 def ablation_variants() -> str:
     rows = []
-    for label, (variant,) in ABLATION_ROWS:
+    for label, variant in ABLATION_ROWS:
         evaluation = ablation_run(variant, 0)["evaluation"]
         train, unseen = evaluation["train_4x4"], evaluation["eval_real_4x3"]
         success = f"{pct(train['success_rate'])} / {pct(unseen['success_rate'])}"
@@ -551,6 +602,47 @@ def improved_120_episodes() -> str:
         "per room at 102 s: " + " / ".join(room_names()),
     ]
     return learning_table(header, rows, [folder for _, folder, _ in IMPROVED_120])
+
+
+@cache
+def divider_wall_y() -> float:
+    """The y of the long wall across the divider room (room frame, metres)."""
+    layout = yaml.safe_load(TRAIN_LAYOUT.read_text())
+    room = next(a for a in layout["arenas"] if a["name"] == "room_divider")
+    (wall,) = [o for o in room["obstacles"] if o.get("label") == "wall"]
+    return float(wall["center"][1])
+
+
+def same_side(episode: Mapping[str, str], wall_y: float) -> bool:
+    return (float(episode["start_y"]) > wall_y) == (float(episode["goal_y"]) > wall_y)
+
+
+@table("divider-sides", IMPROVED_BEST)
+def divider_sides() -> str:
+    """The best recipe's divider-room episodes, by whether start and goal share a wall side."""
+    robot = room_names().index("divider")
+    wall = divider_wall_y()
+    runs = [r["run"] for r in experiment(IMPROVED_BEST)["configurations"]["flddpg"]["runs"]]
+    counts: dict[bool, list[tuple[int, int]]] = {True: [], False: []}
+    for run in runs:
+        path = RESULTS / IMPROVED_BEST / f"{run}-eval_train_4x4-steps1024_paths.csv"
+        with path.open() as f:
+            episodes = [e for e in csv.DictReader(f) if int(e["robot_id"]) == robot]
+        for same in (True, False):
+            mine = [e for e in episodes if same_side(e, wall) == same]
+            counts[same].append((sum(e["outcome"] == "goal" for e in mine), len(mine)))
+    rows = []
+    for same, label in ((True, "one side of the wall"), (False, "opposite sides")):
+        goals = sum(g for g, _ in counts[same])
+        total = sum(n for _, n in counts[same])
+        per_seed = ", ".join(f"{g}/{n}" for g, n in counts[same])
+        rows.append([label, f"{goals} of {total}", per_seed])
+    header = ["start and goal", "reached the goal", "per seed (" + ", ".join(runs) + ")"]
+    note = (
+        f"From each seed's `*-eval_train_4x4-steps1024_paths.csv` in `{IMPROVED_BEST}` "
+        f"(robot {robot}, the wall at y = {wall:g} m)."
+    )
+    return learning_table(header, rows, [IMPROVED_BEST] * len(rows), note)
 
 
 # --- docs/benchmarks.md ------------------------------------------------------------------------
@@ -938,6 +1030,7 @@ def camera_chain() -> str:
         return f"{total.group(1) if total else '?'} ({stale.group(1) if stale else 0} stale)"
 
     difference = chain["success_difference_pp"]
+    slower = ways[0]["completion_time_s"] / ways[1]["completion_time_s"] - 1
     rows = [
         [
             "success rate",
@@ -946,7 +1039,11 @@ def camera_chain() -> str:
             f"{chain['outcomes_differing']} of {chain['episodes_per_way']} episodes ended "
             "differently)",
         ],
-        ["completion time", *both(lambda w: f"{w['completion_time_s']:.1f} s")],
+        [
+            "completion time",
+            f"{ways[0]['completion_time_s']:.1f} s (+{num(100 * slower, 1)} %)",
+            f"{ways[1]['completion_time_s']:.1f} s",
+        ],
         [
             "collisions / timeouts",
             *both(lambda w: f"{100 * w['collision_rate']:g} % / {100 * w['timeout_rate']:g} %"),
