@@ -123,9 +123,10 @@ def old_protocol_listing() -> frozenset[str]:
 def protocol(source: str) -> str:
     """The evaluation protocol a learning result was made under, as a table shows it.
 
-    From, in order: the folder's PROTOCOL.md (first line ``protocol: NAME``), its results.json
-    (a ``protocol`` field), or its listing in OLD_PROTOCOL.md. A result with none is refused:
-    a learning figure must say which episodes it was measured on.
+    From, in order: the folder's PROTOCOL.md (first line ``protocol: NAME``); the runs of its
+    results.json (``protocol`` and ``episode_set`` per run, written by ``fl-swarm experiment``
+    since issue 18; protocol 1 is the old one); its listing in OLD_PROTOCOL.md. A result with
+    none is refused: a learning figure must say which episodes it was measured on.
     """
     path = RESULTS / source
     marker = path / "PROTOCOL.md"
@@ -134,8 +135,16 @@ def protocol(source: str) -> str:
         if not first.startswith("protocol:"):
             raise TableError(f"{marker.relative_to(REPO)} must start with 'protocol: NAME'")
         return first.removeprefix("protocol:").strip() + " protocol"
-    if (path / "results.json").exists() and "protocol" in experiment(source):
-        return str(experiment(source)["protocol"]) + " protocol"
+    if (path / "results.json").exists():
+        runs = [r for c in experiment(source)["configurations"].values() for r in c["runs"]]
+        if runs and all("protocol" in r for r in runs):
+            labels = {
+                "old protocol"
+                if r["protocol"] == 1
+                else f"protocol {r['protocol']}, {r.get('episode_set')} episodes"
+                for r in runs
+            }
+            return " and ".join(sorted(labels))
     if source.rstrip("/") in old_protocol_listing():
         return "old protocol"
     raise TableError(f"no protocol marker for benchmarks/results/{source} (see {OLD_PROTOCOL})")
@@ -279,7 +288,11 @@ def readme_results() -> str:
         "seeds",
         "details",
     ]
-    return learning_table(header, rows, [PAPER_SCALE] * (len(rows) - 1) + [IMPROVED_BEST])
+    counts = " or ".join(
+        str(n) for n in sorted({r["plan"]["evaluation_episodes"] for r in (paper, best)})
+    )
+    episodes = f"{counts} evaluation episodes per robot and layout, {plan['robots']} robots."
+    return learning_table(header, rows, [PAPER_SCALE] * (len(rows) - 1) + [IMPROVED_BEST], episodes)
 
 
 # --- docs/experiments.md -----------------------------------------------------------------------

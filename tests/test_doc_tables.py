@@ -4,7 +4,9 @@ results files under benchmarks/results/: a hand-edited figure or a changed resul
 
 from __future__ import annotations
 
+import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -45,25 +47,48 @@ def test_each_table_is_marked_once() -> None:
     assert set(names) == set(tables.TABLES), "a generator whose table no document shows"
 
 
-def test_a_learning_result_without_a_protocol_marker_is_refused(tmp_path: Path) -> None:
-    # Prepare: a results folder that says nothing about its evaluation protocol
-    folder = tmp_path / "experiment-unmarked"
-    folder.mkdir()
-    (folder / "results.json").write_text("{}")
+@pytest.fixture
+def results_dir(tmp_path: Path) -> Iterator[Path]:
+    """tables.py reading ``tmp_path`` as benchmarks/results/."""
     results, tables.RESULTS = tables.RESULTS, tmp_path
     tables.read_json.cache_clear()
     tables.old_protocol_listing.cache_clear()
+    yield tmp_path
+    tables.RESULTS = results
+    tables.read_json.cache_clear()
+    tables.old_protocol_listing.cache_clear()
+
+
+def experiment_results(runs: list[dict[str, object]]) -> str:
+    return json.dumps({"configurations": {"flddpg": {"runs": runs}}})
+
+
+def test_a_learning_result_without_a_protocol_marker_is_refused(results_dir: Path) -> None:
+    # Prepare: a results folder whose runs say nothing about their evaluation protocol
+    folder = results_dir / "experiment-unmarked"
+    folder.mkdir()
+    (folder / "results.json").write_text(experiment_results([{"run": "flddpg-s0"}]))
 
     # Execute / Assert
-    try:
-        with pytest.raises(tables.TableError, match="no protocol marker"):
-            tables.protocol("experiment-unmarked")
-        (folder / "PROTOCOL.md").write_text("protocol: test-set\n\nwhat it means\n")
-        assert tables.protocol("experiment-unmarked") == "test-set protocol"
-    finally:
-        tables.RESULTS = results
-        tables.read_json.cache_clear()
-        tables.old_protocol_listing.cache_clear()
+    with pytest.raises(tables.TableError, match="no protocol marker"):
+        tables.protocol("experiment-unmarked")
+    (folder / "PROTOCOL.md").write_text("protocol: hand-marked\n\nwhat it means\n")
+    assert tables.protocol("experiment-unmarked") == "hand-marked protocol"
+
+
+def test_the_protocol_recorded_in_each_run_labels_a_new_folder(results_dir: Path) -> None:
+    # Prepare
+    folder = results_dir / "experiment-new"
+    folder.mkdir()
+    runs = [{"run": f"flddpg-s{seed}", "protocol": 2, "episode_set": "test"} for seed in (0, 1)]
+    (folder / "results.json").write_text(experiment_results(runs))
+
+    # Execute / Assert
+    assert tables.protocol("experiment-new") == "protocol 2, test episodes"
+    runs[1]["protocol"] = 1
+    (folder / "results.json").write_text(experiment_results(runs))
+    tables.read_json.cache_clear()
+    assert tables.protocol("experiment-new") == "old protocol and protocol 2, test episodes"
 
 
 def test_every_old_protocol_folder_carries_its_marker() -> None:
