@@ -224,7 +224,7 @@ def test_in_process_cli_writes_the_whole_run_directory(tmp_path):
     assert code == 0
     run_dir = tmp_path / "cli"
     assert missing_run_files(run_dir, 2, graph=False) == []
-    for name in ("evaluation.json", "eval_train_4x4.png", "eval_eval_real_4x3.png"):
+    for name in ("evaluation.json", "eval_train_4x4.png", "eval_eval_real_4x3-solo.png"):
         assert (run_dir / name).is_file(), name
     compare = cli.main(["compare", str(run_dir), str(run_dir), "--out", str(tmp_path / "cmp")])
     assert compare == 0

@@ -102,6 +102,27 @@ def success_rate(episodes: Sequence[EvaluationEpisode]) -> float:
     return sum(e.success for e in episodes) / len(episodes)
 
 
+WILSON_Z_95 = 1.959963984540054
+"""The standard normal quantile of a two-sided 95 % interval."""
+
+
+def wilson_interval(successes: int, trials: int, z: float = WILSON_Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % by default): unlike the normal
+    approximation it stays inside [0, 1] and is honest at 0 or all successes. (NaN, NaN) for no
+    trials."""
+    if not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials, got {successes} of {trials}")
+    if trials == 0:
+        return math.nan, math.nan
+    p = successes / trials
+    z2n = z * z / trials
+    centre = (p + z2n / 2) / (1 + z2n)
+    half = z * math.sqrt(p * (1 - p) / trials + z2n / (4 * trials)) / (1 + z2n)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends, not 1 - 1e-16
+    high = 1.0 if successes == trials else min(1.0, centre + half)
+    return low, high
+
+
 def completion_time(episodes: Sequence[EvaluationEpisode]) -> float:
     """t_comp: mean time of successful episodes [s]; NaN if none succeeded."""
     times = [e.time_s for e in episodes if e.success]

@@ -13,6 +13,7 @@ from fl_swarm_agent.metrics import (
     failed_agents,
     mean_failed_agents,
     success_rate,
+    wilson_interval,
 )
 
 
@@ -64,3 +65,26 @@ def test_success_rate_and_completion_time() -> None:
     assert completion_time(episodes) == 25.0
     assert math.isnan(completion_time(episodes[2:]))
     assert math.isnan(success_rate([]))
+
+
+@pytest.mark.parametrize(
+    ("successes", "trials", "expected"),
+    [  # Wilson's 95 % score interval to 4 decimals, as published tables give it
+        (0, 10, (0.0, 0.2775)),
+        (5, 10, (0.2366, 0.7634)),
+        (10, 10, (0.7225, 1.0)),
+        (33, 50, (0.5215, 0.7756)),
+    ],
+)
+def test_wilson_interval_matches_the_score_interval(
+    successes: int, trials: int, expected: tuple[float, float]
+) -> None:
+    low, high = wilson_interval(successes, trials)
+    assert (low, high) == pytest.approx(expected, abs=5e-5)
+    assert low <= successes / trials <= high
+
+
+def test_wilson_interval_of_nothing_is_nan_and_impossible_counts_are_refused() -> None:
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(3, 2)

@@ -16,9 +16,10 @@ Every run writes a run directory::
     runs/<name>/summary.json         the paper's metrics, bytes, wall time
     runs/<name>/*.png                reward curve, per-robot rewards, bytes, outcomes
 
-``fl-swarm evaluate RUN`` runs evaluation episodes (default 20 per robot) of the trained policies
-in the training layout and in the unseen evaluation layout; ``fl-swarm compare RUN...`` puts
-runs side by side.
+``fl-swarm evaluate RUN`` runs held-out evaluation episodes (default 50 per robot of the ``test``
+set) of the trained policies in the training layout and in the unseen evaluation layout, there
+one robot at a time (``solo``) and all at once (``swarm``); ``--set validation`` is for choosing
+(:mod:`fl_swarm_bringup.evaluation`). ``fl-swarm compare RUN...`` puts runs side by side.
 """
 
 from __future__ import annotations
@@ -31,7 +32,12 @@ from pathlib import Path
 from typing import Any
 
 from fl_swarm_bringup.compare import write_comparison
-from fl_swarm_bringup.evaluation import evaluate_run
+from fl_swarm_bringup.evaluation import (
+    DEFAULT_EPISODE_SET,
+    DEFAULT_EPISODES,
+    UNSEEN_MODES,
+    evaluate_run,
+)
 from fl_swarm_bringup.experiment.plan import RECIPES, SCALES
 from fl_swarm_bringup.reports import EVALUATION_JSON
 from fl_swarm_bringup.run_config import (
@@ -45,6 +51,7 @@ from fl_swarm_bringup.run_config import (
 from fl_swarm_bringup.run_lock import RunBusyError, RunClaim, claim_run
 from fl_swarm_bringup.training import DEFAULT_SNAPSHOT_EVERY_S, train_graph, train_in_process
 from fl_swarm_msgs_py.transport import DDS, TRANSPORTS
+from fl_swarm_sim.episode_sets import HELD_OUT_SETS
 
 
 # ------------------------------------------------------------------------------ CLI
@@ -127,13 +134,34 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         metavar="EPISODES",
-        help="then evaluate with this many episodes per robot",
+        help="then evaluate with this many test episodes per robot (as fl-swarm evaluate)",
     )
 
     evaluate = commands.add_parser("evaluate", help="evaluate a trained run")
     evaluate.add_argument("run", type=Path)
-    evaluate.add_argument("--episodes", type=int, default=20, help="per robot and layout")
+    evaluate.add_argument(
+        "--episodes",
+        type=int,
+        default=DEFAULT_EPISODES,
+        help=f"per robot and evaluation (default {DEFAULT_EPISODES})",
+    )
     evaluate.add_argument("--layouts", nargs="+", help="default: training layout + eval_real_4x3")
+    evaluate.add_argument(
+        "--set",
+        dest="episode_set",
+        choices=HELD_OUT_SETS,
+        default=DEFAULT_EPISODE_SET,
+        help="held-out episodes: test (default; report these) or validation (choose on these; "
+        "files get -validation)",
+    )
+    evaluate.add_argument(
+        "--modes",
+        nargs="+",
+        choices=UNSEEN_MODES,
+        default=list(UNSEEN_MODES),
+        help="how a layout the robots share is run: solo (one robot at a time), swarm (all at "
+        "once); default both",
+    )
     evaluate.add_argument(
         "--steps",
         type=int,
@@ -258,6 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     args.run,
                     episodes=args.episodes,
                     layouts=args.layouts,
+                    episode_set=args.episode_set,
+                    modes=args.modes,
                     animate=args.animate,
                     max_steps=args.steps,
                 ),
@@ -303,11 +333,21 @@ def _print_summary(run_dir: Path, summary: dict[str, Any]) -> None:
 
 
 def _print_evaluation(run_dir: Path, results: dict[str, Any]) -> None:
-    for layout, result in results["layouts"].items():
+    episode_set = results.get("episode_set", "test")
+    if results.get("chooses"):
         print(
-            f"fl-swarm: evaluation in {layout}: success {100 * result['success_rate']:.0f}% "
+            f"fl-swarm: {episode_set} episodes: for choosing; report test episodes instead",
+            file=sys.stderr,
+        )
+    for key, result in results["layouts"].items():
+        low, high = result.get("success_interval_95", (math.nan, math.nan))
+        completion = result["completion_time_s"]
+        print(
+            f"fl-swarm: evaluation in {key} ({episode_set}): success "
+            f"{100 * result['success_rate']:.0f}% (95% {100 * low:.0f}-{100 * high:.0f}%) "
             f"over {result['episodes']} episodes, completion time "
-            f"{result['completion_time_s']:.1f} s, trajectories {result.get('picture', '-')}",
+            f"{math.nan if completion is None else completion:.1f} s, "
+            f"trajectories {result.get('picture', '-')}",
             file=sys.stderr,
         )
     name = results.get("file", EVALUATION_JSON)

@@ -1,15 +1,31 @@
 """Evaluation of a trained run: every robot's final policy, no exploration, no learning.
 
-In a layout with an arena per robot (the training layout) the robots run together, each in its
-own arena. In a layout they would have to share (the unseen 4 × 3 m evaluation arena, like the
-paper's real-robot test with one robot) each robot's policy runs alone, so one robot's mistakes
-do not count against another. The paper's metrics: success rate ρ_s (goal reached without
-collision within the time limit) and completion time t_comp (mean time of the successes).
-On request (``fl-swarm evaluate RUN --animate``) each layout's first evaluation episode is also
-drawn as a GIF: every robot's first episode when they run together, robot 0's when alone.
-``--steps N`` evaluates with a time limit other than the training episodes' (e.g. the paper's
-1024 steps for a run trained on shorter episodes); its files carry a ``-steps<N>`` suffix so the
-run's own ``evaluation.json`` is never replaced.
+**The protocol** (one definition, used by ``fl-swarm evaluate``, ``--evaluate``, the experiment
+and the benchmarks):
+
+- Episodes come from a held-out episode set (:mod:`fl_swarm_sim.episode_sets`): ``test`` by
+  default, the one results are reported on; ``validation`` for anything that chooses (recipes,
+  checkpoints, hyper-parameters), whose files carry ``-validation`` so the two never mix. Neither
+  depends on the run's seed: every run is measured on the same episodes, none of them trained on.
+- A layout with an arena per robot (the training layout) is run in mode ``rooms``: the robots
+  together, each in its own room with its own episodes.
+- A layout they would have to share (the unseen 4 × 3 m arena) is run in two modes:
+  ``solo``, one robot at a time (the paper's real-robot test), each robot with its own distinct
+  episodes; and ``swarm``, every robot in the arena at once, each with its own goal, where a
+  robot–robot contact ends the mover's episode as a collision. In ``swarm`` a robot that has run
+  all its episodes stands where it stopped, an obstacle to the others, and a start is drawn clear
+  of the robots there, so its episodes depend on where the others are: reproducible for a run,
+  not identical between policies (``rooms`` and ``solo`` episodes are).
+- Per evaluation: the paper's success rate ρ_s (goal reached without collision within the time
+  limit) with its 95 % Wilson interval, completion time t_comp (mean time of the successes),
+  collisions, timeouts and stalls. Across seeds the experiment's report gives mean ± std, median
+  and the worst seed.
+
+On request (``--animate``) each evaluation's first episode is drawn as a GIF: every robot's first
+episode when they run together, robot 0's when alone. ``--steps N`` evaluates with a time limit
+other than the training episodes' (e.g. the paper's 1024 steps for a run trained on shorter
+episodes); its files carry a ``-steps<N>`` suffix so the run's own ``evaluation.json`` is never
+replaced.
 """
 
 from __future__ import annotations
@@ -20,22 +36,32 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
-from fl_swarm_agent.metrics import EvaluationEpisode, completion_time, success_rate
+from fl_swarm_agent.metrics import (
+    EvaluationEpisode,
+    completion_time,
+    success_rate,
+    wilson_interval,
+)
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import CsvLog, EpisodeRecord
 from fl_swarm_bringup.in_process import InProcessSwarm
 from fl_swarm_bringup.plots import plot_trajectories
 from fl_swarm_bringup.render import EpisodeRecorder
-from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json, time_limit_suffix
+from fl_swarm_bringup.reports import time_limit_suffix
 from fl_swarm_bringup.run_config import CONFIG_YAML, LaunchError, load_run_config
 from fl_swarm_sim.arena import Arena, Observation
+from fl_swarm_sim.episode_sets import HELD_OUT_SETS, EpisodeSet, held_out_seed
 from fl_swarm_sim.layouts import UNSEEN_LAYOUT, load_layout
 from fl_swarm_sim.node_config import SimNodeConfig
+
+PROTOCOL = 2
+"""The evaluation protocol of this module (1: episodes at the training seed + 10 000, the unseen
+arena only one robot at a time; results of it are marked "old protocol")."""
 
 STALL_RADIUS_M = 0.1
 """A timed-out episode that ended within this distance of its start is a stall: the robot stood
@@ -117,19 +143,93 @@ def final_policies(run_dir: Path, num_robots: int) -> list[Path]:
     return policies
 
 
-def evaluation_suffix(learning: AgentConfig, max_steps: int | None) -> str:
-    """File-name suffix of an evaluation with another time limit than training's ('' if none)."""
-    if max_steps is None or max_steps == learning.training.steps_per_episode:
-        return ""
-    return time_limit_suffix(max_steps)
+Mode = Literal["rooms", "solo", "swarm"]
+UNSEEN_MODES: tuple[Mode, ...] = ("solo", "swarm")
+"""How a layout the robots would share is evaluated (both by default)."""
+DEFAULT_EPISODE_SET: EpisodeSet = "test"
+DEFAULT_EPISODES = 50
+"""Per robot and evaluation: enough distinct episodes for a ±14 pp Wilson interval at worst."""
 
 
-def evaluation_json(learning: AgentConfig, max_steps: int | None) -> str:
-    """Where an evaluation's results go: ``evaluation.json`` under the training episodes' limit,
-    else ``evaluation-steps<N>.json``."""
-    if evaluation_suffix(learning, max_steps) and max_steps is not None:
-        return time_limit_evaluation_json(max_steps)
-    return EVALUATION_JSON
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of a run: a layout in a mode, its robots' worlds and their seeds."""
+
+    layout: str
+    mode: Mode
+    groups: tuple[tuple[int, ...], ...]
+    """The robots of each world, run one world after the other."""
+    seeds: tuple[tuple[int, ...], ...]
+    """Each world's arena seed (:func:`~fl_swarm_sim.episode_sets.held_out_seed`)."""
+
+    @property
+    def key(self) -> str:
+        """Its name in ``evaluation.json`` and in its files: the layout, plus the mode where the
+        layout is shared (``eval_real_4x3-solo``)."""
+        return self.layout if self.mode == "rooms" else f"{self.layout}-{self.mode}"
+
+    @property
+    def together(self) -> bool:
+        return self.mode != "solo"
+
+
+def evaluation_entry(results: Mapping[str, Any], mode: Mode) -> tuple[str, dict[str, Any]] | None:
+    """The (key, entry) of ``results`` (an ``evaluation.json``) evaluated in ``mode``; None if it
+    has none. Evaluations of the old protocol (no ``mode``) had ``rooms`` and ``solo`` only."""
+    for key, entry in results.get("layouts", {}).items():
+        old_mode = "solo" if key == UNSEEN_LAYOUT else "rooms"
+        if entry.get("mode", old_mode) == mode:
+            return key, entry
+    return None
+
+
+def plan_evaluations(
+    layout_names: Sequence[str],
+    num_robots: int,
+    episode_set: EpisodeSet,
+    modes: Sequence[Mode] = UNSEEN_MODES,
+) -> list[Evaluation]:
+    """The evaluations of ``num_robots`` robots in each layout: ``rooms`` where it has an arena
+    per robot, else each of ``modes``."""
+    if not modes or not set(modes) <= set(UNSEEN_MODES):
+        raise LaunchError(f"modes must be some of {UNSEEN_MODES}, got {list(modes)}")
+    everyone = tuple(range(num_robots))
+    plans: list[Evaluation] = []
+    for name in layout_names:
+        layout = load_layout(name)
+        if len(layout.arenas) >= num_robots:
+            plans.append(
+                Evaluation(layout.name, "rooms", (everyone,), (held_out_seed(episode_set, name),))
+            )
+            continue
+        for mode in modes:
+            if mode == "solo":
+                groups = tuple((robot,) for robot in everyone)
+                seeds = tuple(held_out_seed(episode_set, name, robot) for robot in everyone)
+            else:
+                groups, seeds = (everyone,), (held_out_seed(episode_set, name),)
+            plans.append(Evaluation(layout.name, mode, groups, seeds))
+    return plans
+
+
+def evaluation_suffix(
+    learning: AgentConfig, max_steps: int | None, episode_set: EpisodeSet = DEFAULT_EPISODE_SET
+) -> str:
+    """File-name suffix of an evaluation on ``validation`` episodes (``-validation``) and/or with
+    another time limit than training's (``-steps<N>``); '' for the reported evaluation."""
+    suffix = "" if episode_set == DEFAULT_EPISODE_SET else f"-{episode_set}"
+    if max_steps is not None and max_steps != learning.training.steps_per_episode:
+        suffix += time_limit_suffix(max_steps)
+    return suffix
+
+
+def evaluation_json(
+    learning: AgentConfig, max_steps: int | None, episode_set: EpisodeSet = DEFAULT_EPISODE_SET
+) -> str:
+    """Where an evaluation's results go: ``evaluation.json`` for ``test`` episodes under the
+    training episodes' limit, else e.g. ``evaluation-validation.json`` or
+    ``evaluation-steps1024.json``."""
+    return f"evaluation{evaluation_suffix(learning, max_steps, episode_set)}.json"
 
 
 def stalled_share(
@@ -159,6 +259,45 @@ def evaluation_episodes(records: list[EpisodeRecord]) -> list[EvaluationEpisode]
     ]
 
 
+def distinct_episodes(paths: Sequence[EvaluationPath]) -> int:
+    """How many of the episodes differ in start or goal (to the millimetre)."""
+    return len(
+        {
+            (p.robot_id, *(round(v, 3) for v in (p.start_x, p.start_y, p.goal_x, p.goal_y)))
+            for p in paths
+        }
+    )
+
+
+def evaluation_results(
+    records: list[EpisodeRecord],
+    trajectories: dict[int, list[list[tuple[float, float]]]],
+    paths: Sequence[EvaluationPath],
+    num_robots: int,
+) -> dict[str, Any]:
+    """The numbers of one evaluation: rates, the Wilson interval of the success rate, per robot."""
+    evaluation = evaluation_episodes(records)
+    successes = sum(e.success for e in evaluation)
+    low, high = wilson_interval(successes, len(evaluation))
+    return {
+        "episodes": len(evaluation),
+        "distinct_episodes": distinct_episodes(paths),
+        "successes": successes,
+        "success_rate": success_rate(evaluation),
+        "success_interval_95": [low, high],
+        "completion_time_s": completion_time(evaluation),
+        "collision_rate": sum(e.collided for e in evaluation) / max(1, len(evaluation)),
+        "timeout_rate": sum(e.timed_out for e in evaluation) / max(1, len(evaluation)),
+        "stalled_rate": stalled_share(records, trajectories),
+        "per_robot_success": {
+            str(robot): success_rate(
+                evaluation_episodes([r for r in records if r.robot_id == robot])
+            )
+            for robot in range(num_robots)
+        },
+    }
+
+
 def evaluate_policies(
     run_dir: Path,
     learning: AgentConfig,
@@ -166,35 +305,44 @@ def evaluate_policies(
     *,
     layouts: list[str],
     episodes: int,
+    episode_set: EpisodeSet = DEFAULT_EPISODE_SET,
+    modes: Sequence[Mode] = UNSEEN_MODES,
     animate: bool = False,
     max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` evaluation episodes per robot and layout; write each layout's trajectory
-    picture and episodes (``eval_<layout>.png`` / ``.csv``) and, with ``animate``, a GIF of its
-    first episode (``eval_<layout>.gif``). Episodes end after ``max_steps`` control steps
-    (default: the run's training episode length)."""
+    """Run ``episodes`` episodes of ``episode_set`` per robot and evaluation (see
+    :func:`plan_evaluations`); write each one's trajectory picture and episodes
+    (``eval_<key>.png`` / ``.csv`` / ``_paths.csv``) and, with ``animate``, a GIF of its first
+    episode (``eval_<key>.gif``). Episodes end after ``max_steps`` control steps (default: the
+    run's training episode length)."""
+    if episode_set not in HELD_OUT_SETS:
+        raise LaunchError(
+            f"evaluation uses a held-out episode set {HELD_OUT_SETS}, not {episode_set!r}"
+        )
+    if episodes < 1:
+        raise LaunchError(f"episodes must be >= 1, got {episodes}")
     num_robots = learning.training.num_robots
     policies = final_policies(run_dir, num_robots)
     steps = learning.training.steps_per_episode if max_steps is None else max_steps
     if steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {steps}")
-    suffix = evaluation_suffix(learning, max_steps)
+    suffix = evaluation_suffix(learning, max_steps, episode_set)
     started = time.monotonic()
     out: dict[str, Any] = {
+        "protocol": PROTOCOL,
+        "episode_set": episode_set,
+        "chooses": episode_set == "validation",
         "episodes_per_robot": episodes,
         "max_steps": steps,
         "time_limit_s": steps * learning.training.control_period,
         "layouts": {},
     }
-    for layout_name in layouts:
-        layout = load_layout(layout_name)
-        together = len(layout.arenas) >= num_robots
-        groups = [list(range(num_robots))] if together else [[robot] for robot in range(num_robots)]
+    for plan in plan_evaluations(layouts, num_robots, episode_set, modes):
         records: list[EpisodeRecord] = []
         trajectories: dict[int, list[list[tuple[float, float]]]] = {}
         goals: dict[int, list[tuple[float, float]]] = {}
         animation: FirstEpisodeAnimation | None = None
-        for group in groups:
+        for group, seed in zip(plan.groups, plan.seeds, strict=True):
             config = apply_overrides(
                 learning,
                 [
@@ -207,14 +355,13 @@ def evaluate_policies(
                 {
                     **sim_values,
                     "num_robots": len(group),
-                    "layout": layout_name,
-                    "seed": learning.seed + 10_000,  # starts and goals no robot trained on
+                    "layout": plan.layout,
                     "max_episode_steps": 0,
                 }
             )
             swarm = InProcessSwarm(
                 config,
-                sim.to_arena_config(),
+                dataclasses.replace(sim.to_arena_config(), seed=seed),
                 mode="eval",
                 policies=[policies[robot] for robot in group],
                 record_trajectories=True,
@@ -223,9 +370,9 @@ def evaluate_policies(
                 animation = swarm.on_observation = FirstEpisodeAnimation(swarm.arena)
             result = swarm.run()
             print(  # evaluation runs for minutes with long limits: say how far it is
-                f"fl-swarm: evaluated {layout_name}, robot{'s' * (len(group) > 1)} "
-                f"{' '.join(map(str, group))}: {len(result.episodes)} episodes, "
-                f"{time.monotonic() - started:.0f} s",
+                f"fl-swarm: evaluated {plan.key} ({episode_set} episodes), "
+                f"robot{'s' * (len(group) > 1)} {' '.join(map(str, group))}: "
+                f"{len(result.episodes)} episodes, {time.monotonic() - started:.0f} s",
                 file=sys.stderr,
                 flush=True,
             )
@@ -235,69 +382,61 @@ def evaluate_policies(
                 assert swarm.trajectories is not None
                 trajectories[robot] = [t for t in swarm.trajectories[local] if t]
                 goals[robot] = swarm.episode_goals[local][: len(trajectories[robot])]
-        episodes_csv = run_dir / f"eval_{layout.name}{suffix}.csv"
+        records.sort(key=lambda r: (r.robot_id, r.episode))
+        episodes_csv = run_dir / f"eval_{plan.key}{suffix}.csv"
         episodes_csv.unlink(missing_ok=True)  # a re-evaluation replaces it; CsvLog appends
         with CsvLog(episodes_csv, EpisodeRecord) as log:  # every episode, for later analysis
-            for record in sorted(records, key=lambda r: (r.robot_id, r.episode)):
+            for record in records:
                 log.write(record)
-        paths_csv = run_dir / f"eval_{layout.name}{suffix}_paths.csv"
+        paths = evaluation_paths(records, trajectories, goals)
+        paths_csv = run_dir / f"eval_{plan.key}{suffix}_paths.csv"
         paths_csv.unlink(missing_ok=True)
         with CsvLog(paths_csv, EvaluationPath) as path_log:
-            for path in evaluation_paths(records, trajectories, goals):
+            for path in paths:
                 path_log.write(path)
-        evaluation = evaluation_episodes(records)
         outcomes = {
-            robot: [
-                r.outcome for r in sorted(records, key=lambda r: r.episode) if r.robot_id == robot
-            ]
-            for robot in trajectories
+            robot: [r.outcome for r in records if r.robot_id == robot] for robot in trajectories
         }
         picture = plot_trajectories(
-            layout,
+            load_layout(plan.layout),
             trajectories,
-            run_dir / f"eval_{layout.name}{suffix}.png",
-            title=f"{run_dir.name}: {layout.name}" + (f", {steps} steps" if suffix else ""),
-            together=together,
+            run_dir / f"eval_{plan.key}{suffix}.png",
+            title=f"{run_dir.name}: {plan.key}, {episode_set} episodes"
+            + (f", {steps} steps" if max_steps is not None else ""),
+            together=plan.together,
             outcomes=outcomes,
             goals=goals,
         )
-        rate = success_rate(evaluation)
-        out["layouts"][layout.name] = {
-            "episodes": len(evaluation),
-            "success_rate": rate,
-            "completion_time_s": completion_time(evaluation),
-            "collision_rate": sum(e.collided for e in evaluation) / max(1, len(evaluation)),
-            "timeout_rate": sum(e.timed_out for e in evaluation) / max(1, len(evaluation)),
-            "stalled_rate": stalled_share(records, trajectories),
-            "per_robot_success": {
-                str(robot): success_rate(
-                    evaluation_episodes([r for r in records if r.robot_id == robot])
-                )
-                for robot in range(num_robots)
-            },
-            "robots_together": together,
+        entry = out["layouts"][plan.key] = {
+            "layout": plan.layout,
+            "mode": plan.mode,
+            "episode_set": episode_set,
+            **evaluation_results(records, trajectories, paths, num_robots),
+            "robots_together": plan.together,
             "picture": picture.name,
             "episodes_csv": episodes_csv.name,
             "paths_csv": paths_csv.name,
         }
         if animation is not None:
-            gif = animation.save(run_dir / f"eval_{layout.name}{suffix}.gif")
-            out["layouts"][layout.name]["animation"] = gif.name
-        if math.isnan(rate):
-            raise RuntimeError(f"no evaluation episode finished in {layout.name}")
+            entry["animation"] = animation.save(run_dir / f"eval_{plan.key}{suffix}.gif").name
+        if math.isnan(entry["success_rate"]):
+            raise RuntimeError(f"no evaluation episode finished in {plan.key}")
     return out
 
 
 def evaluate_run(
     run_dir: Path,
     *,
-    episodes: int = 20,
+    episodes: int = DEFAULT_EPISODES,
     layouts: Sequence[str] | None = None,
+    episode_set: EpisodeSet = DEFAULT_EPISODE_SET,
+    modes: Sequence[Mode] = UNSEEN_MODES,
     animate: bool = False,
     max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """Evaluation episodes of every robot's final policy; success rate and completion time.
-    Written to ``evaluation.json``, or ``evaluation-steps<N>.json`` with another time limit."""
+    """Evaluation episodes of every robot's final policy (see the module's protocol). Written to
+    ``evaluation.json`` (``test`` episodes, the training time limit), or with the suffix of
+    :func:`evaluation_suffix`."""
     if max_steps is not None and max_steps < 1:
         raise LaunchError(f"--steps must be >= 1, got {max_steps}")
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
@@ -309,10 +448,12 @@ def evaluate_run(
         sim_values,
         layouts=layouts,
         episodes=episodes,
+        episode_set=episode_set,
+        modes=modes,
         animate=animate,
         max_steps=max_steps,
     )
-    name = evaluation_json(learning, max_steps)
+    name = evaluation_json(learning, max_steps, episode_set)
     results["file"] = name
     (run_dir / name).write_text(json.dumps(results, indent=2))
     return results

@@ -31,7 +31,7 @@ def test_evaluate_animate_writes_a_gif_of_one_episode_per_layout(tmp_path: Path)
     # Assert: one GIF per layout, named in evaluation.json, whose frames show robots moving.
     assert code == 0
     evaluation = json.loads((run_dir / "evaluation.json").read_text())
-    for layout in ("train_4x4", "eval_real_4x3"):
+    for layout in ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm"):
         assert evaluation["layouts"][layout]["animation"] == f"eval_{layout}.gif"
         frames = imageio.mimread(run_dir / f"eval_{layout}.gif")
         assert 2 <= len(frames) <= 101
@@ -60,7 +60,7 @@ def test_evaluate_steps_sets_the_time_limit_and_keeps_the_runs_own_evaluation(
     short = json.loads((run_dir / "evaluation-steps3.json").read_text())
     assert short["max_steps"] == 3 and short["time_limit_s"] == pytest.approx(0.3)
     assert json.loads(own)["max_steps"] == 40
-    for layout in ("train_4x4", "eval_real_4x3"):
+    for layout in ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm"):
         result = short["layouts"][layout]
         assert result["picture"] == f"eval_{layout}-steps3.png"
         assert (run_dir / result["picture"]).is_file()
@@ -116,3 +116,66 @@ def test_a_stall_is_a_timeout_that_ended_where_it_started() -> None:
     }
 
     assert stalled_share(records, trajectories) == pytest.approx(2 / 4)
+
+
+def _train_tiny(runs_dir: Path, name: str, seed: int) -> Path:
+    argv = ["train", "--in-process", "--robots", "2", "--episodes", "1", "--steps", "40"]
+    argv += ["--seed", str(seed), "--runs-dir", str(runs_dir), "--name", name]
+    assert cli.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
+    return runs_dir / name
+
+
+def _episodes_of(run_dir: Path, entry: dict[str, object]) -> list[tuple[str, ...]]:
+    """(robot, start, goal) of every episode of one evaluation, from its paths CSV."""
+    with open(run_dir / str(entry["paths_csv"]), newline="") as stream:
+        keys = ("robot_id", "start_x", "start_y", "goal_x", "goal_y")
+        return [tuple(row[k] for k in keys) for row in csv.DictReader(stream)]
+
+
+@pytest.mark.slow
+def test_evaluation_reports_held_out_test_episodes_in_rooms_solo_and_swarm(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Prepare: two runs of different training seeds.
+    first, second = _train_tiny(tmp_path, "a", seed=0), _train_tiny(tmp_path, "b", seed=1)
+
+    # Execute: the default evaluation, and one on validation episodes.
+    assert cli.main(["evaluate", str(first), "--episodes", "3"]) == 0
+    assert cli.main(["evaluate", str(second), "--episodes", "3"]) == 0
+    reported = (first / "evaluation.json").read_text()
+    capsys.readouterr()
+    assert cli.main(["evaluate", str(first), "--episodes", "3", "--set", "validation"]) == 0
+
+    # Assert: test episodes, every evaluation with its mode, count and Wilson interval.
+    test = json.loads(reported)
+    assert (test["protocol"], test["episode_set"], test["chooses"]) == (2, "test", False)
+    modes = {key: (e["layout"], e["mode"]) for key, e in test["layouts"].items()}
+    assert modes == {
+        "train_4x4": ("train_4x4", "rooms"),
+        "eval_real_4x3-solo": ("eval_real_4x3", "solo"),
+        "eval_real_4x3-swarm": ("eval_real_4x3", "swarm"),
+    }
+    for key, entry in test["layouts"].items():
+        assert entry["episodes"] == entry["distinct_episodes"] == 6, key
+        low, high = entry["success_interval_95"]
+        assert 0.0 <= low <= entry["success_rate"] <= high <= 1.0
+        assert entry["successes"] == round(6 * entry["success_rate"])
+    assert test["layouts"]["eval_real_4x3-swarm"]["robots_together"] is True
+    assert test["layouts"]["eval_real_4x3-solo"]["robots_together"] is False
+    # Alone in the unseen arena, each robot has its own episodes.
+    solo = _episodes_of(first, test["layouts"]["eval_real_4x3-solo"])
+    assert not {e[1:] for e in solo if e[0] == "0"} & {e[1:] for e in solo if e[0] == "1"}
+    # Every run is measured on the same episodes where the robots cannot disturb each other.
+    other = json.loads((second / "evaluation.json").read_text())
+    for key in ("train_4x4", "eval_real_4x3-solo"):
+        assert _episodes_of(first, test["layouts"][key]) == _episodes_of(
+            second, other["layouts"][key]
+        )
+    # Validation: its own files and episodes, said to be for choosing; the report is untouched.
+    assert (first / "evaluation.json").read_text() == reported
+    validation = json.loads((first / "evaluation-validation.json").read_text())
+    assert (validation["episode_set"], validation["chooses"]) == ("validation", True)
+    assert "for choosing" in capsys.readouterr().err
+    for key, entry in validation["layouts"].items():
+        assert entry["picture"] == f"eval_{key}-validation.png"
+        assert not set(_episodes_of(first, entry)) & set(_episodes_of(first, test["layouts"][key]))

@@ -51,7 +51,7 @@ def test_paper_plan_is_five_configurations_times_three_seeds_at_the_papers_scale
     assert plan.is_paper_scale and plan.overrides == () and plan.config_file is None
     assert defaults.federated.sync_period == 0  # T_wa derived from the budget ...
     assert defaults.federated.budget_bytes == 132_000_000  # ... of 132 MB
-    assert plan.evaluation_episodes == 20
+    assert plan.evaluation_episodes == 50  # the protocol's test episodes (the paper ran 20)
     assert len(plan.runs) == 15 and len({r.name for r in plan.runs}) == 15
     by_configuration = {
         c.key: sorted(r.seed for r in plan.runs if r.configuration == c.key) for c in CONFIGURATIONS
@@ -268,6 +268,9 @@ def test_report_of_two_real_runs_states_the_scale_and_the_papers_numbers(smoke_e
         train_layout = run["training_layout"]
         assert run["collision_train"] == evaluation["layouts"][train_layout]["collision_rate"]
         assert run["stalled_train"] == evaluation["layouts"][train_layout]["stalled_rate"]
+        swarm = evaluation["layouts"]["eval_real_4x3-swarm"]
+        assert run["success_unseen_swarm"] == swarm["success_rate"]
+        assert run["success_intervals"]["success_unseen_swarm"] == swarm["success_interval_95"]
         assert run["training_collision_last"] == summary["training_collision_rate_last"]
     assert "| collisions, training arenas |" in markdown
     assert "| gradient steps per trained network" in markdown
@@ -459,7 +462,7 @@ def test_the_report_adds_success_under_the_papers_time_limit_once_a_run_has_it(
     results = json.loads((out / "results.json").read_text())["configurations"]
     ours = results["flddpg"]["stats"]["success_unseen_paper_limit"]
     assert ours["n"] == 1
-    assert ours["mean"] == pytest.approx(long["eval_real_4x3"]["success_rate"])
+    assert ours["mean"] == pytest.approx(long["eval_real_4x3-solo"]["success_rate"])
     assert results["iddpg"]["stats"]["success_train_paper_limit"]["n"] == 0
     header = next(
         line for line in (out / "results.md").read_text().splitlines() if "configuration" in line

@@ -43,6 +43,7 @@ import numpy as np
 import numpy.typing as npt
 import pybullet
 
+from fl_swarm_sim.episode_sets import check_run_seed
 from fl_swarm_sim.kinematics import (
     BURGER_HEIGHT_M,
     BURGER_RADIUS_M,
@@ -73,8 +74,9 @@ class ArenaConfig:
     """Robots in the world; robot ``i`` lives in arena ``i % len(layout.arenas)``."""
     layout: str | Layout = "train_4x4"
     """A packaged layout name, a YAML path, or a parsed :class:`Layout`."""
-    seed: int = 0
-    """Seeds start/goal sampling and lidar noise."""
+    seed: int | tuple[int, ...] = 0
+    """Seeds start/goal sampling and lidar noise: a run's seed (the ``train`` episodes), or a
+    held-out set's words (:func:`fl_swarm_sim.episode_sets.held_out_seed`)."""
     control_rate_hz: float = 10.0
     """Rate of :meth:`Arena.step` in simulated time (the LDS-01 spins at 5–10 Hz)."""
     physics_rate_hz: float = 50.0
@@ -103,6 +105,8 @@ class ArenaConfig:
     def __post_init__(self) -> None:
         if self.num_robots < 1:
             raise ValueError(f"num_robots must be >= 1, got {self.num_robots}")
+        if isinstance(self.seed, int):
+            check_run_seed(self.seed)
         for name in ("control_rate_hz", "physics_rate_hz", "robot_radius", "goal_radius"):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
@@ -257,7 +261,7 @@ class Arena:
                 self._solid_half[i, j] = (box.size[0] / 2.0, box.size[1] / 2.0)
                 self._solid_cos[i, j], self._solid_sin[i, j] = math.cos(box.yaw), math.sin(box.yaw)
 
-    def _seed_generators(self, seed: int) -> None:
+    def _seed_generators(self, seed: int | tuple[int, ...]) -> None:
         children = np.random.SeedSequence(seed).spawn(self.config.num_robots + 1)
         self._robot_rngs = [np.random.default_rng(c) for c in children[:-1]]
         self._noise_rng = np.random.default_rng(children[-1])

@@ -28,7 +28,8 @@ from fl_swarm_agent.config import (
 from fl_swarm_agent.config import from_dict as config_from_dict
 from fl_swarm_agent.noise import decay_reaching, exploration_after
 from fl_swarm_bringup.experiment.data import Entry, ExperimentError, load_data, mapping, sequence
-from fl_swarm_bringup.experiment.paper import EVALUATION_EPISODES, PAPER_SEEDS
+from fl_swarm_bringup.evaluation import DEFAULT_EPISODES
+from fl_swarm_bringup.experiment.paper import PAPER_SEEDS
 from fl_swarm_bringup.reports import EVALUATION_JSON, SUMMARY_JSON
 
 RECIPES_YAML = "recipes.yaml"
@@ -75,7 +76,8 @@ class Scale:
     description: str
     config_file: str | None = None
     overrides: tuple[str, ...] = ()
-    evaluation_episodes: int = EVALUATION_EPISODES
+    evaluation_episodes: int = DEFAULT_EPISODES
+    """Test episodes per robot and evaluation: the protocol's (the paper ran 20)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +148,7 @@ def _scale(name: str, data: object, where: str) -> Scale:
         entry.text("description"),
         config_file=entry.optional_text("config_file"),
         overrides=_checked_overrides(entry.texts("overrides"), where),
-        evaluation_episodes=entry.integer("evaluation_episodes", EVALUATION_EPISODES),
+        evaluation_episodes=entry.integer("evaluation_episodes", DEFAULT_EPISODES),
     )
     if scale.evaluation_episodes < 1:
         raise ExperimentError(f"{where}.evaluation_episodes: must be >= 1")

@@ -28,7 +28,8 @@ configurations:
 main_comparison: [iddpg, snddpg, seddpg, flddpg]
 
 # How long each run is: a packaged config file (share/fl_swarm_bringup/config) or the learning
-# tree's defaults, plus overrides. evaluation_episodes defaults to the paper's (paper.yaml).
+# tree's defaults, plus overrides. evaluation_episodes (test episodes per robot and evaluation)
+# defaults to the evaluation protocol's 50 (fl_swarm_bringup.evaluation; the paper ran 20).
 scales:
   paper:
     description: "the paper's: the learning tree's defaults"

@@ -16,6 +16,7 @@ import numpy as np
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.noise import exploration_after
 from fl_swarm_bringup.compare import comparison_rows
+from fl_swarm_bringup.evaluation import PROTOCOL, evaluation_entry
 from fl_swarm_bringup.experiment.data import ExperimentError
 from fl_swarm_bringup.experiment.figures import FIGURES, write_figures
 from fl_swarm_bringup.experiment.paper import PAPER_RESULTS, PAPER_SEEDS, paper_value
@@ -53,7 +54,8 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("catastrophic_interference", "N_ci (catastrophic interference)"),
     ("failed_agents", "N_fa (failed agents)"),
     ("success_train", "success rate, training arenas"),
-    ("success_unseen", f"success rate, unseen arena ({UNSEEN_LAYOUT})"),
+    ("success_unseen", f"success rate, unseen arena ({UNSEEN_LAYOUT}), one robot at a time"),
+    ("success_unseen_swarm", f"success rate, unseen arena ({UNSEEN_LAYOUT}), all robots at once"),
     ("completion_train_s", "completion time, training arenas [s]"),
     ("completion_unseen_s", "completion time, unseen arena [s]"),
     (
@@ -65,6 +67,7 @@ METRICS: tuple[tuple[str, str], ...] = (
         f"success rate, unseen arena, paper's {PAPER_LIMIT_STEPS} steps",
     ),
     ("collision_train", "collisions, training arenas"),
+    ("collision_unseen_swarm", "collisions, unseen arena, all robots at once"),
     ("stalled_train", "stalls (timeouts < 0.1 m from the start), training arenas"),
     ("training_goal_last", "training: goals in the last 10 % of episodes"),
     ("training_collision_last", "training: collisions in the last 10 % of episodes"),
@@ -83,7 +86,9 @@ METRICS: tuple[tuple[str, str], ...] = (
 PERCENT = {
     "success_train",
     "success_unseen",
+    "success_unseen_swarm",
     "collision_train",
+    "collision_unseen_swarm",
     "stalled_train",
     "training_goal_last",
     "training_collision_last",
@@ -92,40 +97,75 @@ PERCENT = {
     "success_unseen_paper_limit",
 }
 
+LOWER_IS_WORSE = {
+    "success_train",
+    "success_unseen",
+    "success_unseen_swarm",
+    "success_train_paper_limit",
+    "success_unseen_paper_limit",
+    "training_goal_last",
+}
+HIGHER_IS_WORSE = {"collision_train", "collision_unseen_swarm", "stalled_train"}
+
 
 def run_metrics(run_dir: Path, robots: int) -> dict[str, Any]:
     """The report's numbers of one finished run (from summary.json and evaluation.json)."""
     (row,) = comparison_rows([run_dir])
     evaluation = json.loads((run_dir / EVALUATION_JSON).read_text())
     summary = json.loads((run_dir / SUMMARY_JSON).read_text())
-    layouts = list(evaluation["layouts"])
-    train = next((name for name in layouts if name != UNSEEN_LAYOUT), layouts[0])
+    entries = {mode: evaluation_entry(evaluation, mode) for mode in ("rooms", "solo", "swarm")}
+    rooms = entries["rooms"]
+    if rooms is None:
+        raise ExperimentError(f"{run_dir / EVALUATION_JSON} has no evaluation in the rooms")
+    train, train_entry = rooms
     timing_path = run_dir / RUN_TIMING_JSON
     timing = json.loads(timing_path.read_text()) if timing_path.is_file() else {}
     paper_limit = paper_limit_evaluation(run_dir, evaluation)
+
+    def of(mode: str, key: str) -> float:
+        found = entries[mode]
+        value = found[1].get(key) if found is not None else None
+        return math.nan if value is None else float(value)
+
     return {
         "run": row["run"],
         "seed": row["seed"],
+        "protocol": evaluation.get("protocol", 1),
+        "episode_set": evaluation.get("episode_set", "seed + 10000"),
+        "evaluation_episodes": {
+            mode: found[1]["episodes"] for mode, found in entries.items() if found is not None
+        },
         "final_average_reward": row["final_average_reward"],
         "catastrophic_interference": row["catastrophic_interference"],
         "failed_agents": row["failed_agents"],
-        "success_train": row[f"success_{train}"],
-        "success_unseen": row.get(f"success_{UNSEEN_LAYOUT}", math.nan),
-        "completion_train_s": row[f"completion_s_{train}"],
-        "completion_unseen_s": row.get(f"completion_s_{UNSEEN_LAYOUT}", math.nan),
-        "collision_train": evaluation["layouts"][train].get("collision_rate", math.nan),
+        "success_train": of("rooms", "success_rate"),
+        "success_unseen": of("solo", "success_rate"),
+        "success_unseen_swarm": of("swarm", "success_rate"),
+        "success_intervals": {
+            metric: found[1]["success_interval_95"]
+            for metric, found in (
+                ("success_train", entries["rooms"]),
+                ("success_unseen", entries["solo"]),
+                ("success_unseen_swarm", entries["swarm"]),
+            )
+            if found is not None and "success_interval_95" in found[1]
+        },
+        "completion_train_s": of("rooms", "completion_time_s"),
+        "completion_unseen_s": of("solo", "completion_time_s"),
+        "collision_train": of("rooms", "collision_rate"),
+        "collision_unseen_swarm": of("swarm", "collision_rate"),
         # Evaluations written before stalls were counted lack the rate.
-        "stalled_train": evaluation["layouts"][train].get("stalled_rate", math.nan),
+        "stalled_train": of("rooms", "stalled_rate"),
         "training_goal_last": summary.get("training_success_rate_last", math.nan),
         "training_collision_last": summary.get("training_collision_rate_last", math.nan),
-        "success_train_paper_limit": paper_limit.get(train, math.nan),
-        "success_unseen_paper_limit": paper_limit.get(UNSEEN_LAYOUT, math.nan),
+        "success_train_paper_limit": paper_limit.get("rooms", math.nan),
+        "success_unseen_paper_limit": paper_limit.get("solo", math.nan),
         "exploration_end": exploration_end(run_dir),
         "gradient_steps_per_network": gradient_steps_per_network(run_dir, summary["strategy"]),
         "megabytes_per_robot": row["bytes_total"] / robots / 1e6,
         "training_wall_time_s": row["wall_time_s"],
         "run_wall_time_s": timing.get("wall_time_s", math.nan),
-        "training_layout": train,
+        "training_layout": train_entry.get("layout", train),
     }
 
 
@@ -154,15 +194,21 @@ def exploration_end(run_dir: Path) -> float:
 
 
 def paper_limit_evaluation(run_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float]:
-    """Success rate per layout under the paper's time limit: the run's own evaluation if it had
-    that limit, else its ``evaluation-steps1024.json``, else nothing."""
+    """Success rate per mode (``rooms``, ``solo``, ``swarm``) under the paper's time limit: the
+    run's own evaluation if it had that limit, else its ``evaluation-steps1024.json``, else
+    nothing."""
     if evaluation.get("max_steps") == PAPER_LIMIT_STEPS:
         source: Mapping[str, Any] = evaluation
     elif (run_dir / PAPER_LIMIT_JSON).is_file():
         source = json.loads((run_dir / PAPER_LIMIT_JSON).read_text())
     else:
         return {}
-    return {name: float(layout["success_rate"]) for name, layout in source["layouts"].items()}
+    rates = {}
+    for mode in ("rooms", "solo", "swarm"):
+        found = evaluation_entry(source, mode)  # type: ignore[arg-type]
+        if found is not None:
+            rates[mode] = float(found[1]["success_rate"])
+    return rates
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
@@ -172,6 +218,20 @@ def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
         return math.nan, math.nan, 0
     std = float(np.std(finite, ddof=1)) if len(finite) > 1 else math.nan
     return float(np.mean(finite)), std, len(finite)
+
+
+def seed_stats(key: str, values: Sequence[float]) -> dict[str, float]:
+    """Across seeds: mean, sample std, n, median and the worst seed's value (the lowest success,
+    the highest collision or stall rate; NaN where worse has no direction)."""
+    mean, std, n = mean_std(values)
+    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    median = float(np.median(finite)) if finite else math.nan
+    worst = math.nan
+    if finite and key in LOWER_IS_WORSE:
+        worst = min(finite)
+    elif finite and key in HIGHER_IS_WORSE:
+        worst = max(finite)
+    return {"mean": mean, "std": std, "n": n, "median": median, "worst": worst}
 
 
 def collect_results(plan: ExperimentPlan, out: Path) -> dict[str, Any]:
@@ -188,10 +248,7 @@ def collect_results(plan: ExperimentPlan, out: Path) -> dict[str, Any]:
                 finished.append(run_metrics(run_dir, plan.robots))
             else:
                 results["missing"].append(run.name)
-        stats = {
-            key: dict(zip(("mean", "std", "n"), mean_std([r[key] for r in finished]), strict=True))
-            for key, _ in METRICS
-        }
+        stats = {key: seed_stats(key, [r[key] for r in finished]) for key, _ in METRICS}
         paper = PAPER_RESULTS.get(configuration.key)
         results["configurations"][configuration.key] = {
             "label": configuration.label,
@@ -221,6 +278,34 @@ def _mean_std_text(key: str, stat: Mapping[str, Any]) -> str:
     if stat["n"] > 1:
         std = stat["std"]
         text += f" ± {_number(key, std) if key not in PERCENT else f'{100 * std:.0f}'}"
+    return text
+
+
+def _seed_cell(key: str, run: Mapping[str, Any]) -> str:
+    """One seed's value; a success rate with its 95 % Wilson interval."""
+    text = _number(key, run[key])
+    interval = run.get("success_intervals", {}).get(key)
+    if interval and all(v is not None for v in interval):
+        text += f" ({100 * interval[0]:.0f}–{100 * interval[1]:.0f})"
+    return text
+
+
+def evaluation_text(results: Mapping[str, Any]) -> str:
+    """What the runs were evaluated on, from their evaluations (old-protocol runs say so)."""
+    runs = [run for c in results["configurations"].values() for run in c["runs"]]
+    old = sorted(r["run"] for r in runs if r.get("protocol", 1) < PROTOCOL)
+    episodes = results["plan"]["evaluation_episodes"]
+    text = (
+        f"{episodes} held-out `test` episodes per robot (protocol {PROTOCOL}, "
+        "fl_swarm_bringup.evaluation): in the training rooms, and in the unseen "
+        f"`{UNSEEN_LAYOUT}` arena one robot at a time (`solo`, each robot its own episodes) and "
+        "all robots at once (`swarm`, robot–robot contacts are collisions)."
+    )
+    if old:
+        text += (
+            f" **Old protocol** (episodes at the training seed + 10 000, the unseen arena only "
+            f"one robot at a time, the same episodes for every robot): {', '.join(old)}."
+        )
     return text
 
 
@@ -281,8 +366,9 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
         lines += [f"- `{command}`" for command in commands]
     lines += [
         "",
-        f"Evaluation: {plan['evaluation_episodes']} episodes per robot in the training arenas "
-        f"and in the unseen `{UNSEEN_LAYOUT}` arena. Mean ± sample std over seeds; "
+        f"Evaluation: {evaluation_text(results)} "
+        "Mean ± sample std over seeds, the median and the worst seed; each seed's success "
+        "with its 95 % Wilson interval; "
         "completion time over the seeds with at least one success. Paper: its text's numbers "
         "(success in the simulated training arenas; completion time only where the text gives "
         "it; FLDDPG's ≈ 60 % of SEDDPG's 30.53 s); – where it gives none.",
@@ -295,7 +381,8 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
         ("catastrophic_interference", "N_ci"),
         ("failed_agents", "N_fa"),
         ("success_train", "success (train)"),
-        ("success_unseen", "success (unseen)"),
+        ("success_unseen", "success (unseen, solo)"),
+        ("success_unseen_swarm", "success (unseen, swarm)"),
         ("completion_train_s", "t_comp train [s]"),
         ("completion_unseen_s", "t_comp unseen [s]"),
         ("success_train_paper_limit", f"success (train, {PAPER_LIMIT_STEPS} steps)"),
@@ -334,14 +421,20 @@ def results_markdown(results: Mapping[str, Any], *, commands: Sequence[str] = ()
             lines.append("No finished run.")
             continue
         seeds = [f"seed {r['seed']}" for r in runs]
-        lines.append("| metric | ours (mean ± std) | " + " | ".join(seeds) + " | paper |")
-        lines.append("|---|---|" + "---|" * len(seeds) + "---|")
+        lines.append(
+            "| metric | ours (mean ± std) | median | worst seed | "
+            + " | ".join(seeds)
+            + " | paper |"
+        )
+        lines.append("|---|---|---|---|" + "---|" * len(seeds) + "---|")
         for key, label in METRICS:
             if key.endswith("_paper_limit") and plan["steps"] >= PAPER_LIMIT_STEPS:
                 continue  # the evaluation above already had the paper's limit
+            stat = configuration["stats"][key]
             lines.append(
-                f"| {label} | {_mean_std_text(key, configuration['stats'][key])} | "
-                + " | ".join(_number(key, r[key]) for r in runs)
+                f"| {label} | {_mean_std_text(key, stat)} | {_number(key, stat.get('median'))} | "
+                f"{_number(key, stat.get('worst'))} | "
+                + " | ".join(_seed_cell(key, r) for r in runs)
                 + f" | {_number(key, paper_value(key, configuration))} |"
             )
     lines += ["", "## Figures", ""]
