@@ -27,8 +27,8 @@ from fl_swarm_agent.config import (
 )
 from fl_swarm_agent.config import from_dict as config_from_dict
 from fl_swarm_agent.noise import decay_reaching, exploration_after
-from fl_swarm_bringup.experiment.data import Entry, ExperimentError, load_data, mapping, sequence
 from fl_swarm_bringup.evaluation import DEFAULT_EPISODES
+from fl_swarm_bringup.experiment.data import Entry, ExperimentError, load_data, mapping, sequence
 from fl_swarm_bringup.experiment.paper import PAPER_SEEDS
 from fl_swarm_bringup.reports import EVALUATION_JSON, SUMMARY_JSON
 
