@@ -203,6 +203,7 @@ def plan_evaluations(
             )
             continue
         for mode in modes:
+            groups: tuple[tuple[int, ...], ...]
             if mode == "solo":
                 groups = tuple((robot,) for robot in everyone)
                 seeds = tuple(held_out_seed(episode_set, name, robot) for robot in everyone)
