@@ -39,7 +39,7 @@ RESULTS = REPO / "benchmarks" / "results"
 DOCUMENTS = (REPO / "README.md", *sorted((REPO / "docs").glob("*.md")))
 OLD_PROTOCOL = "OLD_PROTOCOL.md"
 TRAIN_LAYOUT = REPO / "fl_swarm_sim" / "fl_swarm_sim" / "layouts" / "train_4x4.yaml"
-CONTROL_PERIOD_S = 0.1  # one control step; an episode's time limit is its steps × this
+CONTROL_PERIOD_S = 0.1  # training.control_period: an episode's time limit is its steps × this
 
 # The learning results each table reports, one line each: point a table at a new folder here.
 PAPER_SCALE = "experiment-paper-scale"
@@ -97,7 +97,7 @@ def table(name: str, *sources: str) -> Callable[[Callable[[], str]], Callable[[]
 def read_json(relative: str) -> Any:
     path = RESULTS / relative
     if not path.exists():
-        raise TableError(f"missing results file {path.relative_to(REPO)}")
+        raise TableError(f"missing results file benchmarks/results/{relative}")
     return json.loads(path.read_text())
 
 
@@ -133,7 +133,7 @@ def protocol(source: str) -> str:
     if marker.exists():
         first = marker.read_text().splitlines()[0]
         if not first.startswith("protocol:"):
-            raise TableError(f"{marker.relative_to(REPO)} must start with 'protocol: NAME'")
+            raise TableError(f"{source}/PROTOCOL.md must start with 'protocol: NAME'")
         return first.removeprefix("protocol:").strip() + " protocol"
     if (path / "results.json").exists():
         runs = [r for c in experiment(source)["configurations"].values() for r in c["runs"]]
