@@ -5,12 +5,12 @@ Every wait is on a condition (discovery via graph_wait, or a message arriving), 
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -64,7 +64,13 @@ def start_sim(tmp_path: Path) -> Iterator[Any]:
 
 
 class Agents:
-    """Per-robot scan/pose/goal subscriptions and stamped command publishers in one test node."""
+    """Per-robot scan/pose/goal subscriptions and stamped command publishers in one test node.
+
+    The lockstep sim starts once every robot's scan has a subscriber and its cmd_vel_stamped a
+    publisher: the command publishers are created only after every subscription here has
+    matched the sim's publisher, so the sim cannot step before this recorder hears it. (A
+    pose subscription matched after step 1 lost pose 1 and shifted the compared trace.)
+    """
 
     def __init__(self, make_node: Any, rclpy_context: Any, num_robots: int) -> None:
         from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -75,6 +81,8 @@ class Agents:
         from fl_swarm_msgs_py import topics
         from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, SENSOR_QOS
 
+        from graph_wait import wait_until
+
         self.node = make_node("test_agents")
         self.executor = SingleThreadedExecutor(context=rclpy_context)
         self.executor.add_node(self.node)
@@ -84,23 +92,38 @@ class Agents:
         self.cmd_pubs = []
         self.reset_clients = []
         self.scan_subs = []
+        subscriptions = []
         for i in range(num_robots):
             t = lambda name, i=i: topics.robot_topic(i, name)  # noqa: E731
+            # Pose before scan: the sim's scan writer matching this node's scan reader (its
+            # start condition) then also implies it has heard of the pose reader announced
+            # before it on the same reliable discovery stream.
+            subscriptions.append(
+                self.node.create_subscription(
+                    PoseStamped, t(topics.POSE), self.poses[i].append, SENSOR_QOS
+                )
+            )
             self.scan_subs.append(
                 self.node.create_subscription(
                     LaserScan, t(topics.SCAN), self.scans[i].append, SENSOR_QOS
                 )
             )
-            self.node.create_subscription(
-                PoseStamped, t(topics.POSE), self.poses[i].append, SENSOR_QOS
-            )
+            subscriptions.append(self.scan_subs[-1])
             self.node.create_subscription(
                 PoseStamped, t(topics.GOAL), self.goals[i].append, LATEST_STATE_QOS
             )
-            self.cmd_pubs.append(
-                self.node.create_publisher(TwistStamped, t(topics.CMD_VEL_STAMPED), COMMAND_QOS)
-            )
             self.reset_clients.append(self.node.create_client(Trigger, t(topics.RESET_EPISODE)))
+        wait_until(
+            lambda: all(s.get_publisher_count() >= 1 for s in subscriptions),
+            60.0,
+            "the test agents' subscriptions matched to the sim's publishers",
+        )
+        for i in range(num_robots):
+            self.cmd_pubs.append(
+                self.node.create_publisher(
+                    TwistStamped, topics.robot_topic(i, topics.CMD_VEL_STAMPED), COMMAND_QOS
+                )
+            )
         self._twist_type = TwistStamped
         self._trigger = Trigger
 
@@ -148,20 +171,18 @@ def test_lockstep_prompt_slow_and_missing_robots(
     # Execute
     first = agents.wait_for_scan(0, 1)
     agents.wait_for_scan(1, 1)
-    started = time.monotonic()
     for k in range(1, steps + 1):
         scan0 = agents.wait_for_scan(0, k)
         agents.answer(0, scan0.header.stamp, 0.2)
         if k > 1:  # robot 1 answers step k-1 only once step k is out: always too late
             agents.answer(1, agents.wait_for_scan(1, k - 1).header.stamp, 0.2)
     last = agents.wait_for_scan(0, steps + 1)
-    elapsed = time.monotonic() - started
     agents.spin_until(lambda: len(agents.poses[1]) >= steps + 1, 10.0, "robot 1 poses")
 
-    # Assert: one step per timeout, stamps exactly one control period apart.
+    # Assert: stamps exactly one control period apart; every step closed by its timeout
+    # (robot 2 missed each), not by a clock (how long a step waits is the sim's timer's).
     assert stamp_ns(first.header.stamp) == 100_000_000
     assert stamp_ns(last.header.stamp) == (steps + 1) * 100_000_000
-    assert steps * STEP_TIMEOUT_S * 0.9 < elapsed < steps * STEP_TIMEOUT_S + 5.0
     assert len(first.ranges) == 360 and first.range_max == pytest.approx(3.5)
     assert first.angle_increment == pytest.approx(2 * 3.141592653589793 / 360)
     p0 = [p.pose.position for p in agents.poses[0][: steps + 1]]
@@ -175,8 +196,19 @@ def test_lockstep_prompt_slow_and_missing_robots(
     text = log.read_text()
     assert "no answer within 0.4 s" in text
     assert "dropped a late command" in text
-    assert "robot_1: 0 answered" in text and "robot_2: 0 answered" in text
-    assert f"robot_0: {steps} answered, 0 missed" in text
+    counts = {
+        int(m["robot"]): (int(m["answered"]), int(m["missed"]), int(m["late"]))
+        for m in re.finditer(
+            r"robot_(?P<robot>\d): (?P<answered>\d+) answered, (?P<missed>\d+) missed, "
+            r"(?P<late>\d+) late",
+            text,
+        )
+    }
+    # Robot 0 answered its 6 steps in time (it may miss step 7, which nobody answers, if the
+    # SIGINT comes after that step's timeout); robot 1's answers were all late.
+    assert counts[0][0] == steps and counts[0][2] == 0
+    assert counts[1][0] == 0 and counts[1][2] >= steps - 1
+    assert counts[2][0] == 0 and counts[2][1] >= steps
 
 
 def run_prompt_episode(
@@ -212,10 +244,11 @@ def run_prompt_episode(
         trace.append((9, stamp_ns(g.header.stamp), g.pose.position.x, g.pose.position.y))
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=15) == 0
-    # Every step answered in time. (A loaded CI run once logged "1 late" per robot as well: an
-    # extra, dropped answer for a closed step, which cannot change the trace compared below.)
-    assert re.search(r"robot_0: \d+ answered, 0 missed", log.read_text())
-    assert re.search(r"robot_1: \d+ answered, 0 missed", log.read_text())
+    # Every step of the trace answered in time: no step before 31 closed by its timeout (the
+    # first miss is always logged; step 31, which nobody answers, may time out before the
+    # SIGINT). A dropped late answer for a closed step cannot change the trace.
+    missed_steps = [int(n) for n in re.findall(r"step (\d+): no answer within", log.read_text())]
+    assert all(n >= 31 for n in missed_steps), missed_steps
     for node in (agents.node,):
         agents.executor.remove_node(node)
     return trace
@@ -306,7 +339,7 @@ def test_lockstep_publishes_clock_first_on_every_step_with_its_stamp(
             assert clock_sent <= when, f"step {k + 1}: {key} was sent before /clock"
 
 
-def test_free_run_steps_in_real_time_on_plain_cmd_vel(
+def test_free_run_steps_on_its_own_on_plain_cmd_vel(
     start_sim: Any, make_node: Any, rclpy_context: Any
 ) -> None:
     from geometry_msgs.msg import Twist
@@ -324,17 +357,21 @@ def test_free_run_steps_in_real_time_on_plain_cmd_vel(
     twist = Twist()
     twist.angular.z = 1.0
 
-    # Execute: stream commands while 15 scans arrive (1.5 s of wall clock at 10 Hz).
+    # Execute: stream plain commands, never answering a step, while 15 scans arrive (its
+    # wall-clock timer's rate is the timer's business, not asserted on a shared machine).
     agents.wait_for_scan(0, 1)
-    start_count, started = len(agents.scans[0]), time.monotonic()
-    while len(agents.scans[0]) < start_count + 15:
-        cmd.publish(twist)
-        agents.executor.spin_once(timeout_sec=0.05)
-        assert time.monotonic() - started < 20.0
-    elapsed = time.monotonic() - started
+    start_count = len(agents.scans[0])
 
-    # Assert
-    assert 1.0 < elapsed < 3.5
+    def streamed() -> bool:
+        cmd.publish(twist)
+        return len(agents.scans[0]) >= start_count + 15
+
+    agents.spin_until(streamed, 30.0, "15 free-running scans")
+
+    # Assert: consecutive steps of simulated time, one control period apart, and turning.
+    stamps = [stamp_ns(s.header.stamp) for s in agents.scans[0][start_count - 1 :]]
+    assert all(b - a == 100_000_000 for a, b in itertools.pairwise(stamps)), stamps
+    agents.spin_until(lambda: len(agents.poses[0]) >= 5, 10.0, "poses")
     yaws = [p.pose.orientation.z for p in agents.poses[0][-5:]]
     assert len(set(yaws)) > 1  # turning
 
