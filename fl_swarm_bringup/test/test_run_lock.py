@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -106,7 +105,6 @@ def test_the_experiment_leaves_a_run_alone_while_another_process_trains_it(tmp_p
     before = sorted(str(p.relative_to(run_dir)) for p in run_dir.rglob("*"))
 
     # Execute
-    started = time.monotonic()
     statuses = run_experiment(plan, out, jobs=1, executable=Path("/bin/false"), poll_s=0.01)
     claim.release()
 
@@ -116,4 +114,4 @@ def test_the_experiment_leaves_a_run_alone_while_another_process_trains_it(tmp_p
     ]
     assert sorted(str(p.relative_to(run_dir)) for p in run_dir.rglob("*")) == before
     assert not (out / "interrupted").exists()
-    assert time.monotonic() - started < 30
+    assert not (out / "logs" / f"{plan.runs[0].name}.log").exists()  # no process started for it
