@@ -77,7 +77,7 @@ RUN_NAME ?= make-run-$(shell date +%Y%m%d-%H%M%S)
 
 run: $(BUILD_STAMP)
 	$(ENV) $(FL_SWARM) train --config fl_swarm_bringup/config/make_run.yaml --name $(RUN_NAME) \
-		--evaluate 20
+		--evaluate 50
 
 bench: $(BUILD_STAMP)
 	$(ENV) $(VPY) benchmarks/run_all.py

@@ -2,9 +2,11 @@
 
 Every variant is ``fl-swarm train --in-process`` with ``make_run.yaml`` (4 robots, FLDDPG τ = 0.5,
 50 episodes ≤ 250 steps, the sync period from the 132 MB budget) plus the variant's overrides,
-then ``--evaluate 20`` (20 episodes per robot in the training arenas and in the unseen
-``eval_real_4x3``). Runs go ``--jobs`` at a time with one torch thread each; a variant whose
-``evaluation.json`` exists is not trained again, so the script resumes. Writes
+then ``fl-swarm evaluate RUN --set validation``: an ablation chooses, so it is measured on the
+``validation`` episodes (50 per robot in the training rooms and in the unseen ``eval_real_4x3``,
+solo and swarm; ``fl_swarm_bringup.evaluation``), never on the ``test`` episodes results are
+reported on. Runs go ``--jobs`` at a time with one torch thread each; a variant whose
+``evaluation-validation.json`` exists is not trained again, so the script resumes. Writes
 ``benchmarks/results/ablation.json`` (per variant: overrides, evaluation success / collision /
 timeout rates, the last 10 training episodes' outcomes and mean reward, wall time) and
 ``ablation.png`` (success bars and training reward curves).
@@ -19,6 +21,7 @@ import csv
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -29,11 +32,14 @@ from typing import Any
 import numpy as np
 
 from fl_swarm_bringup.experiment import RECIPES
-from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json
+from fl_swarm_bringup.reports import time_limit_evaluation_json
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 CONFIG = ROOT / "fl_swarm_bringup" / "config" / "make_run.yaml"
+VALIDATION_JSON = "evaluation-validation.json"
+"""``fl-swarm evaluate --set validation``'s results (``evaluation.evaluation_json``)."""
+UNSEEN_SOLO = "eval_real_4x3-solo"
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     "paper": (),
@@ -81,11 +87,14 @@ def run_dir(runs: Path, name: str, seed: int) -> Path:
 
 
 def train_argv(fl: Path, runs: Path, name: str, seed: int) -> list[str]:
-    argv = [str(fl), "train", "--in-process", "--config", str(CONFIG), "--seed", str(seed)]
-    argv += ["--runs-dir", str(runs), "--name", run_dir(runs, name, seed).name, "--evaluate", "20"]
+    """Train the variant, then evaluate it on the validation episodes (one shell command)."""
+    path = run_dir(runs, name, seed)
+    train = [str(fl), "train", "--in-process", "--config", str(CONFIG), "--seed", str(seed)]
+    train += ["--runs-dir", str(runs), "--name", path.name]
     for override in VARIANTS[name]:
-        argv += ["--set", override]
-    return argv
+        train += ["--set", override]
+    evaluate = [str(fl), "evaluate", str(path), "--set", "validation"]
+    return ["sh", "-c", f"{shlex.join(train)} && {shlex.join(evaluate)}"]
 
 
 def training_tail(path: Path, last: int = 10) -> dict[str, Any]:
@@ -120,7 +129,7 @@ def saturation(path: Path) -> dict[str, float]:
 
     from fl_swarm_agent.ddpg import DDPGAgent
     from fl_swarm_bringup.evaluation import final_policies
-    from fl_swarm_bringup.launcher import load_run_config
+    from fl_swarm_bringup.run_config import load_run_config
 
     learning, _ = load_run_config(path / "config.yaml")
     v_sat, w_sat, speed, wants_speed, stuck = [], [], [], [], []
@@ -150,9 +159,9 @@ def saturation(path: Path) -> dict[str, float]:
 
 
 def result_of(path: Path, name: str, seed: int) -> dict[str, Any]:
-    evaluation = json.loads((path / EVALUATION_JSON).read_text())["layouts"]
+    evaluation = json.loads((path / VALIDATION_JSON).read_text())["layouts"]
     summary = json.loads((path / "summary.json").read_text())
-    long_path = path / time_limit_evaluation_json(1024)  # benchmarks/bench_time_limit.py
+    long_path = path / time_limit_evaluation_json(1024)  # bench_time_limit.py (old protocol)
     long = json.loads(long_path.read_text())["layouts"] if long_path.is_file() else {}
     return {
         "variant": name,
@@ -184,7 +193,7 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
     y = np.arange(len(results))
     for offset, layout, label in (
         (-0.2, "train_4x4", "training arenas"),
-        (0.2, "eval_real_4x3", "unseen arena"),
+        (0.2, UNSEEN_SOLO, "unseen arena, one robot at a time"),
     ):
         bars.barh(
             y + offset,
@@ -230,7 +239,7 @@ def main() -> int:
         (name, seed)
         for seed in range(args.seeds)
         for name in names
-        if not (run_dir(args.runs_dir, name, seed) / EVALUATION_JSON).is_file()
+        if not (run_dir(args.runs_dir, name, seed) / VALIDATION_JSON).is_file()
         and not args.report_only
     ]
     args.runs_dir.mkdir(parents=True, exist_ok=True)
@@ -261,18 +270,18 @@ def main() -> int:
         result_of(run_dir(args.runs_dir, name, seed), name, seed)
         for name in VARIANTS
         for seed in range(args.seeds)
-        if (run_dir(args.runs_dir, name, seed) / EVALUATION_JSON).is_file()
+        if (run_dir(args.runs_dir, name, seed) / VALIDATION_JSON).is_file()
     ]
     print(
         f"\n{'variant':<40} {'train':>6} {'unseen':>7} {'coll.':>6} {'timeout':>8} "
         f"{'v sat.':>7} {'ω sat.':>7} {'stuck':>6} {'1024 steps':>11}  last 10"
     )
     for r in results:
-        train, unseen = r["evaluation"]["train_4x4"], r["evaluation"]["eval_real_4x3"]
+        train, unseen = r["evaluation"]["train_4x4"], r["evaluation"][UNSEEN_SOLO]
         sat = r["actor_saturation"]
         long = r["success_paper_time_limit"]
         long_text = (
-            f"{100 * long['train_4x4']:.0f}/{100 * long['eval_real_4x3']:.0f} %" if long else "-"
+            f"{100 * long['train_4x4']:.0f}/{100 * long[UNSEEN_SOLO]:.0f} %" if long else "-"
         )
         print(
             f"{r['variant'] + ' s' + str(r['seed']):<40} {100 * train['success_rate']:5.0f}% "

@@ -57,7 +57,7 @@ from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.robot import CONTROLLER_STATE_FILE
 from fl_swarm_bringup import cli, training
-from fl_swarm_bringup.evaluation import evaluate_run, final_policies
+from fl_swarm_bringup.evaluation import evaluate_run, evaluation_entry, final_policies
 from fl_swarm_bringup.plots import average_over_agents, rewards_by_robot, rolling_mean
 from fl_swarm_bringup.reports import load_episodes, load_transfers
 from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config
@@ -164,8 +164,10 @@ def run_one(
             downloads[transfer.robot_id] += 1
     states = final_controller_states(run.run_dir, robots)
     curve = average_over_agents(rewards_by_robot(load_episodes(run.run_dir)))
-    layouts = evaluation["layouts"]
-    train_layout = next(name for name in layouts if name != EVAL_LAYOUT)
+    rooms, solo = (evaluation_entry(evaluation, mode) for mode in ("rooms", "solo"))
+    assert rooms is not None and solo is not None, "evaluate_run evaluates rooms and solo"
+    layouts = {rooms[0]: rooms[1], EVAL_LAYOUT: solo[1]}  # the unseen arena one robot at a time
+    train_layout = rooms[0]
     measured_cycle = (
         max((sent[r] + received[r]) / downloads[r] for r in range(robots) if downloads[r])
         if any(downloads.values())

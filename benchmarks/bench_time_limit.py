@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from fl_swarm_bringup.evaluation import evaluation_entry
 from fl_swarm_bringup.reports import EVALUATION_JSON, time_limit_evaluation_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,12 +52,15 @@ def finished_runs(folders: list[Path]) -> list[Path]:
 
 
 def outcome_rates(evaluation: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """The rates of the training rooms and of the unseen arena one robot at a time (as the
+    old-protocol files had them), by layout."""
     keys = ("success_rate", "collision_rate", "timeout_rate", "stalled_rate", "completion_time_s")
-    return {
-        layout: {k: evaluation["layouts"][layout].get(k) for k in keys}
-        for layout in LAYOUTS
-        if layout in evaluation["layouts"]
-    }
+    rates = {}
+    for layout, mode in zip(LAYOUTS, ("rooms", "solo"), strict=True):
+        found = evaluation_entry(evaluation, mode)
+        if found is not None:
+            rates[layout] = {k: found[1].get(k) for k in keys}
+    return rates
 
 
 def label(run: Path) -> str:
