@@ -24,7 +24,7 @@ from fl_swarm_bringup.reports import episodes_done, load_episodes, load_transfer
 from fl_swarm_bringup.run_config import LaunchError, resolve_config
 from fl_swarm_bringup.supervisor import Supervisor
 from fl_swarm_msgs_py import topics, wire
-from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
+from fl_swarm_msgs_py.qos import FEDERATED_READER_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -39,6 +39,7 @@ from swarm_runs import (  # noqa: E402
     missing_run_files,
     run_config,
     train_argv,
+    training_over,
 )
 
 
@@ -76,59 +77,71 @@ class WireRecorder:
     def __init__(self, context):
         self.node = rclpy.create_node("wire_recorder", context=context)
         self.payloads: dict[str, list[bytes]] = {topics.MODEL_UPLOAD: [], topics.GLOBAL_MODEL: []}
-        for name in self.payloads:
-            self.node.create_subscription(
+        self.subscriptions = {
+            name: self.node.create_subscription(
                 UInt8MultiArray,
                 name,
                 lambda msg, name=name: self.payloads[name].append(from_ros(msg)),
-                FEDERATED_TOPIC_QOS[name],
+                FEDERATED_READER_QOS[name],
             )
+            for name in self.payloads
+        }
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
 
-    def spin_while(self, condition, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while condition() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+    def matched(self, uploaders: int) -> bool:
+        """Matched to every robot's upload writer and the aggregator's global-model writer."""
+        return (
+            self.subscriptions[topics.MODEL_UPLOAD].get_publisher_count() >= uploaders
+            and self.subscriptions[topics.GLOBAL_MODEL].get_publisher_count() >= 1
+        )
 
 
-def test_four_agents_hard_round_average_the_pre_round_actors(
-    tmp_path, rclpy_context, ros_domain_id
-):
-    # Prepare: 4 robots, two short episodes each, a hard (τ = 0) FLDDPG round after each.
+def test_four_agents_hard_round_average_the_pre_round_actors(tmp_path, rclpy_context):
+    # Prepare: 4 robots, two short episodes each, a hard (τ = 0) FLDDPG round after each. The
+    # upload topic keeps no history for a late joiner, so the recorder must hear every writer
+    # before the first upload: the aggregator and the agents start first, and the sim (without
+    # which no episode runs, so nothing is uploaded) only once the recorder has matched them all.
     run = run_config(tmp_path, "hard", 4, 2, 30, "federated.soft_update_tau=0.0")
     recorder = WireRecorder(rclpy_context)
-    # Execute: the launcher runs the graph in this thread; the recorder spins meanwhile.
-    import threading
+    specs = graph_specs(run, step_timeout_s=training.DEFAULT_STEP_TIMEOUT_S)
+    deadline = time.monotonic() + 300
 
-    failure: list[BaseException] = []
+    def spin_until(condition, what, supervisor):
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            supervisor.check()
+            recorder.executor.spin_once(timeout_sec=0.05)
 
-    def train():
-        try:
-            training.train_graph(run, resume=False, domain_id=ros_domain_id)
-        except BaseException as error:
-            failure.append(error)
+    # Execute
+    with Supervisor() as supervisor:
+        for spec in specs:
+            if spec.name != "sim_node":
+                supervisor.start(spec)
+        spin_until(lambda: recorder.matched(4), "the recorder matched to every writer", supervisor)
+        (sim,) = [spec for spec in specs if spec.name == "sim_node"]
+        supervisor.start(sim)
+        spin_until(lambda: training_over(run), "every robot's final checkpoint", supervisor)
+        spin_until(
+            lambda: len(recorder.payloads[topics.GLOBAL_MODEL]) >= 2,
+            "both rounds' global models",
+            supervisor,
+        )
 
-    thread = threading.Thread(target=train)
-    thread.start()
-    recorder.spin_while(thread.is_alive, timeout_s=300)
-    thread.join(timeout=5)
-    assert not failure, failure
-    # Assert: every robot uploaded once per round; after the last (hard) round each robot holds
-    # exactly the average of that round's uploads.
-    # The robots' own logs hold every upload; the recorder, a late joiner on a loaded machine,
-    # may miss a round-1 upload sent before it matched that robot's writer (seen once in CI),
-    # so it must hold only the last round's four, whose weights the final models must average.
+    # Assert: every robot uploaded once per round, and the recorder heard every upload; after
+    # the last (hard) round each robot holds exactly the average of that round's uploads.
     transfers = load_transfers(run.run_dir)
-    assert sorted((t.round, t.robot_id) for t in transfers if t.direction == "up") == [
-        (r, i) for r in (1, 2) for i in range(4)
-    ]
+    rounds_and_robots = [(r, i) for r in (1, 2) for i in range(4)]
+    assert sorted((t.round, t.robot_id) for t in transfers if t.direction == "up") == (
+        rounds_and_robots
+    )
     uploads = {
         (u.round, u.robot_id): (u, len(p))
         for p in recorder.payloads[topics.MODEL_UPLOAD]
         for u in [wire.decode(p)]
     }
-    assert set(uploads) <= {(r, i) for r in (1, 2) for i in range(4)}
+    assert sorted(uploads) == rounds_and_robots
+    assert len(recorder.payloads[topics.MODEL_UPLOAD]) == len(rounds_and_robots)
     last = [uploads[(2, i)][0] for i in range(4)]
     average = {
         name: np.mean([u.tensors[name].astype(np.float64) for u in last], axis=0)
@@ -146,6 +159,7 @@ def test_four_agents_hard_round_average_the_pre_round_actors(
     globals_by_round = {
         wire.decode(p).round: len(p) for p in recorder.payloads[topics.GLOBAL_MODEL]
     }
+    assert sorted(globals_by_round) == [1, 2]
     downs = sorted((t.round, t.bytes) for t in transfers if t.direction == "down")
     assert downs == sorted((r, size) for r, size in globals_by_round.items() for _ in range(4))
     recorder.node.destroy_node()
