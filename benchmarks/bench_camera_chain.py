@@ -32,12 +32,12 @@ from camera_chain import ROBOT, ChainRun, run_chain, sim_render_ms  # noqa: E402
 
 from fl_swarm_agent.metrics import completion_time, success_rate  # noqa: E402
 from fl_swarm_bringup import node_set  # noqa: E402
-from fl_swarm_bringup.evaluation import evaluation_episodes  # noqa: E402
+from fl_swarm_bringup.evaluation import PROTOCOL, evaluation_episodes  # noqa: E402
 from fl_swarm_bringup.run_config import load_run_config  # noqa: E402
 from fl_swarm_msgs_py.executables import find_node_executable  # noqa: E402
 
-SEED = 10_000
-"""The evaluation seed of ``fl-swarm evaluate`` for a seed-0 run: starts and goals unseen."""
+EPISODE_SET = "test"
+"""The held-out episodes results report on (fl_swarm_sim.episode_sets): none trained on."""
 
 
 def train_policy(runs: Path) -> Path:
@@ -100,7 +100,8 @@ def main() -> int:
         "policy": str(checkpoint.relative_to(policy_run.parent)),
         "episodes_per_way": args.episodes,
         "steps_per_episode": learning.training.steps_per_episode,
-        "seed": SEED,
+        "episode_set": EPISODE_SET,
+        "protocol": PROTOCOL,
         "camera_rate_hz": 5.0,
         "machine": f"{platform.node()}, {os.cpu_count()} cores, load {os.getloadavg()}",
     }
@@ -109,7 +110,7 @@ def main() -> int:
         out_dir = args.work / f"{stamp}_{way}"
         run = run_chain(
             checkpoint, overrides, out_dir, camera_poses=camera_poses, episodes=args.episodes,
-            seed=SEED, timeout_s=timeout,
+            seed=0, episode_set=EPISODE_SET, timeout_s=timeout,
         )  # fmt: skip
         results[way] = summary(run, out_dir)
         results[way]["goals"] = [[round(x, 3), round(y, 3)] for x, y in run.goals[: args.episodes]]

@@ -156,6 +156,7 @@ def chain_specs(
     seed: int,
     camera_rate_hz: float,
     big_shm: bool = True,
+    episode_set: str = "train",
 ) -> list[ProcessSpec]:
     """sim_node, localiser_node and robot 0's agent_node (eval) of one run."""
     logs = out_dir / "logs"
@@ -168,6 +169,7 @@ def chain_specs(
         "num_robots": 1,
         "layout": LAYOUT,
         "seed": seed,
+        "episode_set": episode_set,
         "mode": "free_run",
         "camera": True,
         "camera_rate_hz": camera_rate_hz,
@@ -214,9 +216,10 @@ def run_chain(
     timeout_s: float,
     camera_rate_hz: float = 5.0,
     big_shm: bool = True,
+    episode_set: str = "train",
 ) -> ChainRun:
-    """Run robot 0's policy for ``episodes`` episodes; ``overrides`` must set the agent's
-    ``training.episodes`` to ``episodes``."""
+    """Run robot 0's policy for ``episodes`` episodes (``episode_set``: the sim node's, e.g.
+    ``test``); ``overrides`` must set the agent's ``training.episodes`` to ``episodes``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     pose_topic = topics.robot_topic(ROBOT, topics.POSE if camera_poses else LOCALISED_POSE)
     recorder = _Recorder(pose_topic)
@@ -225,7 +228,7 @@ def run_chain(
         with Supervisor() as supervisor:
             for spec in chain_specs(
                 policy, overrides, out_dir, camera_poses=camera_poses, seed=seed,
-                camera_rate_hz=camera_rate_hz, big_shm=big_shm,
+                camera_rate_hz=camera_rate_hz, big_shm=big_shm, episode_set=episode_set,
             ):  # fmt: skip
                 supervisor.start(spec)
 

@@ -23,6 +23,7 @@ from fl_swarm_msgs_py.parameters import (
     parameter,
 )
 from fl_swarm_sim.arena import ArenaConfig
+from fl_swarm_sim.episode_sets import EPISODE_SETS, held_out_seed
 from fl_swarm_sim.layouts import LayoutError, load_layout
 from fl_swarm_sim.lidar import LidarConfig
 
@@ -60,6 +61,12 @@ class SimNodeConfig(NodeParameters):
         known_layout,
     )
     seed: int = parameter(0, "Seeds start/goal sampling and lidar noise.")
+    episode_set: str = parameter(
+        "train",
+        "Starts and goals: 'train' (from seed) or a held-out set no run trains on, "
+        "'validation' or 'test' (fixed seeds of fl_swarm_sim.episode_sets; seed is then unused).",
+        one_of(EPISODE_SETS),
+    )
     mode: str = parameter(
         "lockstep",
         "'lockstep' (step when all robots answered or timed out) or 'free_run' (real time).",
@@ -193,7 +200,11 @@ class SimNodeConfig(NodeParameters):
         return ArenaConfig(
             num_robots=self.num_robots,
             layout=self.layout,
-            seed=self.seed,
+            seed=(
+                self.seed
+                if self.episode_set == "train"
+                else held_out_seed(self.episode_set, self.layout)  # type: ignore[arg-type]
+            ),
             control_rate_hz=self.control_rate_hz,
             physics_rate_hz=self.physics_rate_hz,
             lidar=self.lidar_config(),

@@ -68,3 +68,11 @@ def test_training_seeds_are_checked_against_the_train_range() -> None:
     with pytest.raises(ValueError, match="held-out episode sets"):
         held_out_seed("train", "train_4x4")  # type: ignore[arg-type]
     assert np.random.SeedSequence(held_out_seed("validation", "x")).entropy is not None
+
+
+def test_the_sim_node_serves_a_held_out_set_by_name() -> None:
+    from fl_swarm_sim.node_config import SimNodeConfig
+
+    config = SimNodeConfig.from_values({"episode_set": "test", "layout": "eval_real_4x3"})
+    assert config.to_arena_config().seed == held_out_seed("test", "eval_real_4x3")
+    assert SimNodeConfig.from_values({"seed": 7}).to_arena_config().seed == 7
