@@ -956,6 +956,103 @@ def compression_codec() -> str:
     return markdown(header, rows, note)
 
 
+FLOOD = "flood.json"
+FLOOD_TOPICS = {"/fl_swarm/global_model": "global model", "/fl_swarm/model_upload": "model upload"}
+
+
+def late(seconds: float) -> str:
+    return f"{1000 * seconds:.0f} ms" if seconds < 0.1 else f"{seconds:.2f} s"
+
+
+@table("flood-readers", FLOOD)
+def flood_readers() -> str:
+    flood = read_json(FLOOD)
+    top = {row["topic"]: row for row in flood["top_rate"]}
+
+    def run(topic: str, history: str, executor: str) -> Mapping[str, Any]:
+        found: Mapping[str, Any]
+        (found,) = (
+            row
+            for row in flood["survival"]
+            if row["topic"] == topic
+            and row["reader_history"].startswith(history)
+            and row["reader_executor"] == executor
+        )
+        return found
+
+    def kept(row: Mapping[str, Any]) -> str:
+        return f"{row['genuine_received']} / {row['genuine_sent']}"
+
+    def control(row: Mapping[str, Any]) -> str:
+        return f"{row['control_received']}, p95 {late(row['control_latency_s']['p95'])}"
+
+    swarm, keep_all = "KEEP_LAST", "KEEP_ALL"
+    events, waitset = "EventsExecutor", "SingleThreadedExecutor"
+    rows = [
+        [
+            "top rate of one Python publisher (`tests/hostile.py`'s catalogue)",
+            *[f"{top[t]['hostile_per_s']:,} /s" for t in FLOOD_TOPICS],
+        ],
+        [
+            "genuine messages kept, KEEP_LAST 16 reader (the swarm's), EventsExecutor",
+            *[kept(run(t, swarm, events)) for t in FLOOD_TOPICS],
+        ],
+        [
+            "genuine messages kept, KEEP_ALL reader",
+            *[
+                f"{kept(r)}, ≤ {r['genuine_latency_s']['max']:.1f} s late"
+                for r in (run(t, keep_all, events) for t in FLOOD_TOPICS)
+            ],
+        ],
+        [
+            f"{1 / flood['control_period_s']:g} Hz control callbacks in the same executor "
+            f"(of {run(next(iter(FLOOD_TOPICS)), swarm, events)['control_expected']}): "
+            "KEEP_LAST 16 / KEEP_ALL",
+            *[
+                f"{control(run(t, swarm, events))} / {control(run(t, keep_all, events))}"
+                for t in FLOOD_TOPICS
+            ],
+        ],
+        [
+            "the same, KEEP_LAST 16 on a SingleThreadedExecutor",
+            *[control(run(t, swarm, waitset)) for t in FLOOD_TOPICS],
+        ],
+    ]
+    return markdown(["", *FLOOD_TOPICS.values()], rows)
+
+
+@table("flood-graph", FLOOD)
+def flood_graph() -> str:
+    flood = read_json(FLOOD)
+    rows = []
+    for run in flood["graph"]:
+        rate = run["rate_asked_per_s"]
+        if rate == "top":
+            label = f"as fast as the flooder goes ({run['hostile_per_s']:,} /s reached)"
+        else:
+            label = f"{rate:,.0f} /s ({rate / 5:,.0f} per topic)"
+        rounds = f"{run['rounds_closed_by_quorum_with_both']} / 2"
+        if run["run_finished_within_s"] is None:
+            rounds += f" (not over in {run['run_s']:.0f} s)"
+        rows.append(
+            [
+                label,
+                rounds,
+                " + ".join(str(n) for n in run["rounds_merged_per_robot"]),
+                str(run["sim_steps_without_an_answer"]),
+                "yes" if run["survived"] else "no",
+            ]
+        )
+    header = [
+        "flood over the five topics",
+        "rounds by quorum with both",
+        "downloads merged",
+        "sim steps unanswered in 10 s",
+        "equals the clean run",
+    ]
+    return markdown(header, rows)
+
+
 # --- docs/localiser.md -------------------------------------------------------------------------
 
 

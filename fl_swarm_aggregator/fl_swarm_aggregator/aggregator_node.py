@@ -4,8 +4,9 @@ The maths and the round orchestration live in :mod:`fl_swarm_aggregator.strategi
 strategy ``federated.strategy`` names, built by ``make_server_strategy``); this node decodes what
 arrives, hands it over, publishes what comes back, meters, logs and checkpoints.
 
-Topics (names from :mod:`fl_swarm_msgs_py.topics`, QoS from ``FEDERATED_TOPIC_QOS``, every one a
-std_msgs/UInt8MultiArray carrying a :mod:`fl_swarm_msgs_py.wire` payload):
+Topics (names from :mod:`fl_swarm_msgs_py.topics`, QoS from ``FEDERATED_TOPIC_QOS``, readers
+from ``FEDERATED_READER_QOS``, every one a std_msgs/UInt8MultiArray carrying a
+:mod:`fl_swarm_msgs_py.wire` payload):
 
 ================================  ==========  ==============================  ==================
 topic                             direction   QoS                             payload
@@ -113,7 +114,7 @@ from fl_swarm_aggregator.strategies import OVER_BUDGET, ServerStrategy, make_ser
 from fl_swarm_msgs_py import topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.parameters_ros import declare_parameters
-from fl_swarm_msgs_py.qos import FEDERATED_TOPIC_QOS
+from fl_swarm_msgs_py.qos import FEDERATED_READER_QOS, FEDERATED_TOPIC_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
 from fl_swarm_msgs_py.transport import CHUNKED
@@ -221,7 +222,7 @@ class AggregatorNode(Node):
                     UInt8MultiArray,
                     topic,
                     partial(self._on_upload, topic),
-                    FEDERATED_TOPIC_QOS[topic],
+                    FEDERATED_READER_QOS[topic],
                 )
                 for topic in UPLOAD_TOPICS
             ]

@@ -124,7 +124,16 @@ FEDERATED_TOPIC_QOS: Mapping[str, QoSProfile] = MappingProxyType(
 READER_DEPTH = 16
 """Queue of a federated subscription: its writer may keep one sample (the latest state), but a
 reader keeping one would lose a genuine download whenever any other message on the topic (a
-status burst, a flood of junk) arrives before its callback runs; it must count those instead."""
+status burst, a flood of junk) arrives before its callback runs; it must count those instead.
+
+Every publisher on a topic shares a keyless topic's one instance, so a genuine sample survives
+only if its node takes it before 16 more arrive: against a flood of F messages/s on the topic,
+within 16 / F s (0.4 s at ``tests/test_graph_hostile.py``'s 40 per topic). One local Python
+publisher reaches 3,000-10,000 per topic, faster than a node takes them, and a 16-deep reader
+then kept 9 of 100 genuine global models (``benchmarks/bench_flood.py``). KEEP_ALL loses none
+(Fast DDS refuses samples beyond 5,000 and their writers repair them), but the node's executor
+then runs its scan and timers behind that backlog, seconds late: a denial of service instead.
+docs/links-and-security.md states the limit."""
 
 FEDERATED_READER_QOS: Mapping[str, QoSProfile] = MappingProxyType(
     {
