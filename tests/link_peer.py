@@ -5,25 +5,35 @@
     python tests/link_peer.py send --scheme dds|chunked --count N --encoding float32 [--deadline S]
 
 Both print one JSON object per line on stdout (``ready``, ``sent``, ``recv``, ``result``) with
-``time.monotonic()`` stamps; the monotonic clock is shared by every namespace of one host, so
-the parent computes latencies from them. ``dds`` publishes each encoded ``ModelUpload`` as one
-``UInt8MultiArray`` with ``FEDERATED_QOS`` (what the nodes do today); ``chunked`` sends it
-through ``fl_swarm_msgs_py.transfer_ros``. The sender starts the next upload when the previous
-one is finished (dds: published; chunked: acked or failed), then spins until SIGINT so DDS can
-still repair what it sent. Uploads are paper-size (``budget.model_tensors(AgentConfig())``)
-with random weights, decoded on arrival with the expected tensor spec.
+``time.monotonic()`` stamps, and nothing else: whatever else writes to file descriptor 1 (Fast
+DDS's console log, e.g. "RTPS_TRANSPORT_SHM Error ... open_and_lock_file failed", which once
+broke the parent's parser in a loaded run) goes to stderr. The monotonic clock is shared by
+every namespace of one host, so the parent computes latencies from them. ``dds`` publishes
+each encoded ``ModelUpload`` as one ``UInt8MultiArray`` with ``FEDERATED_QOS`` (what the nodes
+do today); ``chunked`` sends it through ``fl_swarm_msgs_py.transfer_ros``. The sender starts
+the next upload when the previous one is finished (dds: published; chunked: acked or failed),
+then spins until SIGINT so DDS can still repair what it sent. Uploads are paper-size
+(``budget.model_tensors(AgentConfig())``) with random weights, decoded on arrival with the
+expected tensor spec.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
 from pathlib import Path
 from types import FrameType
 from typing import Any
+
+EVENTS = os.fdopen(os.dup(sys.stdout.fileno()), "w", buffering=1)
+"""The events channel: the original stdout. File descriptor 1 becomes stderr before rclpy
+(and with it Fast DDS) is loaded."""
+sys.stdout.flush()
+os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
 
 ROOT = Path(__file__).resolve().parents[1]
 for _package in ("fl_swarm_msgs_py", "fl_swarm_agent"):
@@ -42,7 +52,7 @@ from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros  # noqa: E402
 
 
 def emit(event: str, **fields: object) -> None:
-    print(json.dumps({"event": event, "t": time.monotonic(), **fields}), flush=True)
+    print(json.dumps({"event": event, "t": time.monotonic(), **fields}), file=EVENTS, flush=True)
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
