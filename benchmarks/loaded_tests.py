@@ -175,6 +175,7 @@ def main() -> int:
             result["runs_all_passed"] = sum(all(f["ok"] for f in r["files"].values()) for r in done)
             result["minutes"] = round((time.monotonic() - started) / 60, 1)
             args.out.write_text(json.dumps(result, indent=2) + "\n")
+        args.out.write_text(json.dumps(result, indent=2) + "\n")  # with an early stop's reason
     finally:
         for hog in hogs:
             hog.kill()
