@@ -277,8 +277,10 @@ def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
             and sum(aggregator.received.values())
             == aggregator.strategy.collector.counts["accepted"]
             + sum(aggregator.rejected().values())
+            + aggregator.repeats.total()
             and all(
-                agent.received[t] == agent.applied[t] + agent.rejected_by_topic[t]
+                agent.received[t]
+                == agent.applied[t] + agent.rejected_by_topic[t] + agent.repeats[t]
                 for t in (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD)
             )
             and harness.applied_round == aggregator.strategy.history[-1].round

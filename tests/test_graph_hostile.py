@@ -3,10 +3,13 @@
 The lockstep graph takes exactly the in-process run's decisions (``test_graph.py``). Here a
 flooder node in the test process records the swarm's genuine federated traffic and publishes
 junk, truncated, wrong-kind, mis-shaped, future-round, unknown-robot and replayed payloads on
-all five federated topics for the whole run, at the rate the swarm survives (``FLOOD_RATE_HZ``),
-and the run must still close every round with both robots, merge every download and produce
-the clean in-process run's per-episode rewards, final weights and robot-side bytes, bit for bit,
-while the aggregator and the agents count what they refused.
+all five federated topics for the whole run, as fast as it can (``FLOOD_RATE_HZ``), and the run
+must still close every round with both robots, merge every download and produce the clean
+in-process run's per-episode rewards, final weights and robot-side bytes, bit for bit, while the
+aggregator and the agents count what they refused. The flood pushes genuine messages out of
+the nodes' 16-deep readers; they come through because robots send an upload again until they
+hear that the aggregator holds it or merge its download (``fl_swarm_msgs_py.redelivery``), and
+the agents' scans wait behind no junk (``fl_swarm_msgs_py.side_reader``).
 
 The sim node, which drives every step, starts only once the flooder has matched every reader of
 the aggregator and the agents: on a loaded CI machine discovery once took longer than the whole
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import ast
 import csv
+import math
 import re
 import sys
 import threading
@@ -44,12 +48,10 @@ from swarm_runs import TINY, final_weights, run_config, training_over
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
-FLOOD_RATE_HZ = 200.0
-"""Hostile messages per second, over all five topics: 40 per topic, so a 16-deep reader keeps a
-genuine message while its node takes it within 0.4 s (``fl_swarm_msgs_py.qos.READER_DEPTH``).
-That is the rate the swarm survives: at 1,000 the agents leave sim steps unanswered, and one
-local publisher's top rate, 3,000-10,000 per topic, is a denial of service, whatever the readers
-keep (``benchmarks/bench_flood.py``, docs/links-and-security.md)."""
+FLOOD_RATE_HZ = math.inf
+"""Hostile messages per second over all five topics: as many as the flooder's one Python process
+publishes (~2,400-2,800/s here, sharing the two cores with the swarm; 3,000-10,000 per topic
+alone, ``benchmarks/bench_flood.py``), the highest rate a local publisher reaches."""
 RUN_TIMEOUT_S = 120.0
 """How long the flooded run may take (a clean one takes ~20 s on a loaded machine)."""
 
@@ -193,9 +195,12 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     ):
         assert refused[(topics.MODEL_UPLOAD, reason)] > 0, f"aggregator counted no {reason}"
     assert refused[(topics.EXPERIENCE_UPLOAD, "wrong_kind")] > 0
-    # A replayed upload is refused as late or duplicate, if the flooder had read a genuine one
-    # to replay while the aggregator listened (not always on a loaded machine, see above).
+    # A replayed upload is refused as late or duplicate, or taken for the robot's own repeat
+    # (same bytes), if the flooder had read a genuine one to replay while the aggregator
+    # listened (not always on a loaded machine, see above).
+    repeats = re.findall(r"stopped: .*; repeated uploads (\d+)", aggregator_log)
     replayed = sum(refused[(topics.MODEL_UPLOAD, r)] for r in ("late", "duplicate"))
+    replayed += int(repeats[0]) if repeats else 0
     if flooder.sent_matched[f"{topics.MODEL_UPLOAD} replayed_round"]:
         assert replayed > 0, "no replayed upload was refused"
     for topic in (topics.MODEL_UPLOAD, topics.EXPERIENCE_UPLOAD):

@@ -5,8 +5,8 @@ Under the robot's namespace (``/robot_<i>``), names from :mod:`fl_swarm_msgs_py.
 =======================  ==========================  ===================  ====================
 name                     type                        QoS                  direction
 =======================  ==========================  ===================  ====================
-``scan``                 sensor_msgs/LaserScan       ``SENSOR_QOS``       in: one decision each
-``pose``                 geometry_msgs/PoseStamped   ``SENSOR_QOS``       in
+``scan``                 sensor_msgs/LaserScan       ``sensor_qos``       in: one decision each
+``pose``                 geometry_msgs/PoseStamped   ``sensor_qos``       in
 ``goal``                 geometry_msgs/PoseStamped   ``LATEST_STATE_QOS`` in
 ``cmd_vel``              geometry_msgs/Twist         ``COMMAND_QOS``      out (hardware, free-run)
 ``cmd_vel_stamped``      geometry_msgs/TwistStamped  ``COMMAND_QOS``      out (lockstep, instead)
@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections import Counter
 from functools import partial
@@ -65,6 +66,7 @@ import numpy as np
 import torch
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
@@ -74,7 +76,7 @@ from fl_swarm_agent.agent_params import AgentNodeConfig, ParameterError
 from fl_swarm_agent.observation import ScanGeometry, clean_ranges, min_valid_range
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
-from fl_swarm_msgs_py import topics, transfer, wire
+from fl_swarm_msgs_py import redelivery, topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.planar import quaternion_to_yaw
@@ -83,9 +85,10 @@ from fl_swarm_msgs_py.qos import (
     FEDERATED_READER_QOS,
     FEDERATED_TOPIC_QOS,
     LATEST_STATE_QOS,
-    SENSOR_QOS,
+    sensor_qos,
 )
 from fl_swarm_msgs_py.ros_bridge import from_ros, to_ros
+from fl_swarm_msgs_py.side_reader import SideReader
 from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
 from fl_swarm_msgs_py.transport import CHUNKED
 
@@ -128,6 +131,7 @@ class AgentNode(Node):
             else None
         )
         self._load_initial_state()
+        self._counts_lock = threading.Lock()
         self.rejected: Counter[str] = Counter()
         """Federated messages refused, per reason (wire reasons and the strategy's own)."""
         self.received: Counter[str] = Counter()
@@ -135,6 +139,14 @@ class AgentNode(Node):
         self.rejected_by_topic: Counter[str] = Counter()
         self.applied: Counter[str] = Counter()
         """Downloads merged into the learner, per topic."""
+        self.repeats: Counter[str] = Counter()
+        """Downloads that repeat one already merged (a republished or replayed one), per topic:
+        recognised by digest, neither applied nor rejected."""
+        self.uploads_resent = 0
+        """Uploads sent again because no word came that the aggregator holds them."""
+        self._pending_uploads: dict[str, redelivery.PendingUpload] = {}
+        """dds uploads of the round this robot waits for, kept to send again."""
+        self._merged = redelivery.RecentDigests()
         self.sensor_faults: Counter[str] = Counter()
         """Faulty sensor samples (and non-finite commands) per kind."""
         self.skipped_decisions = 0
@@ -155,8 +167,9 @@ class AgentNode(Node):
         self._min_goal_ns = 0
         self._stopped_by_watchdog = False
 
-        self.create_subscription(LaserScan, topics.SCAN, self._on_scan, SENSOR_QOS)
-        self.create_subscription(PoseStamped, topics.POSE, self._on_pose, SENSOR_QOS)
+        sensors = sensor_qos(self.params.lockstep)
+        self.create_subscription(LaserScan, topics.SCAN, self._on_scan, sensors)
+        self.create_subscription(PoseStamped, topics.POSE, self._on_pose, sensors)
         self.create_subscription(PoseStamped, topics.GOAL, self._on_goal, LATEST_STATE_QOS)
         self._cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
         self._stamped_pub = (
@@ -191,14 +204,24 @@ class AgentNode(Node):
                 name: self.create_publisher(UInt8MultiArray, name, FEDERATED_TOPIC_QOS[name])
                 for name in set(_UPLOAD_TOPIC.values())
             }
+        # The federated readers on a thread of their own: a flood on them must not hold up
+        # the scans and timers (side_reader). Counters are shared with it, under a lock.
+        self._federated = SideReader(self)
         for name in dds_downloads:
-            self.create_subscription(
+            self._federated.subscribe(
                 UInt8MultiArray,
                 name,
-                lambda msg, topic=name: self._on_download(topic, from_ros(msg)),
+                lambda msg, topic=name: self._on_side_download(topic, from_ros(msg)),
                 FEDERATED_READER_QOS[name],
             )
+        self._federated.start()
         self.create_timer(self.params.watchdog_period_s, self._watchdog)
+        # Wall clock: in lockstep, simulated time stands still while the robot waits for a round.
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self._upload_pubs:
+            self.create_timer(
+                self.config.federated.resend_period_s / 4, self._resend_due, clock=self._steady
+            )
         self.get_logger().info(
             f"robot {self.params.robot_id}: {self.params.mode} with "
             f"{self.config.federated.strategy}, "
@@ -410,6 +433,9 @@ class AgentNode(Node):
                 )
             else:
                 self._held_uploads.append((topic, payload))
+                self._pending_uploads[topic] = redelivery.PendingUpload(
+                    topic, payload, message.round, self.params.robot_id, time.monotonic()
+                )
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
         self._flush_held_uploads()
@@ -433,6 +459,27 @@ class AgentNode(Node):
         self._held_uploads_warned = bool(still_held)
         self._held_uploads = still_held
 
+    def _resend_due(self) -> None:
+        """Send again the uploads of the round this robot waits for that nobody has confirmed
+        (``fl_swarm_msgs_py.redelivery``): junk or a loss may have pushed the upload, or its
+        download, out of a reader's queue."""
+        if self.controller.phase is not Phase.AWAITING_SYNC:
+            self._pending_uploads.clear()
+            return
+        now, period = time.monotonic(), self.config.federated.resend_period_s
+        for pending in self._pending_uploads.values():
+            publisher = self._upload_pubs[pending.topic]
+            if not pending.due(now, period) or publisher.get_subscription_count() == 0:
+                continue
+            publisher.publish(to_ros(pending.payload))
+            pending.sent_again(now)
+            self.uploads_resent += 1
+            self.get_logger().info(
+                f"no word of round {pending.round} within {period:g} s: upload sent again "
+                f"({pending.repeats} time(s))",
+                throttle_duration_sec=_WARN_PERIOD_S,
+            )
+
     def _on_upload_result(self, topic: str, round_: int, outcome: transfer.Outcome) -> None:
         self.transfers[outcome.value] += 1
         if outcome is transfer.Outcome.DELIVERED:
@@ -445,8 +492,25 @@ class AgentNode(Node):
             f"(chunked uploads so far: {dict(self.transfers)})"
         )
 
+    def _on_side_download(self, topic: str, payload: bytes) -> None:
+        """On the federated reader's thread: refuse what does not decode, hand the rest over."""
+        taken = self._take_download(topic, payload)
+        if taken is not None:
+            self._federated.call_soon(partial(self._apply_download, topic, *taken))
+
     def _on_download(self, topic: str, payload: bytes) -> None:
-        self.received[topic] += 1
+        """A download reassembled from chunks, on the node's executor."""
+        taken = self._take_download(topic, payload)
+        if taken is not None:
+            self._apply_download(topic, *taken)
+
+    def _take_download(self, topic: str, payload: bytes) -> tuple[wire.Message, bytes] | None:
+        """The decoded message and its digest, or None if it was a repeat or refused."""
+        with self._counts_lock:
+            self.received[topic] += 1
+        payload_digest = redelivery.digest(payload) if topic != topics.ROUND_STATUS else b""
+        if self._is_repeat(topic, payload_digest):
+            return None
         try:
             message = wire.decode(
                 payload,
@@ -457,7 +521,23 @@ class AgentNode(Node):
             )
         except wire.WireFormatError as error:
             self._reject(topic, error.reason.value, str(error))
+            return None
+        return message, payload_digest
+
+    def _is_repeat(self, topic: str, payload_digest: bytes) -> bool:
+        if not payload_digest or self._merged.get(payload_digest) is None:
+            return False
+        with self._counts_lock:
+            self.repeats[topic] += 1
+        return True
+
+    def _apply_download(self, topic: str, message: wire.Message, payload_digest: bytes) -> None:
+        if self._is_repeat(topic, payload_digest):  # a second copy was on its way
             return
+        if isinstance(message, wire.RoundStatus):
+            now = time.monotonic()
+            for pending in self._pending_uploads.values():
+                pending.on_status(message, now)
         strategy_rejected = dict(self.controller.strategy.rejected)
         phase_before = self.controller.phase
         applied = self.controller.on_download(message)
@@ -466,14 +546,16 @@ class AgentNode(Node):
                 self._reject(topic, reason, f"{type(message).__name__} of round {message.round}")
         if applied:
             self.applied[topic] += 1
+            self._merged.remember(payload_digest, -1, message.round)
             self.get_logger().info(f"merged {type(message).__name__} of round {message.round}")
             if self.files is not None:
                 self.files.log_transfers(self.controller, self._elapsed())
         self._checkpoint_if_sync_ended(phase_before)
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
-        self.rejected[reason] += 1
-        self.rejected_by_topic[topic] += 1
+        with self._counts_lock:
+            self.rejected[reason] += 1
+            self.rejected_by_topic[topic] += 1
         self.get_logger().warning(
             f"rejected a message on {topic} ({reason}): {detail} "
             f"(rejected so far: {dict(self.rejected)})",
@@ -507,6 +589,8 @@ class AgentNode(Node):
             self.get_logger().info(f"checkpoint {path}")
 
     def destroy_node(self) -> None:
+        if (federated := getattr(self, "_federated", None)) is not None:
+            federated.close()
         if self.context.ok():
             self._cmd_pub.publish(Twist())  # leave the base stopped
         if self.files is not None:
@@ -515,6 +599,11 @@ class AgentNode(Node):
             self.get_logger().info(f"rejected federated messages: {dict(self.rejected)}")
         if self.transfers:
             self.get_logger().info(f"chunked uploads: {dict(self.transfers)}")
+        if self.uploads_resent or self.repeats:
+            self.get_logger().info(
+                f"uploads sent again: {self.uploads_resent}; repeated downloads ignored: "
+                f"{dict(self.repeats)}"
+            )
         if self.sensor_faults:
             self.get_logger().info(
                 f"sensor faults: {dict(self.sensor_faults)}, {self.skipped_decisions} decisions "

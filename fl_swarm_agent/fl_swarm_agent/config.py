@@ -194,6 +194,10 @@ class FederatedConfig:
     """Partial participation: after round_timeout_s a round closes once this many uploaded."""
     round_timeout_s: float = 30.0
     """Wall-clock seconds a round waits for every robot after its first upload [s]."""
+    resend_period_s: float = 1.0
+    """DDS transport: a waiting robot sends its upload again after this long without word that
+    the aggregator holds it or its download (a flood or a loss can take either), and the
+    aggregator repeats its round status twice per period (``fl_swarm_msgs_py.redelivery``) [s]."""
     budget_bytes: int = 132_000_000
     """Communication budget in bytes (paper: 132 MB, 1 MB = 10^6 B); 0 = unlimited."""
     budget_scope: BudgetScope = "per_robot"
@@ -267,6 +271,10 @@ def validate(config: AgentConfig) -> None:
     for key, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{key} must be > 0, got {value}")
+    if not config.federated.resend_period_s > 0:
+        raise ConfigError(
+            f"federated.resend_period_s must be > 0, got {config.federated.resend_period_s}"
+        )
     if min(net.hidden_sizes) <= 0:
         raise ConfigError(f"network.hidden_sizes must be > 0, got {net.hidden_sizes}")
     unit: dict[str, float] = {

@@ -111,7 +111,7 @@ from fl_swarm_aggregator.server_checkpoint import (
     round_row,
 )
 from fl_swarm_aggregator.strategies import OVER_BUDGET, ServerStrategy, make_server_strategy
-from fl_swarm_msgs_py import topics, transfer, wire
+from fl_swarm_msgs_py import redelivery, topics, transfer, wire
 from fl_swarm_msgs_py.node_main import run_node
 from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.qos import FEDERATED_READER_QOS, FEDERATED_TOPIC_QOS
@@ -171,6 +171,12 @@ class AggregatorNode(Node):
         """Chunked downloads by outcome (``delivered``, ``failed``); empty with transport dds."""
         self._last_download: bytes | None = None
         self._last_status: bytes | None = None
+        self.repeats: Counter[str] = Counter()
+        """Uploads that repeat one a round accepted (a robot's own resend, or a replay), per
+        topic: recognised by digest, neither offered to the strategy nor rejected."""
+        self.answered_repeats: Counter[str] = Counter()
+        """What was republished to answer a repeat: ``status`` or ``download``."""
+        self._held = redelivery.HeldUploads()
         self._exhausted: set[int] = set()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
@@ -237,6 +243,10 @@ class AggregatorNode(Node):
         self._status_timer = self.create_timer(
             self.params.status_period_s, self._on_status, clock=self._steady
         )
+        if not chunked:
+            # Twice per resend period: a robot that hears its round is open does not send
+            # again (chunked uploads are acknowledged by their transfer instead).
+            self.create_timer(fed.resend_period_s / 2, self._repeat_status, clock=self._steady)
         self.get_logger().info(self._startup_line())
         if restored is not None:
             self._continue(restored)
@@ -357,6 +367,11 @@ class AggregatorNode(Node):
         self._process_upload(topic, payload, time.monotonic())
 
     def _process_upload(self, topic: str, payload: bytes, now: float) -> None:
+        payload_digest = redelivery.digest(payload)
+        if (held := self._held.repeat_of(payload_digest)) is not None:
+            self.repeats[topic] += 1
+            self._answer_repeat(*held, now)
+            return
         try:
             message = wire.decode(
                 payload,
@@ -392,10 +407,42 @@ class AggregatorNode(Node):
             strategy.counts[SERVER_ERROR] += 1
             self._fail(SERVER_ERROR, f"strategy raised on {self._describe(message)}: {exc!r}")
         accepted = collector.counts[Verdict.ACCEPTED.value] > accepted_before
+        if accepted:
+            self._held.accepted(payload_digest, _robot_id(message), message.round)
         if kept and not accepted and self.checkpointer is not None:
             self.checkpointer.discard_pending(message.round, _robot_id(message))
         self._log_new_rejections(rejected_before, topic, message, len(payload))
         self._after_strategy(out, closed_before)
+
+    def _answer_repeat(self, robot: int, round_: int, now: float) -> None:
+        """A robot sent an upload again that a round accepted: it has heard neither that its
+        round is open nor that round's download (``fl_swarm_msgs_py.redelivery``)."""
+        if not self._held.may_answer(robot, now, self.config.federated.resend_period_s / 2):
+            return
+        if round_ == self.strategy.collector.current_round:
+            if self._last_status is not None:
+                self._publish_payload(topics.ROUND_STATUS, self._last_status, round_)
+                self.answered_repeats["status"] += 1
+            return
+        last = self.strategy.history[-1] if self.strategy.history else None
+        download = self._last_download
+        if last is None or last.round != round_ or robot not in last.contributors:
+            return  # an older round: its download has been superseded
+        if download is None or wire.peek_header(download).round != round_:
+            return
+        topic = TOPIC_BY_KIND[wire.peek_header(download).kind]
+        if topic not in self._download_pubs:
+            return  # chunked downloads are acknowledged and retransmitted by their transfer
+        self._publish_payload(topic, download, round_)
+        self.answered_repeats["download"] += 1
+        self.get_logger().info(
+            f"robot {robot} repeated its round-{round_} upload: download published again",
+            throttle_duration_sec=REJECT_LOG_PERIOD_S,
+        )
+
+    def _repeat_status(self) -> None:
+        if self._last_status is not None:
+            self._publish_payload(topics.ROUND_STATUS, self._last_status, 0)
 
     def _warn_exhausted_once(self, message: wire.Message) -> None:
         robot = _robot_id(message)
@@ -438,6 +485,7 @@ class AggregatorNode(Node):
         self._append_ledger_rows()
         closed = self.strategy.history[closed_before:]
         if closed:
+            self._held.closed(closed[-1].round)
             self._checkpoint()
             self._append_round_rows(closed)
         for topic, payload, round_number in encoded:
@@ -601,13 +649,19 @@ class AggregatorNode(Node):
             delivered = self.downloads[transfer.Outcome.DELIVERED.value]
             failed = self.downloads[transfer.Outcome.FAILED.value]
             chunked = f"; chunked downloads delivered {delivered}, failed {failed}"
+        repeats = ""
+        if self.repeats:
+            repeats = (
+                f"; repeated uploads {self.repeats.total()}, answered with "
+                f"{dict(self.answered_repeats) or 'nothing'}"
+            )
         return (
             f"{prefix}round {collector.current_round}: uploaded {sorted(collector.payloads)} "
             f"of {list(collector.expected)} (quorum {collector.quorum}{age}); closed "
             f"{collector.current_round - 1}; rejected {sum(rejected.values())} "
             f"({reasons or 'none'}); ledger up {up} B, down {down} B; "
             f"received {self.rx_bytes.total()} B, published {self.tx_bytes.total()} B{failures}"
-            f"{chunked}"
+            f"{chunked}{repeats}"
         )
 
     def _on_status(self) -> None:

@@ -241,7 +241,7 @@ def test_bad_input_is_counted_and_the_next_rounds_still_aggregate(robots: Robots
         robot_id=1, round=1, strategy="flddpg", tensors=tensors, num_samples=1, metrics={}
     )
 
-    # Execute: five bad payloads, a valid round, a replay of it, the next valid round.
+    # Execute: five bad payloads, a valid round, a repeat of it, the next round, a replay.
     robots.send(b"\x00garbage, not a payload")
     robots.send(good[0][: len(good[0]) // 2])
     robots.send(encode(model_upload(config, 7, 1, 0.0)))
@@ -251,11 +251,18 @@ def test_bad_input_is_counted_and_the_next_rounds_still_aggregate(robots: Robots
     for payload in good:
         robots.send(payload)
     first = robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 1)
+    # The same upload once its round has closed: a robot that lost the download asks again.
     robots.send(good[1])
-    robots.spin_until(lambda: node.rejected().get("late") == 1, "the replay rejected as late")
+    robots.spin_until(
+        lambda: node.answered_repeats["download"] == 1, "the download published again"
+    )
     for robot in (0, 1):
         robots.send(encode(model_upload(config, robot, 2, 2.0)))
     second = robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 2)
+    # Round 1 is two rounds old now: the same bytes are a replay, refused as late.
+    robots.send(good[1])
+    robots.spin_until(lambda: node.rejected().get("late") == 1, "the replay rejected as late")
+    assert node.repeats == {topics.MODEL_UPLOAD: 1}
 
     # Assert
     assert node.rejected() == {

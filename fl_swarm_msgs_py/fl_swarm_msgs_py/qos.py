@@ -26,6 +26,24 @@ from fl_swarm_msgs_py import topics
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
 """scan, pose, camera image and info: best effort, volatile, keep last 5."""
 
+LOCKSTEP_SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""scan and pose of the lockstep sim: a step waits for every robot's answer to them, so a lost
+one stalls the swarm for the sim's whole step timeout. A flood on any topic overruns the
+participants' shared receive buffers and drops best-effort samples (2 of ~160 steps at 2,400
+junk messages/s, ``tests/test_graph_hostile.py``); reliable ones are repaired."""
+
+
+def sensor_qos(lockstep: bool) -> QoSProfile:
+    """The scan and pose profile: reliable in lockstep, the drivers' sensor-data QoS otherwise
+    (a reliable reader would not match a best-effort lidar driver)."""
+    return LOCKSTEP_SENSOR_QOS if lockstep else SENSOR_QOS
+
+
 CAMERA_FRAME_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,

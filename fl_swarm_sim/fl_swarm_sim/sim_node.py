@@ -5,8 +5,8 @@ Per robot ``i`` (namespace ``/robot_<i>``, names from :mod:`fl_swarm_msgs_py.top
 ========================  =========================  ==================  ======================
 name                      type                       QoS                 direction
 ========================  =========================  ==================  ======================
-``scan``                  sensor_msgs/LaserScan      ``SENSOR_QOS``      published every step
-``pose``                  geometry_msgs/PoseStamped  ``SENSOR_QOS``      published every step
+``scan``                  sensor_msgs/LaserScan      ``sensor_qos``      published every step
+``pose``                  geometry_msgs/PoseStamped  ``sensor_qos``      published every step
 ``goal``                  geometry_msgs/PoseStamped  ``LATEST_STATE``    published per episode
 ``cmd_vel``               geometry_msgs/Twist        ``COMMAND_QOS``     free-run command
 ``cmd_vel_stamped``       geometry_msgs/TwistStamped ``COMMAND_QOS``     lockstep answer
@@ -93,6 +93,7 @@ from fl_swarm_msgs_py.qos import (
     COMMAND_QOS,
     LATEST_STATE_QOS,
     SENSOR_QOS,
+    sensor_qos,
 )
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.camera import CAMERA_FRAME, OverheadCamera
@@ -145,8 +146,9 @@ class SimNode(Node):
         lidar = cfg.lidar_config()
         for i in range(cfg.num_robots):
             t = lambda name, i=i: topics.robot_topic(i, name)  # noqa: E731
-            self._scan_pubs.append(self.create_publisher(LaserScan, t(topics.SCAN), SENSOR_QOS))
-            self._pose_pubs.append(self.create_publisher(PoseStamped, t(topics.POSE), SENSOR_QOS))
+            sensors = sensor_qos(lockstep=cfg.mode == "lockstep")
+            self._scan_pubs.append(self.create_publisher(LaserScan, t(topics.SCAN), sensors))
+            self._pose_pubs.append(self.create_publisher(PoseStamped, t(topics.POSE), sensors))
             self._goal_pubs.append(
                 self.create_publisher(PoseStamped, t(topics.GOAL), LATEST_STATE_QOS)
             )
