@@ -395,6 +395,17 @@ def graph_survival(rates: list[float], work: Path, domain_id: int) -> list[dict[
             ),
             "rounds_merged_per_robot": [len(m) for m in merged],
             "sim_steps_without_an_answer": len(re.findall(r"no answer within", sim_log)),
+            # Redelivery (fl_swarm_msgs_py.redelivery): what junk pushed out came again.
+            "uploads_sent_again": sum(
+                int(n)
+                for r in range(2)
+                for n in re.findall(
+                    r"uploads sent again: (\d+)", (logs / f"agent_node_{r}.log").read_text()
+                )
+            ),
+            "downloads_published_again": sum(
+                int(n) for n in re.findall(r"stopped: .*'download': (\d+)", aggregator_log)
+            ),
             "rewards_equal_clean": rewards == clean_rewards,
             "weights_equal_clean": bool(weights_equal),
             "error": repr(failure[0]) if failure else None,

@@ -1040,6 +1040,7 @@ def flood_graph() -> str:
                 rounds,
                 " + ".join(str(n) for n in run["rounds_merged_per_robot"]),
                 str(run["sim_steps_without_an_answer"]),
+                f"{run['uploads_sent_again']} / {run['downloads_published_again']}",
                 "yes" if run["survived"] else "no",
             ]
         )
@@ -1048,6 +1049,7 @@ def flood_graph() -> str:
         "rounds by quorum with both",
         "downloads merged",
         "sim steps unanswered in 10 s",
+        "uploads / downloads sent again",
         "equals the clean run",
     ]
     return markdown(header, rows)

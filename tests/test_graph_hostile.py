@@ -52,6 +52,15 @@ FLOOD_RATE_HZ = math.inf
 """Hostile messages per second over all five topics: as many as the flooder's one Python process
 publishes (~2,400-2,800/s here, sharing the two cores with the swarm; 3,000-10,000 per topic
 alone, ``benchmarks/bench_flood.py``), the highest rate a local publisher reaches."""
+RESEND_PERIOD_S = 0.25
+"""``federated.resend_period_s`` of the flooded run. At the top rate few copies of an upload
+survive the aggregator's 16-deep reader (with the default 1 s, a budgeted run's robots sent 15
+copies for 3 accepted uploads, and a 3 s round closed without one), so a robot repeats it
+every quarter second."""
+ROUND_TIMEOUT_S = 10.0
+"""The budgeted run's round timeout: 40 resend periods, so even if only one copy in five got
+through, every copy of an upload would be lost before its round times out with p ≈ 0.8 ** 40
+≈ 1e-4."""
 RUN_TIMEOUT_S = 120.0
 """How long the flooded run may take (a clean one takes ~20 s on a loaded machine)."""
 
@@ -59,13 +68,16 @@ RUN_TIMEOUT_S = 120.0
 def budget_overrides() -> list[str]:
     """A budget the clean run fits with half a cycle to spare (it needs two cycles per robot),
     so one upload charged to a robot that it did not send gets its next genuine one refused;
-    and a short round timeout, so a refused robot costs the test seconds, not minutes (rounds
-    that close on their quorum, as a clean run's do, never wait for it)."""
+    and a round timeout of ``ROUND_TIMEOUT_S``, so a refused robot costs the test seconds, not
+    minutes (rounds that close on their quorum, as a clean run's do, never wait for it)."""
     config = apply_overrides(
         AgentConfig(), [*TINY, "training.num_robots=2", "training.steps_per_episode=40"]
     )
     cycle = cycle_bytes("flddpg", 1, config, wire.Encoding(config.federated.encoding)).total
-    return [f"federated.budget_bytes={2 * cycle + cycle // 2}", "federated.round_timeout_s=3.0"]
+    return [
+        f"federated.budget_bytes={2 * cycle + cycle // 2}",
+        f"federated.round_timeout_s={ROUND_TIMEOUT_S}",
+    ]
 
 
 def server_charges(run: RunConfig) -> list[tuple[int, str, int, int]]:
@@ -100,7 +112,8 @@ def test_a_flood_of_hostile_messages_leaves_the_learning_curve_exactly_as_a_clea
     # Prepare: the same FLDDPG configuration, flooded through ROS and clean in one process.
     # test_graph.py's sizes: 2 robots, 2 episodes of 40 steps, a round after each.
     # With a budget, an upload charged in a robot's name would get its genuine ones refused.
-    flooded = run_config(tmp_path, "flooded", 2, 2, 40, *budget)
+    resend = f"federated.resend_period_s={RESEND_PERIOD_S}"
+    flooded = run_config(tmp_path, "flooded", 2, 2, 40, *budget, resend)
     clean = run_config(tmp_path, "clean", 2, 2, 40, *budget)
     # The flooder's own context on the graph's domain, whatever domain the session's context
     # was made on (in a clean-clone CI run the junk once reached no node at all).

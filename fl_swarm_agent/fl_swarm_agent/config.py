@@ -195,9 +195,7 @@ class FederatedConfig:
     round_timeout_s: float = 30.0
     """Wall-clock seconds a round waits for every robot after its first upload [s]."""
     resend_period_s: float = 1.0
-    """DDS transport: a waiting robot sends its upload again after this long without word that
-    the aggregator holds it or its download (a flood or a loss can take either), and the
-    aggregator repeats its round status twice per period (``fl_swarm_msgs_py.redelivery``) [s]."""
+    """DDS transport: a robot resends an upload unconfirmed this long (redelivery) [s]."""
     budget_bytes: int = 132_000_000
     """Communication budget in bytes (paper: 132 MB, 1 MB = 10^6 B); 0 = unlimited."""
     budget_scope: BudgetScope = "per_robot"

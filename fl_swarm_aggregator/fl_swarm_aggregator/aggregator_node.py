@@ -372,6 +372,9 @@ class AggregatorNode(Node):
             self.repeats[topic] += 1
             self._answer_repeat(*held, now)
             return
+        if self._held.refused_repeat_of(payload_digest) is not None:
+            self.repeats[topic] += 1  # refused once, journaled once; the close will tell it
+            return
         try:
             message = wire.decode(
                 payload,
@@ -409,6 +412,8 @@ class AggregatorNode(Node):
         accepted = collector.counts[Verdict.ACCEPTED.value] > accepted_before
         if accepted:
             self._held.accepted(payload_digest, _robot_id(message), message.round)
+        elif self.rejected().get(OVER_BUDGET, 0) > rejected_before.get(OVER_BUDGET, 0):
+            self._held.refused_for_budget(payload_digest, _robot_id(message), message.round)
         if kept and not accepted and self.checkpointer is not None:
             self.checkpointer.discard_pending(message.round, _robot_id(message))
         self._log_new_rejections(rejected_before, topic, message, len(payload))

@@ -144,14 +144,11 @@ READER_DEPTH = 16
 reader keeping one would lose a genuine download whenever any other message on the topic (a
 status burst, a flood of junk) arrives before its callback runs; it must count those instead.
 
-Every publisher on a topic shares a keyless topic's one instance, so a genuine sample survives
-only if its node takes it before 16 more arrive: against a flood of F messages/s on the topic,
-within 16 / F s (0.4 s at ``tests/test_graph_hostile.py``'s 40 per topic). One local Python
-publisher reaches 3,000-10,000 per topic, faster than a node takes them, and a 16-deep reader
-then kept 9 of 100 genuine global models (``benchmarks/bench_flood.py``). KEEP_ALL loses none
-(Fast DDS refuses samples beyond 5,000 and their writers repair them), but the node's executor
-then runs its scan and timers behind that backlog, seconds late: a denial of service instead.
-docs/links-and-security.md states the limit."""
+Every publisher on a topic shares a keyless topic's one instance, so a flood faster than a node
+takes messages still pushes genuine ones out (``benchmarks/bench_flood.py``); robots and the
+aggregator send those again until they are known to have arrived (``redelivery``). KEEP_ALL
+would lose none, but holds up to 5,000 samples (11 GB of paper-size models) and processes them
+in arrival order. docs/links-and-security.md states the limit."""
 
 FEDERATED_READER_QOS: Mapping[str, QoSProfile] = MappingProxyType(
     {

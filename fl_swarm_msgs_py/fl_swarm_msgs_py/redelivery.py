@@ -104,22 +104,34 @@ class HeldUploads:
     capacity: int = 64
     """Uploads remembered (of the open and the last closed rounds; a swarm's robots, twice)."""
     taken: RecentDigests = field(init=False)
+    refused: RecentDigests = field(init=False)
+    """Uploads refused for the robot's own state (over budget): its repeats would be refused
+    again, and journaled as often as the robot repeats them."""
     _answered_at: dict[int, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.taken = RecentDigests(self.capacity)
+        self.refused = RecentDigests(self.capacity)
 
     def accepted(self, payload_digest: bytes, robot_id: int, round_: int) -> None:
         self.taken.remember(payload_digest, robot_id, round_)
+
+    def refused_for_budget(self, payload_digest: bytes, robot_id: int, round_: int) -> None:
+        self.refused.remember(payload_digest, robot_id, round_)
 
     def repeat_of(self, payload_digest: bytes) -> tuple[int, int] | None:
         """(robot, round) if this payload repeats an upload a round accepted."""
         return self.taken.get(payload_digest)
 
+    def refused_repeat_of(self, payload_digest: bytes) -> tuple[int, int] | None:
+        """(robot, round) if this payload repeats an upload refused as over budget."""
+        return self.refused.get(payload_digest)
+
     def closed(self, round_: int) -> None:
         """``round_`` closed: only its uploads and the next round's can still be repeated for
         a reason (a lost download); an older one is refused as late, like any replay."""
         self.taken.forget_before(round_)
+        self.refused.forget_before(round_)
 
     def may_answer(self, robot_id: int, now: float, period_s: float) -> bool:
         """At most one answer per robot and period: replays of its upload (anyone can publish

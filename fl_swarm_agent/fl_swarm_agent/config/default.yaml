@@ -132,6 +132,8 @@ federated:
   min_participants: 1
   # Wall-clock seconds a round waits for every robot after its first upload [s].
   round_timeout_s: 30.0
+  # DDS transport: a robot resends an upload unconfirmed this long (redelivery) [s].
+  resend_period_s: 1.0
   # Communication budget in bytes (paper: 132 MB, 1 MB = 10^6 B); 0 = unlimited.
   budget_bytes: 132000000
   # 'per_robot': each robot's link has the budget (the paper's sizes are per robot).
