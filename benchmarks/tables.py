@@ -695,6 +695,35 @@ def swarm_graph_vs_in_process() -> str:
     return markdown(header, rows)
 
 
+@table("loaded-tests", "loaded_tests.json")
+def loaded_tests() -> str:
+    check = read_json("loaded_tests.json")
+    runs = check["runs"]
+    rows = []
+    for name, counts in check["per_file"].items():
+        results = [run["files"][name] for run in runs if name in run["files"]]
+        tests = sorted({r["passed"] + r["failed"] + r["errors"] for r in results})
+        failures = sorted({f for r in results for f in r["failures"]})
+        rows.append(
+            [
+                f"`{name}`",
+                f"{counts['runs_passed']} / {counts['runs']}",
+                ", ".join(str(t) for t in tests),
+                str(sum(r["skipped"] for r in results)),
+                f"{statistics.median(r['seconds'] for r in results):.0f} s",
+                "; ".join(failures) or "–",
+            ]
+        )
+    loads = [run["load_average_end"][0] for run in runs]
+    header = ["file", "runs passed", "tests per run", "skipped", "median time", "failures"]
+    note = (
+        f"Commit `{check['commit'][:7]}`, {check['load']}; {len(runs)} runs in "
+        f"{check['minutes']:.0f} min, {check['runs_all_passed']} with every file passing; "
+        f"1-min load average at the end of a run {min(loads):.1f}-{max(loads):.1f}."
+    )
+    return markdown(header, rows, note)
+
+
 @table("simulator-rates", "sim.json")
 def simulator_rates() -> str:
     sim = read_json("sim.json")
@@ -1030,7 +1059,7 @@ def flood_graph() -> str:
         if rate == "top":
             label = f"as fast as the flooder goes ({run['hostile_per_s']:,} /s reached)"
         else:
-            label = f"{rate:,.0f} /s ({rate / 5:,.0f} per topic)"
+            label = f"{rate:,.0f} /s asked ({run['hostile_per_s']:,} /s reached)"
         rounds = f"{run['rounds_closed_by_quorum_with_both']} / 2"
         if run["run_finished_within_s"] is None:
             rounds += f" (not over in {run['run_s']:.0f} s)"
@@ -1052,7 +1081,9 @@ def flood_graph() -> str:
         "uploads / downloads sent again",
         "equals the clean run",
     ]
-    return markdown(header, rows)
+    before, after = (load[0] for load in flood["load_average_before_after"])
+    note = f"1-min load average {before:.1f} before the benchmark, {after:.1f} after."
+    return markdown(header, rows, note)
 
 
 # --- docs/localiser.md -------------------------------------------------------------------------
