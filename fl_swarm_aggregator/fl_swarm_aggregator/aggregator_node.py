@@ -327,7 +327,12 @@ class AggregatorNode(Node):
                 assert self.checkpointer is not None
                 self.checkpointer.discard_pending(message.round, message.robot_id)
                 self._log_new_rejections(before, TOPIC_BY_KIND[message.KIND], message, 0)
-            elif not kept.charged:
+            else:
+                # The robot may still be repeating it: a repeat, not a duplicate to journal.
+                self._held.accepted(
+                    redelivery.digest(kept.payload), message.robot_id, message.round
+                )
+            if verdict is Verdict.ACCEPTED and not kept.charged:
                 self.ledger.charge(
                     message.robot_id, "up", self.strategy.name, message, encoding=self.encoding
                 )
