@@ -219,13 +219,19 @@ def test_a_folder_of_another_scale_is_refused(tmp_path):
         check_plan(tmp_path, plan_experiment("smoke", seeds=1, episodes=3))
 
 
+RUN_TIMEOUT_S = 600
+"""How long an ``fl-swarm`` command may take before the test calls it hung: the 40 × 100 smoke
+run of the resume test took over 120 s while a loaded-machine check and its two CPU hogs shared
+the two cores (85-103 s in loaded CI runs before)."""
+
+
 def fl_swarm(*args: str) -> subprocess.CompletedProcess[str]:
     """The installed ``fl-swarm``, as a user runs it."""
     return subprocess.run(
         [str(experiment.fl_swarm_executable()), *args],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=RUN_TIMEOUT_S,
         check=False,
     )
 
@@ -351,7 +357,7 @@ def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
         first_snapshot[:1] = first_snapshot[:1] or [pointer.read_text()]
         return pointer.read_text() != first_snapshot[0]
 
-    kill_when(command, second_snapshot_committed, "two snapshots", timeout_s=120)
+    kill_when(command, second_snapshot_committed, "two snapshots", timeout_s=RUN_TIMEOUT_S)
     assert run_state(run_dir) == "unfinished"
 
     # Execute
