@@ -1239,7 +1239,10 @@ def render(text: str) -> str:
         name = match["name"]
         if name not in TABLES:
             raise TableError(f"no generator for table {name!r} in benchmarks/tables.py")
-        return f"{marker_line(name)}\n{TABLES[name].make()}<!-- /table -->"
+        body = TABLES[name].make()
+        if not body.endswith("\n"):  # the closing marker must start a line, or the next
+            raise TableError(f"table {name!r} does not end with a newline")  # rewrite eats on
+        return f"{marker_line(name)}\n{body}<!-- /table -->"
 
     return MARKER.sub(regenerate, text)
 
