@@ -324,3 +324,45 @@ def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
     assert agent.controller.strategy.last_applied_round == aggregator.strategy.history[-1].round
     replay = agent.controller.agent.replay.added_since(0)
     assert all(np.isfinite(values).all() for values in replay.values())
+
+
+def test_an_upload_and_a_download_lost_on_the_way_are_sent_again(swarm, monkeypatch):
+    # Prepare: one robot, so its upload closes each round; it repeats after 0.2 s. The first
+    # upload the aggregator takes and the first global model the agent takes are lost, as a
+    # flood pushing them out of a 16-deep reader would lose them.
+    harness = swarm([*LEARNING, "training.num_robots=1", "federated.resend_period_s=0.2"])
+    agent, aggregator = harness.agent, harness.aggregator
+    lost: Counter[str] = Counter()
+    process_upload, take_download = aggregator._process_upload, agent._take_download
+
+    def lose_first_upload(topic: str, payload: bytes, now: float) -> None:
+        if not lost["upload"]:
+            lost["upload"] += 1
+            return
+        process_upload(topic, payload, now)
+
+    def lose_first_model(topic: str, payload: bytes) -> Any:
+        if topic == topics.GLOBAL_MODEL and not lost["download"]:
+            lost["download"] += 1
+            return None
+        return take_download(topic, payload)
+
+    monkeypatch.setattr(aggregator, "_process_upload", lose_first_upload)
+    monkeypatch.setattr(agent, "_take_download", lose_first_model)
+
+    # Execute
+    harness.spin_until(lambda: harness.applied_round >= 1, "round 1 merged")
+
+    # Assert: both losses happened and were repaired by repeats, without the robot giving up.
+    assert lost == {"upload": 1, "download": 1}
+    assert [c.contributors for c in aggregator.strategy.history[:1]] == [(0,)]
+    assert agent.uploads_resent >= 2  # the lost upload, then the ask for the lost download
+    assert aggregator.repeats[topics.MODEL_UPLOAD] >= 1
+    assert aggregator.answered_repeats["download"] >= 1
+    assert agent.controller.sync_timeouts == 0
+    assert aggregator.rejected() == {}  # a repeat is neither offered again nor journaled
+    # The robot was charged its upload and its download once each.
+    assert [(row["direction"], row["round"]) for row in agent.controller.ledger.rows()][:2] == [
+        ("up", 1),
+        ("down", 1),
+    ]
