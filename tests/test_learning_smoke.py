@@ -26,6 +26,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_pendulum
 
 pytestmark = pytest.mark.slow
+HANG_TIMEOUT_S = 1200
+"""The session's 300 s per test (pyproject.toml) is a hang guard; this test is CPU-bound and
+takes its 87 s times the number of processes sharing a core: it passed in 148 s in a loaded CI
+run and was cut off at 300 s while a loaded-machine check (two hogs and its tests) and a CI run
+shared the two cores."""
 
 STEPS = 8_000
 SEED = 0
@@ -33,6 +38,7 @@ SOLVED_RETURN = -400.0
 """Mean greedy return over 10 evaluation episodes that counts as solved."""
 
 
+@pytest.mark.timeout(HANG_TIMEOUT_S)
 def test_the_ddpg_learner_solves_pendulum():
     # Prepare
     torch.set_num_threads(1)
