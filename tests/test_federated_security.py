@@ -219,13 +219,15 @@ def test_without_the_swarm_key_nothing_gets_into_agent_or_aggregator(swarm, tmp_
 
 
 def test_a_flood_of_hostile_messages_is_counted_and_training_goes_on(swarm):
-    # Prepare: robot 0 and a silent robot 1, rounds closing 0.5 s after robot 0's upload (so
+    # Prepare: robot 0 and a silent robot 1, rounds closing 2 s after robot 0's upload (so
     # robot 1 is a known robot the intruder can impersonate); record a real round off the wire.
+    # Robot 0 waits only twice the round timeout for each download: with 0.5 s it merged no
+    # round in the 30 s after the flood on a machine loaded by two CI runs and a loaded check.
     learning = [
         *LEARNING,
         "training.num_robots=2",
         "federated.min_participants=1",
-        "federated.round_timeout_s=0.5",
+        "federated.round_timeout_s=2.0",
     ]
     harness = swarm(learning)
     config, agent, aggregator = harness.config, harness.agent, harness.aggregator

@@ -54,6 +54,8 @@ TWO_ROBOTS = [
     "federated.budget_bytes=0",
 ]
 WAIT_S = 20.0
+RESTART_WAIT_S = 120.0
+"""How long a restarted node process may take to start, resume and republish."""
 
 
 def small_config(overrides: list[str]) -> AgentConfig:
@@ -145,16 +147,19 @@ class Robots:
 
         self.pubs[topic].publish(to_ros(payload))
 
-    def spin_until(self, condition: Callable[[], bool], what: str) -> None:
-        wait_until(condition, WAIT_S, what, lambda t: self.executor.spin_once(timeout_sec=t))
+    def spin_until(
+        self, condition: Callable[[], bool], what: str, timeout_s: float = WAIT_S
+    ) -> None:
+        wait_until(condition, timeout_s, what, lambda t: self.executor.spin_once(timeout_sec=t))
 
     def messages(self, key: str, kind: type | None = None) -> list[Any]:
         return [m for m, _ in self.received.get(key, []) if kind is None or isinstance(m, kind)]
 
-    def wait_for(self, key: str, kind: type, round_: int) -> Any:
+    def wait_for(self, key: str, kind: type, round_: int, timeout_s: float = WAIT_S) -> Any:
         self.spin_until(
             lambda: any(m.round == round_ for m in self.messages(key, kind)),
             f"{kind.__name__} of round {round_} on {key}",
+            timeout_s,
         )
         return next(m for m in self.messages(key, kind) if m.round == round_)
 
@@ -523,7 +528,9 @@ def test_a_killed_process_resumes_without_losing_what_it_had_received(
         first.wait(timeout=10)
         second = start(True, tmp_path / "second.log")
         robots.listen(topics.GLOBAL_MODEL, key="late_joiner")
-        republished = robots.wait_for("late_joiner", GlobalModel, 1)
+        # The new process imports torch and discovers its peers first: on a machine loaded by
+        # two CI runs and a loaded-machine check that took longer than WAIT_S.
+        republished = robots.wait_for("late_joiner", GlobalModel, 1, timeout_s=RESTART_WAIT_S)
         robots.spin_until(lambda: bool(readers() - old_readers), "the new node's upload reader")
         robots.send(encode(model_upload(config, 1, 2, 6.0)))
         round_two = robots.wait_for(topics.GLOBAL_MODEL, GlobalModel, 2)
