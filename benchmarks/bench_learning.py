@@ -38,7 +38,7 @@ from fl_swarm_agent.networks import parameter_count
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def _filled_agents(config: AgentConfig, robots: int) -> list[DDPGAgent]:
+def filled_agents(config: AgentConfig, robots: int) -> list[DDPGAgent]:
     agents = [DDPGAgent(config, robot_id=i) for i in range(robots)]
     for agent in agents:
         rng = np.random.default_rng(agent.seed)
@@ -94,13 +94,13 @@ def measure(batch: int, robots: int, seconds: float, hidden: int = 512) -> dict[
     config = apply_overrides(
         AgentConfig(), {"ddpg.batch_size": batch, "network.hidden_sizes": [hidden, hidden]}
     )
-    naive_agents = _filled_agents(config, robots)
+    naive_agents = filled_agents(config, robots)
 
     def naive() -> None:
         for agent in naive_agents:
             agent.train_on_batch(agent.replay.sample(batch, agent.rng))
 
-    swarm = SwarmLearner(_filled_agents(config, robots))
+    swarm = SwarmLearner(filled_agents(config, robots))
     everyone = [True] * robots
 
     def batched() -> None:

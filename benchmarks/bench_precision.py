@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 import torch
+from bench_learning import filled_agents  # beside this script
 
 from fl_swarm_agent.config import AgentConfig, apply_overrides
-from fl_swarm_agent.ddpg import DDPGAgent
 
 RESULTS = Path(__file__).resolve().parent / "results"
 FLAGS = ("avx2", "avx512f", "avx512bw", "avx512_bf16", "amx_bf16", "amx_tile")
@@ -60,23 +60,6 @@ def rate(call: Callable[[], None], seconds: float) -> float:
     return n / (time.perf_counter() - started)
 
 
-def filled_agent() -> DDPGAgent:
-    config = apply_overrides(AgentConfig(), ["ddpg.batch_size=512"])
-    agent = DDPGAgent(config)
-    rng = np.random.default_rng(0)
-    n = 4096
-    agent.add_experience(
-        {
-            "obs": rng.uniform(size=(n, 26)).astype(np.float32),
-            "action": rng.uniform(size=(n, 2)).astype(np.float32),
-            "reward": rng.normal(size=n).astype(np.float32),
-            "next_obs": rng.uniform(size=(n, 26)).astype(np.float32),
-            "done": (rng.random(n) < 0.05).astype(np.float32),
-        }
-    )
-    return agent
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="per measurement")
@@ -86,7 +69,7 @@ def main() -> None:
     load_before = os.getloadavg()
     a32, b32 = torch.randn(SIZE, SIZE), torch.randn(SIZE, SIZE)
     a16, b16 = a32.bfloat16(), b32.bfloat16()
-    agent = filled_agent()
+    agent = filled_agents(apply_overrides(AgentConfig(), ["ddpg.batch_size=512"]), 1)[0]
     batch = agent.replay.sample(512, agent.rng)
 
     def update(bf16: bool) -> Callable[[], None]:

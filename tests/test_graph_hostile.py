@@ -50,8 +50,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 DOWNLOAD_TOPICS = (topics.GLOBAL_MODEL, topics.EXPERIENCE_DOWNLOAD, topics.ROUND_STATUS)
 FLOOD_RATE_HZ = math.inf
 """Hostile messages per second over all five topics: as many as the flooder's one Python process
-publishes (~2,400-2,800/s here, sharing the two cores with the swarm; 3,000-10,000 per topic
-alone, ``benchmarks/bench_flood.py``), the highest rate a local publisher reaches."""
+publishes while it shares the two cores with the swarm (the test prints the rate reached;
+``benchmarks/bench_flood.py`` records one publisher's rate per topic alone), the highest rate a
+local publisher reaches."""
 RESEND_PERIOD_S = 0.25
 """``federated.resend_period_s`` of the flooded run. At the top rate few copies of an upload
 survive the aggregator's 16-deep reader (with the default 1 s, a budgeted run's robots sent 15

@@ -438,9 +438,12 @@ class AggregatorNode(Node):
         download = self._last_download
         if last is None or last.round != round_ or robot not in last.contributors:
             return  # an older round: its download has been superseded
-        if download is None or wire.peek_header(download).round != round_:
+        if download is None:
             return
-        topic = TOPIC_BY_KIND[wire.peek_header(download).kind]
+        header = wire.peek_header(download)
+        if header.round != round_:
+            return
+        topic = TOPIC_BY_KIND[header.kind]
         if topic not in self._download_pubs:
             return  # chunked downloads are acknowledged and retransmitted by their transfer
         self._publish_payload(topic, download, round_)

@@ -34,8 +34,9 @@ LOCKSTEP_SENSOR_QOS = QoSProfile(
 )
 """scan and pose of the lockstep sim: a step waits for every robot's answer to them, so a lost
 one stalls the swarm for the sim's whole step timeout. A flood on any topic overruns the
-participants' shared receive buffers and drops best-effort samples (2 of ~160 steps at 2,400
-junk messages/s, ``tests/test_graph_hostile.py``); reliable ones are repaired."""
+participants' shared receive buffers and drops best-effort samples (lockstep steps went
+unanswered in ``tests/test_graph_hostile.py`` at the flooder's top rate); reliable ones are
+repaired."""
 
 
 def sensor_qos(lockstep: bool) -> QoSProfile:

@@ -31,8 +31,8 @@ from rclpy.qos import QoSProfile
 SPIN_TIMEOUT_S = 0.1
 """How often the reader's thread looks whether it should stop."""
 HAND_OVER_PERIOD_S = 0.01
-"""How often the host's executor runs what the reader handed over (a download waits that long
-at most; 100 wake-ups/s of an empty queue cost ~0.2 % of a core)."""
+"""How often the host's executor runs what the reader handed over: a download waits that long
+at most."""
 
 
 class SideReader:
