@@ -755,7 +755,7 @@ def simulator_rates() -> str:
     return markdown(["configuration (4 robots)", "world steps/s", "robot steps/s", "target"], rows)
 
 
-@table("learner", "pendulum.json", "learning.json")
+@table("learner", "pendulum.json")
 def learner() -> str:
     pendulum = read_json("pendulum.json")
     low, high = pendulum["published_ddpg_range"]
@@ -768,17 +768,93 @@ def learner() -> str:
             f"{num(high)} to {num(low)}); curve `pendulum.png`",
         ]
     ]
-    for r in read_json("learning.json")["results"]:
+    return markdown(["benchmark", "result"], rows)
+
+
+UPDATE_VARIANTS = {
+    "stock_adam": "float32, torch's default Adam step (before issue 19)",
+    "float32": "float32, fused Adam step (the default here)",
+    "bfloat16": "`ddpg.precision=bfloat16` (autocast)",
+    "compiled": "float32, fused Adam, networks under `torch.compile`",
+}
+
+
+@table("update-rate", "learning.json")
+def update_rate() -> str:
+    data = read_json("learning.json")
+    roofline = data["roofline_gflop_per_s_one_thread"]
+    rows = []
+    for row in data["updates"]:
+        base = row["variants"]["stock_adam"]["updates_per_s"]
+        default = row["variants"]["float32"]["updates_per_s"]
+        for name, label in UPDATE_VARIANTS.items():
+            if name not in row["variants"]:
+                continue
+            v = row["variants"][name]
+            warmup = (
+                f"; {num(row['compile_warmup_s'])} s warm-up"
+                if name == "compiled" and row["compile_warmup_s"] is not None
+                else ""
+            )
+            rows.append(
+                [
+                    f"{row['batch_size']} ({row['gflop_per_update']:.2f} GFLOP)",
+                    label,
+                    f"{v['updates_per_s']:.1f}",
+                    f"**{v['updates_per_s'] / base:.2f}×**{warmup}",
+                    f"{v['updates_per_s'] / default:.2f}×",
+                    f"{v['gflop_per_s']:.1f} ({v['roofline_fraction']:.0%} of {v['roofline']})",
+                ]
+            )
+    flags = data["machine"]["flags"]
+    bf16_units = [f for f in ("avx512_bf16", "amx_bf16") if flags.get(f)]
+    note = (
+        f"Roofline, one thread, a 512×512×512 product as the layers run it: float32 "
+        f"{roofline['float32']:.1f} GFLOP/s, bfloat16 autocast {roofline['bfloat16']:.1f} "
+        f"GFLOP/s. CPU: torch kernels {data['machine']['torch_cpu_capability']}, bf16 units: "
+        f"{', '.join(bf16_units) or 'none'}; `ddpg.precision=auto` → "
+        f"{data['machine']['auto_precision']}. Load average before/after: "
+        f"{data['load_average_before_after'][0][0]:.1f}/{data['load_average_before_after'][1][0]:.1f}."
+    )
+    return markdown(
+        [
+            "batch (per update)",
+            "update",
+            "updates/s",
+            "vs before",
+            "vs fused float32",
+            "GFLOP/s (roofline)",
+        ],
+        rows,
+        note,
+    )
+
+
+@table("update-threads", "learning.json")
+def update_threads() -> str:
+    data = read_json("learning.json")["threads_updates_per_s"]
+    rows = []
+    for batch, one in data["one_process"].items():
+        two = data["two_processes"][batch]
         rows.append(
             [
-                f"`bench_learning.py`: {r['hidden']}-{r['hidden']} networks, batch "
-                f"{r['batch_size']} ({r['gflop_per_update']:.2f} GFLOP per update)",
-                f"{r['naive_updates_per_s']:.1f} updates/s one robot at a time "
-                f"({r['naive_gflop_per_s']:.1f} GFLOP/s), {r['batched_updates_per_s']:.1f} "
-                f"batched over {r['robots']} robots ({r['speedup']:.2f}×)",
+                batch,
+                f"{one['1']:.1f}",
+                f"{one['2']:.1f} ({one['2'] / one['1']:.2f}×)",
+                f"{two['1']:.1f}",
+                f"{two['2']:.1f} ({two['2'] / two['1']:.2f}×)",
             ]
         )
-    return markdown(["benchmark", "result"], rows)
+    return markdown(
+        [
+            "batch",
+            "one process, 1 thread",
+            "one process, 2 threads",
+            "two processes, 1 thread each (sum)",
+            "two processes, 2 threads each (sum)",
+        ],
+        rows,
+    )
 
 
 @table("snapshots", "snapshot.json")

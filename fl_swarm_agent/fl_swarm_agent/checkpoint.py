@@ -86,6 +86,9 @@ def checkpoint_name(robot_id: int, episode: int, step: int) -> str:
     return f"robot_{robot_id}_ep{episode:04d}_step{step:07d}"
 
 
+OPTIMIZER_IMPLEMENTATION_OPTIONS = ("fused", "foreach", "capturable", "differentiable")
+
+
 def _optimizer_parts(
     prefix: str, optimizer: torch.optim.Optimizer
 ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -114,9 +117,17 @@ def _load_optimizer(
             index, name = key[len(marker) :].split(".", 1)
             state.setdefault(int(index), {})[name] = value
     groups = meta["param_groups"]
+    # Which kernel runs the step (fused or not) is this build's choice, not saved state: an
+    # older checkpoint would otherwise turn the fused step back off.
+    implementation = {
+        key: optimizer.param_groups[0][key]
+        for key in OPTIMIZER_IMPLEMENTATION_OPTIONS
+        if key in optimizer.param_groups[0]
+    }
     for group in groups:
         if "betas" in group:
             group["betas"] = tuple(group["betas"])
+        group.update(implementation)
     optimizer.load_state_dict({"state": state, "param_groups": groups})
 
 

@@ -38,6 +38,7 @@ StrategyName = Literal["iddpg", "snddpg", "seddpg", "flddpg"]
 TargetMergePolicy = Literal["soft_update", "copy_online", "keep"]
 EncodingName = Literal["float32", "float16", "int8"]
 BudgetScope = Literal["per_robot", "total"]
+PrecisionName = Literal["auto", "float32", "bfloat16"]
 
 
 class ConfigError(ValueError):
@@ -90,6 +91,8 @@ class DDPGConfig:
     """c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live."""
     actor_gradient: ActorGradientKind = "chain"
     """'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound."""
+    precision: PrecisionName = "auto"
+    """Matmuls of training: 'auto' = bfloat16 only on a CPU with bf16 units (else float32)."""
 
 
 @dataclass

@@ -15,6 +15,11 @@ through terminal states; this learner does not.
 
 :meth:`DDPGAgent.get_weights` returns the federated payload: named float32 arrays
 ``actor.<state_dict key>`` and ``critic.<state_dict key>``.
+
+``ddpg.precision`` (:mod:`fl_swarm_agent.precision`) sets what the training matmuls run in;
+weights, Adam moments, targets and the TD target stay float32 either way, so a bfloat16 robot's
+upload, checkpoint and merge are the same as a float32 robot's. Acting stays float32: one
+observation at a time is bound by per-call overhead, not by multiplies.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from fl_swarm_agent.config import AgentConfig, TargetMergePolicy
 from fl_swarm_agent.fedavg import soft_update
 from fl_swarm_agent.networks import Actor, Critic
 from fl_swarm_agent.noise import make_exploration
+from fl_swarm_agent.precision import compute_context, resolve_precision
 from fl_swarm_agent.replay_buffer import Batch, ReplayBuffer, Transition
 
 NETWORK_PREFIXES = ("actor", "critic")
@@ -120,6 +126,12 @@ def inverting_gradient(
     return -dq_da * span * room
 
 
+def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam with its fused kernel: one pass over each tensor instead of a dozen elementwise ops
+    (what that buys per update: ``benchmarks/bench_learning.py``)."""
+    return torch.optim.Adam(module.parameters(), lr=lr, fused=True)
+
+
 class DDPGAgent:
     """Actor, critic, their targets, Adam optimisers, a local replay buffer and exploration."""
 
@@ -136,8 +148,10 @@ class DDPGAgent:
         self.target_critic = copy.deepcopy(self.critic)
         for module in (self.target_actor, self.target_critic):
             module.requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.ddpg.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.ddpg.critic_lr)
+        self.actor_optimizer = adam(self.actor, config.ddpg.actor_lr)
+        self.critic_optimizer = adam(self.critic, config.ddpg.critic_lr)
+        self.precision = resolve_precision(config.ddpg.precision)
+        """What the training matmuls run in: ``ddpg.precision`` resolved for this CPU."""
         self.replay = ReplayBuffer(
             capacity=config.replay.capacity,
             obs_dim=config.network.obs_dim,
@@ -236,9 +250,11 @@ class DDPGAgent:
         next_obs = torch.from_numpy(batch.next_obs)
         done = torch.from_numpy(batch.done).unsqueeze(-1)
         with torch.no_grad():
-            next_q = self.target_critic(next_obs, self.target_actor(next_obs))
-            y = td_target(reward, done, next_q, self.config.ddpg.gamma)
-        q = self.critic(obs, action)
+            with compute_context(self.precision):
+                next_q = self.target_critic(next_obs, self.target_actor(next_obs))
+            y = td_target(reward, done, next_q.float(), self.config.ddpg.gamma)
+        with compute_context(self.precision):
+            q = self.critic(obs, action).float()
         critic_loss = torch.nn.functional.mse_loss(q, y)
         self.critic_optimizer.zero_grad(set_to_none=True)
         torch.autograd.backward(critic_loss)
@@ -260,7 +276,9 @@ class DDPGAgent:
         # third of the critic's backward pass; the critic step zeroes them anyway).
         self.critic.requires_grad_(False)
         try:
-            pre = self.actor.pre_activation(obs)
+            with compute_context(self.precision):
+                pre = self.actor.pre_activation(obs)
+            pre = pre.float()  # heads, penalty and inverted gradient in float32
             penalty = (
                 saturation_penalty(pre, ddpg.actor_preactivation_penalty)
                 if ddpg.actor_preactivation_penalty > 0.0
@@ -269,7 +287,8 @@ class DDPGAgent:
             self.actor_optimizer.zero_grad(set_to_none=True)
             if ddpg.actor_gradient == "inverting":
                 action = self.actor.squash(pre).detach().requires_grad_(True)
-                q = self.critic(obs, action).mean()
+                with compute_context(self.precision):
+                    q = self.critic(obs, action).float().mean()
                 (dq_da,) = torch.autograd.grad(q, action)
                 grad = inverting_gradient(
                     dq_da, action, self.actor.action_low, self.actor.action_high
@@ -280,7 +299,9 @@ class DDPGAgent:
                 torch.autograd.backward(outputs, grads)
                 actor_loss = float(-q.item() + penalty.item())
             else:
-                loss = -self.critic(obs, self.actor.squash(pre)).mean() + penalty
+                with compute_context(self.precision):
+                    q = self.critic(obs, self.actor.squash(pre)).float().mean()
+                loss = -q + penalty
                 torch.autograd.backward(loss)
                 actor_loss = float(loss.item())
         finally:

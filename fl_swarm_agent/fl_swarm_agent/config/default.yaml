@@ -46,6 +46,8 @@ ddpg:
   actor_preactivation_penalty: 0.0
   # 'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound.
   actor_gradient: chain
+  # Matmuls of training: 'auto' = bfloat16 only on a CPU with bf16 units (else float32).
+  precision: auto
 
 # Local replay memory.
 replay:
