@@ -92,9 +92,9 @@ def _update(agent: DDPGAgent) -> Callable[[], None]:
 def variants(batch: int, compile_too: bool) -> tuple[dict[str, Callable[[], None]], float | None]:
     """The update variants of one batch size, and the compiled one's warm-up [s]."""
     stock = _agent(batch, "float32")
-    lrs = stock.config.ddpg
-    stock.actor_optimizer = torch.optim.Adam(stock.actor.parameters(), lr=lrs.actor_lr)
-    stock.critic_optimizer = torch.optim.Adam(stock.critic.parameters(), lr=lrs.critic_lr)
+    ddpg = stock.config.ddpg
+    stock.actor_optimizer = torch.optim.Adam(stock.actor.parameters(), lr=ddpg.actor_lr)
+    stock.critic_optimizer = torch.optim.Adam(stock.critic.parameters(), lr=ddpg.critic_lr)
     calls = {
         "stock_adam": _update(stock),
         "float32": _update(_agent(batch, "float32")),

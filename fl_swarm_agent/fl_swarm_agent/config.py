@@ -92,7 +92,7 @@ class DDPGConfig:
     actor_gradient: ActorGradientKind = "chain"
     """'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound."""
     precision: PrecisionName = "auto"
-    """Matmuls of training: 'auto' = bfloat16 only on a CPU with bf16 units (else float32)."""
+    """Training matmuls: 'auto' = bfloat16 on CPUs with bf16 units, else float32 (emulated=slow)."""
 
 
 @dataclass

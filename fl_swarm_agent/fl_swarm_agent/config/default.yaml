@@ -46,7 +46,7 @@ ddpg:
   actor_preactivation_penalty: 0.0
   # 'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound.
   actor_gradient: chain
-  # Matmuls of training: 'auto' = bfloat16 only on a CPU with bf16 units (else float32).
+  # Training matmuls: 'auto' = bfloat16 on CPUs with bf16 units, else float32 (emulated=slow).
   precision: auto
 
 # Local replay memory.
