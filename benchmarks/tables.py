@@ -47,6 +47,8 @@ PAPER_250_STEPS = "experiment-paper-250steps"
 MAKE_RUN_SCALE = "experiment"
 IMPROVED_MAKE_RUN = "experiment-improved"
 IMPROVED_BEST = "experiment-improved-fitexp-120x250"
+BEST_BEFORE = "issue19-best-recipe-before"  # the best recipe before and after issue 19
+BEST_AFTER = "issue19-best-recipe-after"
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
     ("2 m of laser (`observation.clip_range=2.0`)", "experiment-improved-clip2-120x250", False),
@@ -241,7 +243,7 @@ def mb(n_bytes: float, digits: int = 1) -> str:
 # --- README.md ---------------------------------------------------------------------------------
 
 
-@table("readme-results", PAPER_SCALE, IMPROVED_BEST)
+@table("readme-results", PAPER_SCALE, IMPROVED_BEST, BEST_AFTER)
 def readme_results() -> str:
     paper = experiment(PAPER_SCALE)
     best = experiment(IMPROVED_BEST)
@@ -288,11 +290,25 @@ def readme_results() -> str:
         "seeds",
         "details",
     ]
+    held_out = experiment(BEST_AFTER)
+    stats = held_out["configurations"]["flddpg"]["stats"]
+    rows.append(
+        [
+            "the same recipe and scale, on held-out `test` episodes (unseen arena: each robot "
+            "alone; all together: "
+            f"{pct_pm(stats['success_unseen_swarm'])})",
+            "–",
+            f"**{pct_pm(stats['success_train'])} / {pct_pm(stats['success_unseen'])}**",
+            str(held_out["plan"]["seeds"]),
+            f"[{BEST_AFTER}](benchmarks/results/{BEST_AFTER}/results.md)",
+        ]
+    )
     counts = " or ".join(
-        str(n) for n in sorted({r["plan"]["evaluation_episodes"] for r in (paper, best)})
+        str(n) for n in sorted({r["plan"]["evaluation_episodes"] for r in (paper, best, held_out)})
     )
     episodes = f"{counts} evaluation episodes per robot and layout, {plan['robots']} robots."
-    return learning_table(header, rows, [PAPER_SCALE] * (len(rows) - 1) + [IMPROVED_BEST], episodes)
+    sources = [PAPER_SCALE] * (len(rows) - 2) + [IMPROVED_BEST, BEST_AFTER]
+    return learning_table(header, rows, sources, episodes)
 
 
 # --- docs/experiments.md -----------------------------------------------------------------------
@@ -755,20 +771,51 @@ def simulator_rates() -> str:
     return markdown(["configuration (4 robots)", "world steps/s", "robot steps/s", "target"], rows)
 
 
+def _pendulum_row(label: str, data: Mapping[str, Any]) -> list[str]:
+    across = data["eval_return_across_seeds"]
+    return [
+        label,
+        f"**{num(across['mean'])} ± {num(across['std'])}**",
+        num(across["median"]),
+        f"{num(across['worst'])} (seed {across['worst_seed']})",
+        f"{data['seeds_within_or_better_than_published']} of {data['seeds']}",
+        f"{num(data['wall_time_s_median'])} s",
+    ]
+
+
+PENDULUM_HEADER = [
+    "learner",
+    "greedy return, mean ± std over seeds",
+    "median",
+    "worst seed",
+    "seeds at or above the published −200",
+    "wall time per seed, median",
+]
+
+
 @table("learner", "pendulum.json")
 def learner() -> str:
-    pendulum = read_json("pendulum.json")
-    low, high = pendulum["published_ddpg_range"]
-    rows = [
+    data = read_json("pendulum.json")
+    low, high = data["published_ddpg_range"]
+    return markdown(
+        PENDULUM_HEADER,
+        [_pendulum_row("this build", data)],
+        f"`{data['command']}`: {data['seeds']} seeds × {data['steps']:,} steps, each evaluated "
+        f"greedily on {data['eval_episodes']} episodes; published DDPG: {num(high)} to "
+        f"{num(low)}. Curves: `pendulum.png`.",
+    )
+
+
+@table("learner-before-after", "pendulum.json", "pendulum-before.json")
+def learner_before_after() -> str:
+    after, before = read_json("pendulum.json"), read_json("pendulum-before.json")
+    return markdown(
+        PENDULUM_HEADER,
         [
-            "`bench_pendulum.py`: the same learner code on gymnasium's Pendulum-v1",
-            f"greedy return **{num(pendulum['eval_return_mean'])} ± "
-            f"{num(pendulum['eval_return_std'])}** ({pendulum['eval_episodes']} episodes) after "
-            f"{pendulum['steps']:,} steps, {num(pendulum['wall_time_s'])} s (published DDPG: "
-            f"{num(high)} to {num(low)}); curve `pendulum.png`",
-        ]
-    ]
-    return markdown(["benchmark", "result"], rows)
+            _pendulum_row("before issue 19 (commit e042782: torch's default Adam step)", before),
+            _pendulum_row("after (fused Adam step; `auto` = float32 here)", after),
+        ],
+    )
 
 
 UPDATE_VARIANTS = {
@@ -855,6 +902,171 @@ def update_threads() -> str:
         ],
         rows,
     )
+
+
+SUCCESS_METRICS = (
+    ("success_train", "test episodes, training rooms"),
+    ("success_unseen", "test episodes, unseen arena, one robot at a time"),
+    ("success_unseen_swarm", "test episodes, unseen arena, the swarm together"),
+)
+
+
+def _seed_spread(runs: Sequence[Mapping[str, Any]], key: str) -> str:
+    """'mean ± std, median m, worst w (seed s)' of a success rate over runs."""
+    values = [(r[key], r["seed"]) for r in runs if r.get(key) is not None and r[key] == r[key]]
+    if not values:
+        return "–"
+    rates = [float(v) for v, _ in values]
+    worst, worst_seed = min(values)
+    std = f" ± {points(statistics.stdev(rates))}" if len(rates) > 1 else ""
+    return (
+        f"{pct(statistics.mean(rates))}{std}, median {pct(statistics.median(rates))}, "
+        f"worst {pct(worst)} (seed {worst_seed})"
+    )
+
+
+@table("issue19-best-recipe", f"{BEST_BEFORE}/results.json", f"{BEST_AFTER}/results.json")
+def issue19_best_recipe() -> str:
+    sides = {"before": experiment(BEST_BEFORE), "after": experiment(BEST_AFTER)}
+    runs = {k: v["configurations"]["flddpg"]["runs"] for k, v in sides.items()}
+    rows = [
+        [label, _seed_spread(runs["before"], key), _seed_spread(runs["after"], key)]
+        for key, label in SUCCESS_METRICS
+    ]
+    walls = {k: [r["training_wall_time_s"] for r in v] for k, v in runs.items()}
+    rows.append(
+        [
+            "training wall time per run, median (each seed)",
+            *(
+                f"{num(statistics.median(w) / 60, 1)} min ("
+                + ", ".join(num(x / 60, 1) for x in w)
+                + ")"
+                for w in (walls["before"], walls["after"])
+            ),
+        ]
+    )
+    folders = {"before": BEST_BEFORE, "after": BEST_AFTER}
+    rates = {
+        side: [
+            read_json(f"{folders[side]}/{r['run']}-summary.json")["steps"]
+            / r["training_wall_time_s"]
+            for r in side_runs
+        ]
+        for side, side_runs in runs.items()
+    }
+    rows.append(
+        [
+            "world steps/s while training, median (each seed)",
+            *(
+                f"{num(statistics.median(v), 1)} (" + ", ".join(num(x, 1) for x in v) + ")"
+                for v in (rates["before"], rates["after"])
+            ),
+        ]
+    )
+    ratio = statistics.median(walls["after"]) / statistics.median(walls["before"])
+    plan = sides["after"]["plan"]
+    return learning_table(
+        ["", "before (commit e042782)", "after (this build)"],
+        rows,
+        [BEST_AFTER] * len(rows),
+        f"FLDDPG, `{plan['recipe']}` recipe with exploration fitted to the run, "
+        f"{plan['robots']} robots × {plan['episodes']} episodes ≤ {plan['steps']} steps, seeds "
+        f"0–{plan['seeds'] - 1} on both sides, {plan['evaluation_episodes']} test episodes per "
+        f"robot and mode. The two experiments ran at the same time, one run of each at a time. "
+        f"Wall time after/before: **{ratio:.2f}×**.",
+    )
+
+
+PAPER_INPROC_LOG = "paper_flddpg_inproc_s0.log"
+
+
+def _timed_minutes(log: str) -> float:
+    """The ``real`` time ``time`` printed at the end of a results log, in minutes."""
+    path = RESULTS / log
+    if not path.exists():
+        raise TableError(f"missing results file benchmarks/results/{log}")
+    found = re.search(r"^real\s+(\d+)m([\d.]+)s", path.read_text(), re.MULTILINE)
+    if found is None:
+        raise TableError(f"benchmarks/results/{log} has no `real` time")
+    return int(found[1]) + float(found[2]) / 60
+
+
+def _update_row(data: Mapping[str, Any], batch: int) -> Mapping[str, Any]:
+    return next(r for r in data["updates"] if r["batch_size"] == batch)
+
+
+def _roofline_minutes(updates: float, gflop_per_update: float, gflop_per_s: float) -> float:
+    return updates * gflop_per_update / gflop_per_s / 60
+
+
+@table(
+    "readme-performance",
+    "learning.json",
+    "swarm.json",
+    f"{BEST_BEFORE}/results.json",
+    f"{BEST_AFTER}/results.json",
+    f"{PAPER_SCALE}/results.json",
+    PAPER_INPROC_LOG,
+)
+def readme_performance() -> str:
+    learning = read_json("learning.json")
+    roofline = learning["roofline_gflop_per_s_one_thread"]["float32"]
+    rows = []
+    for batch, recipe in ((512, "paper recipe"), (64, "best recipe")):
+        row = _update_row(learning, batch)
+        before = row["variants"]["stock_adam"]["updates_per_s"]
+        after = row["variants"]["float32"]["updates_per_s"]
+        rows.append(
+            [
+                f"one update, batch {batch} ({recipe}), one thread",
+                f"{before:.1f} /s",
+                f"{after:.1f} /s (**{after / before:.2f}×**)",
+                f"{roofline / row['gflop_per_update']:.1f} /s at the float32 matmul "
+                f"({roofline:.0f} GFLOP/s)",
+                "≥ 3×",
+            ]
+        )
+    best = {
+        side: experiment(folder)["configurations"]["flddpg"]["runs"]
+        for side, folder in (("before", BEST_BEFORE), ("after", BEST_AFTER))
+    }
+    walls = {k: statistics.median(r["training_wall_time_s"] for r in v) for k, v in best.items()}
+    updates = statistics.median(4 * r["gradient_steps_per_network"] for r in best["after"])
+    gflop64 = _update_row(learning, 64)["gflop_per_update"]
+    rows.append(
+        [
+            "best-recipe run, 4 robots × 120 × ≤ 250, in process (median of 3 seeds)",
+            f"{walls['before'] / 60:.1f} min",
+            f"{walls['after'] / 60:.1f} min (**{walls['before'] / walls['after']:.2f}×**)",
+            f"{_roofline_minutes(updates, gflop64, roofline):.1f} min of its "
+            f"{updates:,.0f} updates' matmuls on one thread",
+            "≤ 8 min",
+        ]
+    )
+    paper_runs = experiment(PAPER_SCALE)["configurations"]["flddpg"]["runs"]
+    paper_updates = statistics.median(4 * r["gradient_steps_per_network"] for r in paper_runs)
+    gflop512 = _update_row(learning, 512)["gflop_per_update"]
+    rows.append(
+        [
+            "paper-scale FLDDPG run, 4 × 120 × ≤ 1024, in process",
+            f"{_timed_minutes(PAPER_INPROC_LOG):.0f} min (one run, `{PAPER_INPROC_LOG}`)",
+            "not run on this build",
+            f"{_roofline_minutes(paper_updates, gflop512, roofline):.1f} min of its "
+            f"{paper_updates:,.0f} updates' matmuls on one thread (median of {PAPER_SCALE})",
+            "≤ 20 min",
+        ]
+    )
+    ratio = read_json("swarm.json")["in_process_over_graph"]["world_steps_per_s"]["median"]
+    rows.append(
+        [
+            "graph against in process, 20 × 256 (`bench_swarm.py`)",
+            f"{ratio:.2f}× slower (`swarm.json`, older code)",
+            "not rerun on this build",
+            "–",
+            "≤ 1.5×",
+        ]
+    )
+    return markdown(["", "before issue 19", "now", "physical limit", "goal"], rows)
 
 
 @table("snapshots", "snapshot.json")
