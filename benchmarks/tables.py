@@ -1059,9 +1059,9 @@ def readme_performance() -> str:
     ratio = read_json("swarm.json")["in_process_over_graph"]["world_steps_per_s"]["median"]
     rows.append(
         [
-            "graph against in process, 20 × 256 (`bench_swarm.py`)",
-            f"{ratio:.2f}× slower (`swarm.json`, older code)",
-            "not rerun on this build",
+            "graph against in process, 20 × 256 (`bench_swarm.py`, median of its pairs)",
+            "–",
+            f"{ratio:.2f}× slower",
             "–",
             "≤ 1.5×",
         ]
