@@ -79,7 +79,16 @@ run: $(BUILD_STAMP)
 	$(ENV) $(FL_SWARM) train --config fl_swarm_bringup/config/make_run.yaml --name $(RUN_NAME) \
 		--evaluate 50
 
-bench: $(BUILD_STAMP)
+BENCH_STAMP := $(VENV)/.bench-installed
+
+$(BENCH_STAMP): requirements-bench.txt $(VENV_STAMP)
+	@echo "==> installing the benchmarks' own requirements"
+	$(VPY) -m pip install --quiet --disable-pip-version-check $(FIND_LINKS) -r requirements-bench.txt \
+		torch==2.13.0 2>&1 | grep -v 'is ignored: it is neither a file nor a directory'; \
+		test $${PIPESTATUS[0]} -eq 0
+	touch $@
+
+bench: $(BUILD_STAMP) $(BENCH_STAMP)
 	$(ENV) $(VPY) benchmarks/run_all.py
 
 # Every results table in README.md and docs/*.md is made from benchmarks/results/ by this;

@@ -49,6 +49,8 @@ IMPROVED_MAKE_RUN = "experiment-improved"
 IMPROVED_BEST = "experiment-improved-fitexp-120x250"
 BEST_BEFORE = "issue19-best-recipe-before"  # the best recipe before and after issue 19
 BEST_AFTER = "issue19-best-recipe-after"
+PAPER_RUN_ISSUE19 = "paper-flddpg-inproc-issue19"  # the paper recipe, one seed, issue 19's build
+SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
     ("2 m of laser (`observation.clip_range=2.0`)", "experiment-improved-clip2-120x250", False),
@@ -978,6 +980,7 @@ def issue19_best_recipe() -> str:
 
 
 PAPER_INPROC_LOG = "paper_flddpg_inproc_s0.log"
+PAPER_INPROC_LOG_ISSUE19 = "paper_flddpg_inproc_issue19.log"
 
 
 def _timed_minutes(log: str) -> float:
@@ -1005,8 +1008,9 @@ def _roofline_minutes(updates: float, gflop_per_update: float, gflop_per_s: floa
     "swarm.json",
     f"{BEST_BEFORE}/results.json",
     f"{BEST_AFTER}/results.json",
-    f"{PAPER_SCALE}/results.json",
     PAPER_INPROC_LOG,
+    PAPER_INPROC_LOG_ISSUE19,
+    PAPER_RUN_ISSUE19,
 )
 def readme_performance() -> str:
     learning = read_json("learning.json")
@@ -1043,16 +1047,26 @@ def readme_performance() -> str:
             "≤ 8 min",
         ]
     )
-    paper_runs = experiment(PAPER_SCALE)["configurations"]["flddpg"]["runs"]
-    paper_updates = statistics.median(4 * r["gradient_steps_per_network"] for r in paper_runs)
+    summary = read_json(f"{PAPER_RUN_ISSUE19}/summary.json")
+    train_every = yaml.safe_load((RESULTS / PAPER_RUN_ISSUE19 / "config.yaml").read_text())["ddpg"][
+        "train_every"
+    ]
+    robots = summary["robots"]
+    paper_updates = robots * _transitions_per_robot(PAPER_RUN_ISSUE19, robots) / train_every
     gflop512 = _update_row(learning, 512)["gflop_per_update"]
+    paper_before, paper_after = (
+        _timed_minutes(log) for log in (PAPER_INPROC_LOG, PAPER_INPROC_LOG_ISSUE19)
+    )
     rows.append(
         [
-            "paper-scale FLDDPG run, 4 × 120 × ≤ 1024, in process",
-            f"{_timed_minutes(PAPER_INPROC_LOG):.0f} min (one run, `{PAPER_INPROC_LOG}`)",
-            "not run on this build",
+            "paper-scale FLDDPG run, 4 × 120 × ≤ 1024, in process, alone on the machine",
+            f"{paper_before:.0f} min (one run, `{PAPER_INPROC_LOG}`, on code from before the "
+            "simulator and executor changes too; 1 torch thread; world steps not recorded)",
+            f"{paper_after:.1f} min (**{paper_before / paper_after:.2f}×**;"
+            f" one run, 2 torch threads, {summary['steps'] / summary['wall_time_s']:.1f} world "
+            f"steps/s, `{PAPER_INPROC_LOG_ISSUE19}`)",
             f"{_roofline_minutes(paper_updates, gflop512, roofline):.1f} min of its "
-            f"{paper_updates:,.0f} updates' matmuls on one thread (median of {PAPER_SCALE})",
+            f"{paper_updates:,.0f} updates' matmuls on one thread",
             "≤ 20 min",
         ]
     )
@@ -1082,6 +1096,195 @@ def snapshots() -> str:
         for name, s in snapshot["strategies"].items()
     ]
     return markdown(["strategy", "snapshot", "save, median", "load"], rows)
+
+
+# --- the yardstick: Stable-Baselines3 on FlSwarmNav-v0 (benchmarks/bench_sb3.py) ----------------
+
+YARDSTICK_MODES = ("rooms", "solo", "swarm")
+SB3_LABELS = {"td3": "SB3 TD3 (defaults)", "sac": "SB3 SAC (defaults)"}
+
+
+def _mode_figures(evaluation: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """Per evaluation mode: success, collision and timeout rates and completion time."""
+    out = {}
+    for entry in evaluation["layouts"].values():
+        out[entry["mode"]] = {
+            "success": entry["success_rate"],
+            "collision": entry["collision_rate"],
+            "timeout": entry["timeout_rate"],
+            "completion": entry["completion_time_s"],
+        }
+    return out
+
+
+def _spread(values: Sequence[float]) -> str:
+    """'78 ± 2 % (median 78, worst 75)' over seeds; one seed: '78 % (1 seed)'."""
+    if len(values) == 1:
+        return f"{pct(values[0])} (1 seed)"
+    return (
+        f"{points(statistics.mean(values))} ± {points(statistics.stdev(values))} % "
+        f"(median {points(statistics.median(values))}, worst {points(min(values))})"
+    )
+
+
+def _triple(per_mode: Sequence[Mapping[str, Mapping[str, float]]], key: str, digits: int) -> str:
+    """Mean over seeds per mode, rooms / solo / swarm."""
+    cells = []
+    for mode in YARDSTICK_MODES:
+        values = [m[mode][key] for m in per_mode if m[mode][key] == m[mode][key]]
+        if not values:
+            cells.append("–")
+        elif key == "completion":
+            cells.append(num(statistics.mean(values), digits))
+        else:
+            cells.append(points(statistics.mean(values)))
+    return " / ".join(cells)
+
+
+def _yardstick_row(
+    label: str,
+    scale: str,
+    steps: float,
+    evaluations: Sequence[Mapping[str, Any]],
+    walls: Sequence[float],
+) -> list[str]:
+    per_mode = [_mode_figures(e) for e in evaluations]
+    return [
+        label,
+        scale,
+        str(len(evaluations)),
+        f"{steps:,.0f}",
+        *(_spread([m[mode]["success"] for m in per_mode]) for mode in YARDSTICK_MODES),
+        _triple(per_mode, "collision", 0) + " %",
+        _triple(per_mode, "timeout", 0) + " %",
+        _triple(per_mode, "completion", 1),
+        f"{statistics.median(walls) / 60:.1f} min",
+    ]
+
+
+def _transitions_per_robot(folder: str, robots: int) -> float:
+    """A run's environment steps per robot, from its robots' episode logs (robot_K_episodes.csv,
+    copied from the run directory)."""
+    total = 0
+    for robot in range(robots):
+        path = RESULTS / folder / f"robot_{robot}_episodes.csv"
+        if not path.exists():
+            raise TableError(f"missing results file benchmarks/results/{folder}/{path.name}")
+        with path.open() as f:
+            total += sum(int(row["steps"]) for row in csv.DictReader(f))
+    return total / robots
+
+
+def apply_learning_overrides(plan: Mapping[str, Any]) -> Any:
+    """The ``ddpg`` section an experiment's plan ran with (its overrides on the defaults)."""
+    if str(REPO / "fl_swarm_agent") not in sys.path:  # `make tables` runs without the install
+        sys.path.insert(0, str(REPO / "fl_swarm_agent"))
+    from fl_swarm_agent.config import AgentConfig, apply_overrides
+
+    return apply_overrides(AgentConfig(), list(plan["overrides"])).ddpg
+
+
+def _sb3_runs() -> list[dict[str, Any]]:
+    folder = RESULTS / SB3
+    if not folder.is_dir():
+        raise TableError(f"missing results folder benchmarks/results/{SB3}")
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*-s*.json"))]
+
+
+@table("yardstick", SB3, BEST_AFTER, PAPER_RUN_ISSUE19)
+def yardstick() -> str:
+    sb3 = _sb3_runs()
+    rows = []
+    missing = []
+    for scale, limit in (("best", 250), ("paper", 1024)):
+        if scale == "best":
+            runs = experiment(BEST_AFTER)["configurations"]["flddpg"]["runs"]
+            train_every = apply_learning_overrides(experiment(BEST_AFTER)["plan"]).train_every
+            rows.append(
+                _yardstick_row(
+                    "FLDDPG, best recipe (ours)",
+                    f"120 × {limit}",
+                    statistics.median(r["gradient_steps_per_network"] * train_every for r in runs),
+                    [read_json(f"{BEST_AFTER}/{r['run']}-evaluation.json") for r in runs],
+                    [r["training_wall_time_s"] for r in runs],
+                )
+            )
+        elif (RESULTS / PAPER_RUN_ISSUE19 / "evaluation.json").exists():
+            summary = read_json(f"{PAPER_RUN_ISSUE19}/summary.json")
+            rows.append(
+                _yardstick_row(
+                    "FLDDPG, paper recipe (ours)",
+                    f"120 × {limit}",
+                    _transitions_per_robot(PAPER_RUN_ISSUE19, summary["robots"]),
+                    [read_json(f"{PAPER_RUN_ISSUE19}/evaluation.json")],
+                    [summary["wall_time_s"]],
+                )
+            )
+        else:
+            missing.append(f"FLDDPG paper recipe (`{PAPER_RUN_ISSUE19}/evaluation.json`)")
+        for algo, label in SB3_LABELS.items():
+            mine = [r for r in sb3 if r["algo"] == algo and r["scale"] == scale]
+            if mine:
+                rows.append(
+                    _yardstick_row(
+                        label,
+                        f"120 × {limit}",
+                        mine[0]["steps"],
+                        [r["evaluation"] for r in mine],
+                        [r["training_wall_time_s"] for r in mine],
+                    )
+                )
+            else:
+                missing.append(f"{label} at 120 × {limit}")
+    header = [
+        "learner",
+        "scale",
+        "seeds",
+        "steps per robot",
+        "success, rooms",
+        "success, solo",
+        "success, swarm",
+        "collisions r / so / sw",
+        "timeouts r / so / sw",
+        "completion [s] r / so / sw",
+        "training, median",
+    ]
+    return markdown(
+        header,
+        rows,
+        "Protocol 2, `test` episodes, 50 per robot and mode (`rooms`: the four training rooms; "
+        "`solo`, `swarm`: the unseen 4 × 3 m arena alone and together). Success: mean ± std over "
+        "seeds, median and worst seed. SB3 runs: `python benchmarks/bench_sb3.py` "
+        "(`benchmarks/results/sb3/`), one agent playing the four training robots in turn, "
+        "as many environment steps as one of our robots had; two runs side by side on the two "
+        "cores. Ours: `issue19-best-recipe-after` (two experiments side by side) and "
+        f"`{PAPER_RUN_ISSUE19}` (alone).",
+        *([f"Not run yet: {'; '.join(missing)}."] if missing else []),
+    )
+
+
+@table("env-speed", "envs.json")
+def env_speed() -> str:
+    data = read_json("envs.json")
+    rows = [
+        [
+            "`FlSwarmNav-v0`" if r["robots"] == 1 else "`FlSwarmNavParallel`",
+            str(r["robots"]),
+            str(r["beams"]),
+            f"{r['arena_steps_per_s']:,.0f}",
+            f"{r['env_steps_per_s']:,.0f}",
+            f"**{r['env_over_arena']:.3f}×**",
+            f"{r['rays_per_s_arena'] / 1e6:.2f} M",
+        ]
+        for r in data["rows"]
+    ]
+    return markdown(
+        ["env", "robots", "beams", "arena steps/s", "env steps/s", "env / arena", "arena rays/s"],
+        rows,
+        f"`{data['command']}`: seeded random commands; the arena's calls timed inside the env's "
+        f"own steps, so both rates come from the same steps. Goal: env / arena ≤ "
+        f"{data['goal_env_over_arena']:.2f}×.",
+    )
 
 
 # --- docs/links-and-security.md ----------------------------------------------------------------

@@ -54,6 +54,8 @@ IMPORT_TO_DEPENDENCY = {
     "PIL": "python3-pil",
     "tensorboard": "python3-tensorboard",
     "tqdm": "python3-tqdm",
+    "gymnasium": "python3-gymnasium",
+    "pettingzoo": "python3-pettingzoo",
     "launch": "launch",
     "launch_ros": "launch_ros",
     "setuptools": "python3-setuptools",
@@ -81,6 +83,8 @@ NO_ROSDEP_RULE = {
     "python3-torch": "torch",
     "python3-safetensors": "safetensors",
     "python3-tensorboard": "tensorboard",
+    "python3-gymnasium": "gymnasium",
+    "python3-pettingzoo": "pettingzoo",
 }
 
 

@@ -27,6 +27,7 @@ the collision distance and the safety stop above it (``fl_swarm_bringup/config/t
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -59,14 +60,13 @@ def wrap_angle(angle: float) -> float:
 
 def clean_ranges(ranges: NDArray[np.floating], geometry: ScanGeometry) -> NDArray[np.float64]:
     """(B,) ranges [m] with REP 117 applied: +inf/too-far → +inf, -inf → 0, invalid → NaN."""
-    r = np.asarray(ranges, dtype=np.float64).copy()
-    with np.errstate(invalid="ignore"):
-        too_far = np.isposinf(r) | (np.isfinite(r) & (r > geometry.range_max))
-        too_close = np.isneginf(r)
-        below_min = np.isfinite(r) & (r < geometry.range_min)
-    r[too_far] = np.inf
-    r[too_close] = 0.0
-    r[below_min] = np.nan
+    r = np.array(ranges, dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # NaN compares False: it stays NaN (ignored)
+        r[r > geometry.range_max] = np.inf  # +inf too
+        if r.size and not np.fmin.reduce(r) >= geometry.range_min:  # rare: skip when clear
+            too_close = r == -np.inf
+            r[(r < geometry.range_min) & ~too_close] = np.nan
+            r[too_close] = 0.0
     return r
 
 
@@ -75,6 +75,30 @@ def min_valid_range(ranges: NDArray[np.floating], geometry: ScanGeometry) -> flo
     r = clean_ranges(ranges, geometry)
     valid = r[~np.isnan(r)]
     return float(valid.min()) if valid.size else math.inf
+
+
+@functools.lru_cache(maxsize=64)
+def _sector_plan(
+    num_beams: int,
+    angle_min: float,
+    angle_increment: float,
+    num_sectors: int,
+    sector_angle_min: float,
+    sector_angle_max: float,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
+    """Which beams each sector takes its minimum over, for one scan geometry (computed once):
+    the beams in sector order, where each sector's run starts, and which sectors have beams."""
+    span = sector_angle_max - sector_angle_min
+    if not 0.0 < span <= 2.0 * math.pi + 1e-9:
+        raise ValueError(f"sector span must be in (0, 2π], got {span}")
+    angles = angle_min + angle_increment * np.arange(num_beams)
+    relative = np.mod(angles - sector_angle_min, 2.0 * math.pi)
+    index = np.floor(relative / (span / num_sectors)).astype(np.int64)
+    inside = np.flatnonzero((index >= 0) & (index < num_sectors))
+    order = inside[np.argsort(index[inside], kind="stable")]
+    counts = np.bincount(index[inside], minlength=num_sectors)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
+    return order, starts, counts > 0
 
 
 def sector_minima(
@@ -86,17 +110,40 @@ def sector_minima(
     sector_angle_max: float = math.pi,
 ) -> NDArray[np.float64]:
     """(num_sectors,) minimum cleaned range [m] per sector; inf where no valid beam falls."""
-    r = clean_ranges(ranges, geometry)
-    span = sector_angle_max - sector_angle_min
-    if not 0.0 < span <= 2.0 * math.pi + 1e-9:
-        raise ValueError(f"sector span must be in (0, 2π], got {span}")
-    angles = geometry.angle_min + geometry.angle_increment * np.arange(r.shape[0])
-    relative = np.mod(angles - sector_angle_min, 2.0 * math.pi)
-    width = span / num_sectors
-    index = np.floor(relative / width).astype(np.int64)
-    keep = (index >= 0) & (index < num_sectors) & ~np.isnan(r)
+    return _minima_of_clean(
+        clean_ranges(ranges, geometry),
+        geometry,
+        num_sectors=num_sectors,
+        sector_angle_min=sector_angle_min,
+        sector_angle_max=sector_angle_max,
+    )
+
+
+def _minima_of_clean(
+    r: NDArray[np.float64],
+    geometry: ScanGeometry,
+    *,
+    num_sectors: int,
+    sector_angle_min: float,
+    sector_angle_max: float,
+) -> NDArray[np.float64]:
+    order, starts, has_beams = _sector_plan(
+        r.shape[0],
+        geometry.angle_min,
+        geometry.angle_increment,
+        num_sectors,
+        sector_angle_min,
+        sector_angle_max,
+    )
+    if not order.size:
+        return np.full(num_sectors, np.inf)
+    # fmin skips NaN (invalid readings); a sector of NaN only stays NaN, read as far.
+    runs = np.fmin.reduceat(r[order], starts if has_beams.all() else starts[has_beams])
+    runs[np.isnan(runs)] = np.inf
+    if runs.size == num_sectors:
+        return runs
     minima = np.full(num_sectors, np.inf)
-    np.minimum.at(minima, index[keep], r[keep])
+    minima[has_beams] = runs
     return minima
 
 
@@ -104,8 +151,23 @@ def laser_features(
     ranges: NDArray[np.floating], geometry: ScanGeometry, config: ObservationConfig
 ) -> FloatArray:
     """(num_sectors,) inverted normalised readings in [0, 1]: 1 = touching, 0 = ≥ clip_range."""
-    minima = sector_minima(
-        ranges,
+    return _features_of_clean(clean_ranges(ranges, geometry), geometry, config)
+
+
+def laser_features_and_nearest(
+    ranges: NDArray[np.floating], geometry: ScanGeometry, config: ObservationConfig
+) -> tuple[FloatArray, float]:
+    """:func:`laser_features` and :func:`min_valid_range` of one scan, cleaned once."""
+    r = clean_ranges(ranges, geometry)
+    nearest = float(np.fmin.reduce(r)) if r.size else math.inf
+    return _features_of_clean(r, geometry, config), math.inf if math.isnan(nearest) else nearest
+
+
+def _features_of_clean(
+    r: NDArray[np.float64], geometry: ScanGeometry, config: ObservationConfig
+) -> FloatArray:
+    minima = _minima_of_clean(
+        r,
         geometry,
         num_sectors=config.num_sectors,
         sector_angle_min=config.sector_angle_min,

@@ -39,14 +39,16 @@ from numpy.typing import NDArray
 from fl_swarm_agent.budget import CommLedger
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.ddpg import DDPGAgent
-from fl_swarm_agent.observation import ScanGeometry, build_observation, min_valid_range
+from fl_swarm_agent.navigation import Outcome, navigation_step, observe_task
+from fl_swarm_agent.observation import ScanGeometry
 from fl_swarm_agent.replay_buffer import Transition
-from fl_swarm_agent.reward import compute_reward, step_outcome
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_agent.strategies import RobotStrategy, make_robot_strategy
 from fl_swarm_msgs_py.wire import Message, RoundStatus
 
 Mode = Literal["train", "eval"]
+Actor = Callable[[NDArray[np.float32]], NDArray[np.floating]]
+"""A policy from outside: an observation in, ``[v, ω]`` out (e.g. another library's agent)."""
 ZERO_COMMAND: tuple[float, float] = (0.0, 0.0)
 
 
@@ -62,12 +64,6 @@ class Phase(StrEnum):
     """Episode over, ready for the next one: the next decision asks for a reset."""
     FINISHED = "finished"
     """All episodes done."""
-
-
-class Outcome(StrEnum):
-    GOAL = "goal"
-    COLLISION = "collision"
-    TIMEOUT = "timeout"
 
 
 @dataclass(frozen=True)
@@ -113,14 +109,20 @@ class RobotController:
         clock: Callable[[], float],
         ledger: CommLedger | None = None,
         auth_key: bytes | None = None,
+        actor: Actor | None = None,
     ) -> None:
         """``auth_key``: the swarm key federated messages travel with, so the default ledger
-        charges their HMAC tag too (the caller encodes and decodes with the same key)."""
+        charges their HMAC tag too (the caller encodes and decodes with the same key).
+        ``actor``: in ``eval`` mode, act with this policy instead of the learner's actor (how a
+        standard library's agent is evaluated on exactly our protocol)."""
+        if actor is not None and mode != "eval":
+            raise ValueError("an outside actor only acts in eval mode; training is the learner's")
         self.robot_id = robot_id
         self.config = config
         self.mode: Mode = mode
         self._clock = clock
         self.agent = DDPGAgent(config, robot_id=robot_id)
+        self.actor = actor
         self.ledger = ledger or CommLedger.for_run(config, auth_key=auth_key)
         self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
         self.phase = Phase.STARTING
@@ -157,11 +159,10 @@ class RobotController:
             return Decision(ZERO_COMMAND, reset_requested=True)
 
         config = self.config
-        observation = build_observation(ranges, geometry, pose, goal, config.observation)
-        goal_distance = float(observation[-2])
         if self.phase is Phase.STARTING:
+            observation = observe_task(ranges, geometry, pose, goal, config)
             self._episode = _Episode(
-                index=self.episodes_done, start_time_s=time_s, goal_distance=goal_distance
+                index=self.episodes_done, start_time_s=time_s, goal_distance=float(observation[-2])
             )
             self.phase = Phase.RUNNING
             return self._act(observation)
@@ -170,22 +171,22 @@ class RobotController:
         if episode.observation is None:
             # The sensors failed since the last action (interrupt()): no transition bridges
             # the gap; act afresh from here, progress measured from here.
-            episode.goal_distance = goal_distance
+            observation = observe_task(ranges, geometry, pose, goal, config)
+            episode.goal_distance = float(observation[-2])
             return self._act(observation)
-        nearest = min_valid_range(ranges, geometry)
-        outcome = step_outcome(goal_distance, nearest, config.reward)
-        terms = compute_reward(
+        step = navigation_step(
+            ranges,
+            geometry,
+            pose,
+            goal,
             previous_goal_distance=episode.goal_distance,
-            goal_distance=goal_distance,
-            laser=observation[:-2],
-            outcome=outcome,
-            config=config.reward,
-            clip_range=config.observation.clip_range,
+            steps_taken=episode.steps + 1,
+            config=config,
         )
+        observation, outcome, truncated = step.observation, step.outcome, step.truncated
         episode.steps += 1
-        episode.reward += terms.total
-        episode.goal_distance = goal_distance
-        truncated = not outcome.terminated and episode.steps >= config.training.steps_per_episode
+        episode.reward += step.reward.total
+        episode.goal_distance = step.goal_distance
         losses = None
         if self.mode == "train":
             assert episode.observation is not None and episode.action is not None
@@ -193,7 +194,7 @@ class RobotController:
                 Transition(
                     obs=episode.observation,
                     action=episode.action,
-                    reward=terms.total,
+                    reward=step.reward.total,
                     next_obs=observation,
                     terminated=outcome.terminated,
                     truncated=truncated,
@@ -201,18 +202,10 @@ class RobotController:
             )
             if self.strategy.trains_locally:
                 losses = self.agent.update()
-        if not (outcome.terminated or truncated):
+        if step.ending is None:
             decision = self._act(observation)
             return Decision(decision.command, losses=losses)
-
-        result = (
-            Outcome.GOAL
-            if outcome.reached_goal
-            else Outcome.COLLISION
-            if outcome.collided
-            else Outcome.TIMEOUT
-        )
-        return self._end_episode(result, time_s, losses)
+        return self._end_episode(step.ending, time_s, losses)
 
     def on_download(self, message: Message) -> bool:
         """Merge a federated message; True if it was applied. Ends a sync wait when it can.
@@ -253,7 +246,10 @@ class RobotController:
     # -- internals ------------------------------------------------------------------------------
 
     def _act(self, observation: NDArray[np.float32]) -> Decision:
-        action = self.agent.act(observation, explore=self.mode == "train")
+        if self.actor is not None:
+            action = np.asarray(self.actor(observation), dtype=np.float64).reshape(-1)
+        else:
+            action = self.agent.act(observation, explore=self.mode == "train")
         self._episode.observation = observation
         self._episode.action = action
         return Decision((float(action[0]), float(action[1])))

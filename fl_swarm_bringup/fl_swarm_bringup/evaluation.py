@@ -47,6 +47,7 @@ from fl_swarm_agent.metrics import (
     success_rate,
     wilson_interval,
 )
+from fl_swarm_agent.robot import Actor
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import CsvLog, EpisodeRecord
 from fl_swarm_bringup.in_process import InProcessSwarm
@@ -56,7 +57,7 @@ from fl_swarm_bringup.reports import time_limit_suffix
 from fl_swarm_bringup.run_config import CONFIG_YAML, LaunchError, load_run_config
 from fl_swarm_sim.arena import Arena, Observation
 from fl_swarm_sim.episode_sets import HELD_OUT_SETS, EpisodeSet, held_out_seed
-from fl_swarm_sim.layouts import UNSEEN_LAYOUT, load_layout
+from fl_swarm_sim.layouts import UNSEEN_LAYOUT, Layout, load_layout
 from fl_swarm_sim.node_config import SimNodeConfig
 
 PROTOCOL = 2
@@ -183,6 +184,12 @@ def evaluation_entry(results: Mapping[str, Any], mode: Mode) -> tuple[str, dict[
     return None
 
 
+def room_per_robot(layout: Layout, num_robots: int) -> bool:
+    """The layout gives each of ``num_robots`` robots a room of its own (evaluated in mode
+    ``rooms``); else they would share an arena (``solo`` and ``swarm``)."""
+    return len(layout.arenas) >= num_robots
+
+
 def plan_evaluations(
     layout_names: Sequence[str],
     num_robots: int,
@@ -197,7 +204,7 @@ def plan_evaluations(
     plans: list[Evaluation] = []
     for name in layout_names:
         layout = load_layout(name)
-        if len(layout.arenas) >= num_robots:
+        if room_per_robot(layout, num_robots):
             plans.append(
                 Evaluation(layout.name, "rooms", (everyone,), (held_out_seed(episode_set, name),))
             )
@@ -310,12 +317,14 @@ def evaluate_policies(
     modes: Sequence[Mode] = UNSEEN_MODES,
     animate: bool = False,
     max_steps: int | None = None,
+    actors: Sequence[Actor] | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``episode_set`` per robot and evaluation (see
     :func:`plan_evaluations`); write each one's trajectory picture and episodes
     (``eval_<key>.png`` / ``.csv`` / ``_paths.csv``) and, with ``animate``, a GIF of its first
     episode (``eval_<key>.gif``). Episodes end after ``max_steps`` control steps (default: the
-    run's training episode length)."""
+    run's training episode length). ``actors``: one outside policy per robot (another
+    library's agent) instead of the run's checkpoints; ``run_dir`` then only receives files."""
     if episode_set not in HELD_OUT_SETS:
         raise LaunchError(
             f"evaluation uses a held-out episode set {HELD_OUT_SETS}, not {episode_set!r}"
@@ -323,7 +332,10 @@ def evaluate_policies(
     if episodes < 1:
         raise LaunchError(f"episodes must be >= 1, got {episodes}")
     num_robots = learning.training.num_robots
-    policies = final_policies(run_dir, num_robots)
+    if actors is not None and len(actors) != num_robots:
+        raise ValueError(f"{len(actors)} actors for {num_robots} robots")
+    policies = final_policies(run_dir, num_robots) if actors is None else None
+    run_dir.mkdir(parents=True, exist_ok=True)  # an outside agent's evaluation may start one
     steps = learning.training.steps_per_episode if max_steps is None else max_steps
     if steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {steps}")
@@ -364,7 +376,8 @@ def evaluate_policies(
                 config,
                 dataclasses.replace(sim.to_arena_config(), seed=seed),
                 mode="eval",
-                policies=[policies[robot] for robot in group],
+                policies=None if policies is None else [policies[robot] for robot in group],
+                actors=None if actors is None else [actors[robot] for robot in group],
                 record_trajectories=True,
             )
             if animate and animation is None:

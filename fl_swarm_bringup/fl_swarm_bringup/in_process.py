@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.observation import ScanGeometry
-from fl_swarm_agent.robot import Decision, Phase, RobotController
+from fl_swarm_agent.robot import Actor, Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_aggregator.server_checkpoint import ServerLedger
@@ -103,6 +103,7 @@ class InProcessSwarm:
         auth_key: bytes | None = None,
         on_observation: ObservationCallback | None = None,
         snapshots: SnapshotSchedule | None = None,
+        actors: Sequence[Actor] | None = None,
     ) -> None:
         """``policies``: one checkpoint per robot whose actor and critic it starts from (how
         evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
@@ -112,9 +113,13 @@ class InProcessSwarm:
         ``on_observation``: called with every observation the robots get (after the reset, then
         after each step and its resets), e.g. to record an animation.
         ``snapshots``: save snapshots of the whole swarm into ``run_dir`` on this schedule
-        (training only), so :meth:`resume` can continue after an interruption."""
+        (training only), so :meth:`resume` can continue after an interruption.
+        ``actors``: one outside policy per robot to evaluate instead of checkpoints (``eval``
+        mode only; see :class:`~fl_swarm_agent.robot.RobotController`)."""
         if snapshots is not None and (run_dir is None or mode != "train"):
             raise ValueError("snapshots are taken of a training run with a run_dir")
+        if actors is not None and len(actors) != arena_config.num_robots:
+            raise ValueError(f"{len(actors)} actors for {arena_config.num_robots} robots")
         if arena_config.num_robots != config.training.num_robots:
             raise ValueError(
                 f"arena has {arena_config.num_robots} robots, the learning config "
@@ -132,6 +137,7 @@ class InProcessSwarm:
                 mode="train" if mode == "train" else "eval",
                 clock=clock,
                 auth_key=auth_key,
+                actor=None if actors is None else actors[i],
             )
             for i in range(arena_config.num_robots)
         ]

@@ -113,27 +113,35 @@ class EpisodeRecorder:
         indices = list(range(0, len(self.poses), max(1, every)))
         if indices[-1] != len(self.poses) - 1:
             indices.append(len(self.poses) - 1)
-        frames: list[Any] = []  # imageio's stubs want a list of array-likes
-        for k in indices:
-            fig = self._draw(k, scans=True, dpi=dpi)
-            fig.canvas.draw()
-            frames.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())  # type: ignore[attr-defined]
-            plt.close(fig)
+        frames: list[Any] = [self.frame(k, dpi=dpi) for k in indices]  # imageio wants a list
         out = Path(path)
         imageio.mimsave(out, frames, duration=1000.0 / fps, loop=0)
         return out
 
+    def frame(self, upto: int = -1, *, scans: bool = True, dpi: int = 70) -> npt.NDArray[np.uint8]:
+        """(H, W, 3) RGB picture of the recording up to step ``upto`` (default: the last)."""
+        if not self.poses:
+            raise ValueError("nothing recorded")
+        fig = self._draw(upto % len(self.poses), scans=scans, dpi=dpi)
+        fig.canvas.draw()
+        picture = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()  # type: ignore[attr-defined]
+        plt.close(fig)
+        return picture
+
     # ------------------------------------------------------------------ drawing
     def _draw(self, upto: int, *, scans: bool, dpi: int) -> Figure:
-        arenas = self.layout.arenas
+        # Only the arenas some robot of this world lives in (a one-robot world of a four-room
+        # layout draws its own room).
+        shown = sorted({int(k) for k in self.arena_index})
+        arenas = [self.layout.arenas[k] for k in shown]
         cols = min(len(arenas), 2)
         rows = math.ceil(len(arenas) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), dpi=dpi)
         flat = np.atleast_1d(axes).ravel()
         for ax in flat[len(arenas) :]:
             ax.set_axis_off()
-        for k, spec in enumerate(arenas):
-            ax = flat[k]
+        for panel, (k, spec) in enumerate(zip(shown, arenas, strict=True)):
+            ax = flat[panel]
             for box in spec.solids:
                 ax.add_patch(Polygon(box.corners(), closed=True, fc="0.55", ec="0.3", lw=0.5))
             robots = np.flatnonzero(self.arena_index == k)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -63,7 +63,6 @@ def resolve_config(
     """Config file (or ``base``: a learning tree and sim values), then the command-line
     shortcuts, then ``--set`` overrides, validated."""
     learning, sim_values = base if base is not None else load_run_config(args.config)
-    sim_values = dict(sim_values)
     shortcuts = {
         "federated.strategy": args.strategy,
         "training.num_robots": args.robots,
@@ -76,23 +75,43 @@ def resolve_config(
         "federated.budget_bytes": None if args.budget_mb is None else int(args.budget_mb * 1e6),
     }
     overrides = [f"{key}={value}" for key, value in shortcuts.items() if value is not None]
-    for item in args.set or []:
+    overrides += args.set or []
+    learning, sim = configure(learning, sim_values, overrides, layout=args.layout)
+    name = args.name or (
+        f"{datetime.now():%Y%m%d-%H%M%S}-{learning.federated.strategy}-s{learning.seed}"
+    )
+    return RunConfig(learning=learning, sim=sim, run_dir=Path(args.runs_dir) / name)
+
+
+def configure(
+    learning: AgentConfig,
+    sim_values: Mapping[str, Any],
+    overrides: Sequence[str] = (),
+    *,
+    layout: str | None = None,
+) -> tuple[AgentConfig, SimNodeConfig]:
+    """A learning tree and sim values with ``key=value`` overrides (``sim.<name>=…`` for the
+    simulator) applied, validated, and the facts both sides share made one: the learning
+    tree's robots, seed and control rate, episodes left to the agents. What every run, the
+    gymnasium and PettingZoo environments included, is configured by."""
+    sim_values = dict(sim_values)
+    learning_overrides = []
+    for item in overrides:
         key, _, value = item.partition("=")
         if key.startswith("sim."):
             sim_values[key.removeprefix("sim.")] = yaml.safe_load(value)
         else:
-            overrides.append(item)
+            learning_overrides.append(item)
     try:
-        learning = apply_overrides(learning, overrides)
+        learning = apply_overrides(learning, learning_overrides)
     except ConfigError as error:
         raise LaunchError(str(error)) from error
     if learning.federated.min_participants > learning.training.num_robots:
         learning = apply_overrides(
             learning, [f"federated.min_participants={learning.training.num_robots}"]
         )
-    if args.layout:
-        sim_values["layout"] = args.layout
-    # One source for the facts both sides need: the learning tree's robots, seed and rate.
+    if layout:
+        sim_values["layout"] = layout
     sim_values.update(
         num_robots=learning.training.num_robots,
         seed=learning.seed,
@@ -104,10 +123,7 @@ def resolve_config(
         sim = SimNodeConfig.from_values(sim_values)
     except (SimConfigError, TypeError) as error:
         raise LaunchError(f"sim: {error}") from error
-    name = args.name or (
-        f"{datetime.now():%Y%m%d-%H%M%S}-{learning.federated.strategy}-s{learning.seed}"
-    )
-    return RunConfig(learning=learning, sim=sim, run_dir=Path(args.runs_dir) / name)
+    return learning, sim
 
 
 def config_differences(saved: RunConfig, new: RunConfig) -> list[str]:

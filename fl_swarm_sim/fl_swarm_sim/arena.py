@@ -71,7 +71,11 @@ class ArenaConfig:
     """Everything that defines a simulated run; validated on construction."""
 
     num_robots: int = 4
-    """Robots in the world; robot ``i`` lives in arena ``i % len(layout.arenas)``."""
+    """Robots in the world; robot ``i`` lives in arena ``(first_robot_id + i) % len(arenas)``."""
+    first_robot_id: int = 0
+    """The swarm id of this world's robot 0: a world of some robots of a bigger swarm (one
+    robot's room, as a gymnasium env runs it) gives robot ``i`` the arena and the episodes that
+    swarm robot ``first_robot_id + i`` has in the whole swarm's world (same ``seed``)."""
     layout: str | Layout = "train_4x4"
     """A packaged layout name, a YAML path, or a parsed :class:`Layout`."""
     seed: int | tuple[int, ...] = 0
@@ -105,6 +109,8 @@ class ArenaConfig:
     def __post_init__(self) -> None:
         if self.num_robots < 1:
             raise ValueError(f"num_robots must be >= 1, got {self.num_robots}")
+        if self.first_robot_id < 0:
+            raise ValueError(f"first_robot_id must be >= 0, got {self.first_robot_id}")
         if isinstance(self.seed, int):
             check_run_seed(self.seed)
         for name in ("control_rate_hz", "physics_rate_hz", "robot_radius", "goal_radius"):
@@ -183,7 +189,9 @@ class Arena:
         self.config = cfg = config or ArenaConfig()
         self.layout = cfg.layout if isinstance(cfg.layout, Layout) else load_layout(cfg.layout)
         n = cfg.num_robots
-        self.arena_index = np.array([self.layout.arena_of_robot(i) for i in range(n)])
+        self.arena_index = np.array(
+            [self.layout.arena_of_robot(cfg.first_robot_id + i) for i in range(n)]
+        )
         self._arena_origin = np.array(
             [[k * cfg.arena_spacing, 0.0] for k in range(len(self.layout.arenas))]
         )
@@ -262,9 +270,15 @@ class Arena:
                 self._solid_cos[i, j], self._solid_sin[i, j] = math.cos(box.yaw), math.sin(box.yaw)
 
     def _seed_generators(self, seed: int | tuple[int, ...]) -> None:
-        children = np.random.SeedSequence(seed).spawn(self.config.num_robots + 1)
-        self._robot_rngs = [np.random.default_rng(c) for c in children[:-1]]
-        self._noise_rng = np.random.default_rng(children[-1])
+        # Swarm robot k draws from child k of the seed's SeedSequence, whichever world holds it.
+        first, n = self.config.first_robot_id, self.config.num_robots
+        self._robot_rngs = [
+            np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(first + i,)))
+            for i in range(n)
+        ]
+        # The noise stream: child n of a whole world (as it always was), else a key no robot has.
+        noise_key = (n,) if first == 0 else (first, n)
+        self._noise_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=noise_key))
 
     # ---------------------------------------------------------------- public API
     @property
