@@ -61,12 +61,11 @@ def wrap_angle(angle: float) -> float:
 def clean_ranges(ranges: NDArray[np.floating], geometry: ScanGeometry) -> NDArray[np.float64]:
     """(B,) ranges [m] with REP 117 applied: +inf/too-far → +inf, -inf → 0, invalid → NaN."""
     r = np.array(ranges, dtype=np.float64)
-    with np.errstate(invalid="ignore"):  # NaN compares False: it stays NaN (ignored)
-        r[r > geometry.range_max] = np.inf  # +inf too
-        if r.size and not np.fmin.reduce(r) >= geometry.range_min:  # rare: skip when clear
-            too_close = r == -np.inf
-            r[(r < geometry.range_min) & ~too_close] = np.nan
-            r[too_close] = 0.0
+    r[r > geometry.range_max] = np.inf  # +inf too; NaN compares False: it stays NaN (ignored)
+    if r.size and not np.fmin.reduce(r) >= geometry.range_min:  # rare: skip when all clear
+        too_close = r == -np.inf
+        r[(r < geometry.range_min) & ~too_close] = np.nan
+        r[too_close] = 0.0
     return r
 
 
@@ -77,6 +76,21 @@ def min_valid_range(ranges: NDArray[np.floating], geometry: ScanGeometry) -> flo
     return float(valid.min()) if valid.size else math.inf
 
 
+@dataclass(frozen=True)
+class _SectorPlan:
+    """Which beams each sector takes its minimum over, for one scan geometry."""
+
+    order: NDArray[np.intp]
+    """The beams inside the sectors' span, in sector order."""
+    run_starts: NDArray[np.intp]
+    """Where each sector with beams starts in ``order``."""
+    has_beams: NDArray[np.bool_]
+    """(num_sectors,) the sector holds at least one beam."""
+    every_sector_has_beams: bool
+    covers_every_beam: bool
+    """Every beam falls in some sector (a full circle of sectors)."""
+
+
 @functools.lru_cache(maxsize=64)
 def _sector_plan(
     num_beams: int,
@@ -85,9 +99,8 @@ def _sector_plan(
     num_sectors: int,
     sector_angle_min: float,
     sector_angle_max: float,
-) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
-    """Which beams each sector takes its minimum over, for one scan geometry (computed once):
-    the beams in sector order, where each sector's run starts, and which sectors have beams."""
+) -> _SectorPlan:
+    """The plan of one geometry, computed once (a robot's scans all share it)."""
     span = sector_angle_max - sector_angle_min
     if not 0.0 < span <= 2.0 * math.pi + 1e-9:
         raise ValueError(f"sector span must be in (0, 2π], got {span}")
@@ -98,7 +111,31 @@ def _sector_plan(
     order = inside[np.argsort(index[inside], kind="stable")]
     counts = np.bincount(index[inside], minlength=num_sectors)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-    return order, starts, counts > 0
+    has_beams = counts > 0
+    return _SectorPlan(
+        order=order,
+        run_starts=starts[has_beams],
+        has_beams=has_beams,
+        every_sector_has_beams=bool(has_beams.all()),
+        covers_every_beam=order.size == num_beams,
+    )
+
+
+def _plan(r: NDArray[np.float64], geometry: ScanGeometry, config: ObservationConfig) -> _SectorPlan:
+    return _sector_plan(
+        r.shape[0],
+        geometry.angle_min,
+        geometry.angle_increment,
+        config.num_sectors,
+        config.sector_angle_min,
+        config.sector_angle_max,
+    )
+
+
+def _runs(r: NDArray[np.float64], plan: _SectorPlan) -> NDArray[np.float64]:
+    """Minimum of each sector that has beams; NaN where all its beams are invalid (fmin skips
+    NaN, so a sector of NaN only stays NaN)."""
+    return np.fmin.reduceat(r[plan.order], plan.run_starts)
 
 
 def sector_minima(
@@ -110,24 +147,8 @@ def sector_minima(
     sector_angle_max: float = math.pi,
 ) -> NDArray[np.float64]:
     """(num_sectors,) minimum cleaned range [m] per sector; inf where no valid beam falls."""
-    return _minima_of_clean(
-        clean_ranges(ranges, geometry),
-        geometry,
-        num_sectors=num_sectors,
-        sector_angle_min=sector_angle_min,
-        sector_angle_max=sector_angle_max,
-    )
-
-
-def _minima_of_clean(
-    r: NDArray[np.float64],
-    geometry: ScanGeometry,
-    *,
-    num_sectors: int,
-    sector_angle_min: float,
-    sector_angle_max: float,
-) -> NDArray[np.float64]:
-    order, starts, has_beams = _sector_plan(
+    r = clean_ranges(ranges, geometry)
+    plan = _sector_plan(
         r.shape[0],
         geometry.angle_min,
         geometry.angle_increment,
@@ -135,15 +156,11 @@ def _minima_of_clean(
         sector_angle_min,
         sector_angle_max,
     )
-    if not order.size:
-        return np.full(num_sectors, np.inf)
-    # fmin skips NaN (invalid readings); a sector of NaN only stays NaN, read as far.
-    runs = np.fmin.reduceat(r[order], starts if has_beams.all() else starts[has_beams])
-    runs[np.isnan(runs)] = np.inf
-    if runs.size == num_sectors:
-        return runs
     minima = np.full(num_sectors, np.inf)
-    minima[has_beams] = runs
+    if plan.order.size:
+        runs = _runs(r, plan)
+        runs[np.isnan(runs)] = np.inf
+        minima[plan.has_beams] = runs
     return minima
 
 
@@ -151,30 +168,37 @@ def laser_features(
     ranges: NDArray[np.floating], geometry: ScanGeometry, config: ObservationConfig
 ) -> FloatArray:
     """(num_sectors,) inverted normalised readings in [0, 1]: 1 = touching, 0 = ≥ clip_range."""
-    return _features_of_clean(clean_ranges(ranges, geometry), geometry, config)
+    return laser_features_and_nearest(ranges, geometry, config)[0]
 
 
 def laser_features_and_nearest(
-    ranges: NDArray[np.floating], geometry: ScanGeometry, config: ObservationConfig
+    ranges: NDArray[np.floating],
+    geometry: ScanGeometry,
+    config: ObservationConfig,
+    *,
+    extra: int = 0,
 ) -> tuple[FloatArray, float]:
-    """:func:`laser_features` and :func:`min_valid_range` of one scan, cleaned once."""
+    """:func:`laser_features` and :func:`min_valid_range` of one scan, cleaned once (the step
+    every robot and env takes ten times a second: few array operations). ``extra``: leave
+    that many uninitialised slots after the features (where the goal goes)."""
     r = clean_ranges(ranges, geometry)
-    nearest = float(np.fmin.reduce(r)) if r.size else math.inf
-    return _features_of_clean(r, geometry, config), math.inf if math.isnan(nearest) else nearest
-
-
-def _features_of_clean(
-    r: NDArray[np.float64], geometry: ScanGeometry, config: ObservationConfig
-) -> FloatArray:
-    minima = _minima_of_clean(
-        r,
-        geometry,
-        num_sectors=config.num_sectors,
-        sector_angle_min=config.sector_angle_min,
-        sector_angle_max=config.sector_angle_max,
-    )
-    clipped = np.minimum(minima, config.clip_range)
-    return (1.0 - clipped / config.clip_range).astype(np.float32)
+    plan = _plan(r, geometry, config)
+    clip = config.clip_range
+    if plan.order.size:
+        runs = _runs(r, plan)
+        clipped = np.fmin(runs, clip)  # an all-invalid sector (NaN) reads far, as no return
+        if not plan.every_sector_has_beams:
+            full = np.full(config.num_sectors, clip)
+            full[plan.has_beams] = clipped
+            clipped = full
+        # With every beam in some sector, the nearest beam is the nearest sector's minimum.
+        nearest = float(np.fmin.reduce(runs if plan.covers_every_beam else r))
+    else:
+        clipped = np.full(config.num_sectors, clip)
+        nearest = float(np.fmin.reduce(r)) if r.size else math.inf
+    features = np.empty(config.num_sectors + extra, dtype=np.float32)
+    np.subtract(1.0, clipped / clip, out=features[: config.num_sectors], casting="same_kind")
+    return features, math.inf if math.isnan(nearest) else nearest
 
 
 def goal_polar(pose: tuple[float, float, float], goal: tuple[float, float]) -> tuple[float, float]:

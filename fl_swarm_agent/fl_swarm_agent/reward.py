@@ -62,7 +62,9 @@ def step_outcome(goal_distance: float, nearest_range: float, config: RewardConfi
     )
 
 
-def approach_reading(laser: NDArray[np.float64], clip_range: float, approach_range: float) -> float:
+def approach_reading(
+    laser: NDArray[np.floating], clip_range: float, approach_range: float
+) -> float:
     """max(s_laser) as r_a reads it: the nearest sector, inverted and normalised over
     ``approach_range`` instead of the observation's ``clip_range`` (0: over ``clip_range``)."""
     nearest_reading = float(laser.max()) if laser.size else 0.0
@@ -83,9 +85,8 @@ def compute_reward(
 ) -> RewardTerms:
     """The reward terms of one step; ``laser`` is the inverted normalised (24,) reading, over
     the observation's ``clip_range`` [m]."""
-    reading = approach_reading(
-        np.asarray(laser, dtype=np.float64), clip_range, config.approach_range
-    )
+    # max() is exact in any float width: no float64 copy of the readings is needed.
+    reading = approach_reading(np.asarray(laser), clip_range, config.approach_range)
     approach = (
         -config.approach_scale * math.exp(reading * config.approach_lambda)
         if reading > 0.0

@@ -11,6 +11,7 @@ from fl_swarm_agent.observation import (
     build_observation,
     goal_polar,
     laser_features,
+    laser_features_and_nearest,
     min_valid_range,
     sector_minima,
 )
@@ -245,3 +246,60 @@ def test_an_approach_range_beyond_the_observation_is_refused() -> None:
         AgentConfig(), ["observation.clip_range=3.5", "reward.approach_range=0.8"]
     )
     assert config.reward.approach_range == 0.8
+
+
+def _reference_sector_minima(
+    ranges: np.ndarray, geometry: ScanGeometry, sectors: int, start: float, end: float
+) -> np.ndarray:
+    """The obvious, slow definition: each valid beam into its sector, the minimum per sector."""
+    minima = np.full(sectors, np.inf)
+    for i, value in enumerate(ranges.astype(np.float64)):
+        if math.isnan(value) or (math.isfinite(value) and value < geometry.range_min):
+            continue  # invalid: ignored
+        value = 0.0 if value == -math.inf else value
+        value = math.inf if value > geometry.range_max else value
+        angle = geometry.angle_min + i * geometry.angle_increment
+        k = math.floor(((angle - start) % (2 * math.pi)) / ((end - start) / sectors))
+        if 0 <= k < sectors:
+            minima[k] = min(minima[k], value)
+    return minima
+
+
+def test_the_fast_sector_path_equals_the_definition_on_random_scans() -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        beams = int(rng.integers(1, 400))
+        increment = float(rng.choice([1.0, -1.0])) * 2 * math.pi / beams * rng.uniform(0.3, 1.0)
+        geometry = ScanGeometry(
+            float(rng.uniform(-4, 4)), increment, rng.uniform(0, 0.3), rng.uniform(1, 5)
+        )
+        ranges = rng.uniform(-0.5, 6.0, size=beams).astype(np.float32)
+        for special in (np.inf, -np.inf, np.nan, 0.0):
+            ranges[rng.random(beams) < 0.05] = special
+        if trial % 3 == 0:  # a full circle of sectors, as the paper's observation has
+            start, end = -math.pi, math.pi
+        else:
+            start = float(rng.uniform(-math.pi, 0.0))
+            end = start + float(rng.uniform(0.5, 2 * math.pi))
+        config = ObservationConfig(
+            num_sectors=int(rng.integers(1, 40)), sector_angle_min=start, sector_angle_max=end
+        )
+        expected = _reference_sector_minima(ranges, geometry, config.num_sectors, start, end)
+        features, nearest = laser_features_and_nearest(ranges, geometry, config)
+        np.testing.assert_allclose(
+            sector_minima(
+                ranges,
+                geometry,
+                num_sectors=config.num_sectors,
+                sector_angle_min=start,
+                sector_angle_max=end,
+            ),
+            expected,
+            rtol=0,
+            atol=1e-12,
+        )
+        clipped = np.minimum(expected, config.clip_range)
+        np.testing.assert_array_equal(
+            features, (1.0 - clipped / config.clip_range).astype(np.float32)
+        )
+        assert nearest == min_valid_range(ranges, geometry)

@@ -250,3 +250,22 @@ def test_step_checks_its_input_and_state() -> None:
         arena.reset()
         with pytest.raises(ValueError, match=r"shape \(2, 2\)"):
             arena.step(np.zeros((3, 2)))
+
+
+def test_a_world_of_one_robot_of_a_swarm_gives_it_that_robots_room_and_episodes() -> None:
+    # Prepare: the whole four-robot world, and robot 2 alone in a world of its own.
+    seed = (7, 8, 9, 10)
+    whole = Arena(ArenaConfig(num_robots=4, layout="train_4x4", seed=seed))
+    alone = Arena(ArenaConfig(num_robots=1, layout="train_4x4", seed=seed, first_robot_id=2))
+
+    # Execute: three episodes each (placements only).
+    starts_whole = [whole.reset().poses[2]] + [whole.reset_robots([2]).poses[2] for _ in range(2)]
+    starts_alone = [alone.reset().poses[0]] + [alone.reset_robots([0]).poses[0] for _ in range(2)]
+
+    # Assert: the same room and the same starts (goals come from the same draws).
+    assert alone.arena_index.tolist() == [2]
+    np.testing.assert_array_equal(np.array(starts_whole), np.array(starts_alone))
+    with pytest.raises(ValueError, match="first_robot_id"):
+        ArenaConfig(first_robot_id=-1)
+    whole.close()
+    alone.close()
