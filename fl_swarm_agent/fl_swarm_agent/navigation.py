@@ -79,9 +79,7 @@ def navigation_step(
     config: AgentConfig,
 ) -> NavigationStep:
     """Close a step from the sensors after it: ``steps_taken`` counts this step too."""
-    observation, nearest = laser_features_and_nearest(
-        ranges, geometry, config.observation, extra=2
-    )
+    observation, nearest = laser_features_and_nearest(ranges, geometry, config.observation, extra=2)
     observation[-2:] = goal_polar(pose, goal)
     goal_distance = float(observation[-2])  # as the observation carries it (float32)
     outcome = step_outcome(goal_distance, nearest, config.reward)
