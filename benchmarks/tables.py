@@ -1263,6 +1263,37 @@ def yardstick() -> str:
     )
 
 
+@table("readme-yardstick", SB3, BEST_AFTER)
+def readme_yardstick() -> str:
+    """One line for the README: the yardstick's success beside ours at 120 × 250."""
+    ours = [
+        _mode_figures(read_json(f"{BEST_AFTER}/{r['run']}-evaluation.json"))
+        for r in experiment(BEST_AFTER)["configurations"]["flddpg"]["runs"]
+    ]
+    parts = [
+        f"our FLDDPG best recipe {_short([m['rooms']['success'] for m in ours])} "
+        f"({len(ours)} seeds)"
+    ]
+    for algo, label in SB3_LABELS.items():
+        runs = [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == "best"]
+        if runs:
+            rooms = [_mode_figures(r["evaluation"])["rooms"]["success"] for r in runs]
+            parts.append(f"{label.removesuffix(' (defaults)')} {_short(rooms)} ({len(runs)} seeds)")
+    return (
+        "**Yardstick** (`python benchmarks/bench_sb3.py`): success on the same `test` episodes "
+        "in the training rooms at 120 × 250 and the same environment steps per robot, "
+        "mean ± std over seeds: " + "; ".join(parts) + ". Stable-Baselines3 with its defaults; "
+        "all modes, collisions, timeouts and wall times: "
+        "[docs/benchmarks.md](docs/benchmarks.md#the-yardstick-stable-baselines3-on-the-same-episodes).\n"
+    )
+
+
+def _short(values: Sequence[float]) -> str:
+    if len(values) == 1:
+        return pct(values[0])
+    return f"{points(statistics.mean(values))} ± {points(statistics.stdev(values))} %"
+
+
 @table("env-speed", "envs.json")
 def env_speed() -> str:
     data = read_json("envs.json")
