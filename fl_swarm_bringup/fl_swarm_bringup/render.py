@@ -131,8 +131,8 @@ class EpisodeRecorder:
     # ------------------------------------------------------------------ drawing
     def _draw(self, upto: int, *, scans: bool, dpi: int) -> Figure:
         # Only the arenas some robot of this world lives in (a one-robot world of a four-room
-        # layout draws its own room).
-        shown = sorted({int(k) for k in self.arena_index})
+        # layout draws its own room); a layout without robots, all of them.
+        shown = sorted({int(k) for k in self.arena_index}) or list(range(len(self.layout.arenas)))
         arenas = [self.layout.arenas[k] for k in shown]
         cols = min(len(arenas), 2)
         rows = math.ceil(len(arenas) / cols)
