@@ -196,6 +196,18 @@ def step_info(step: NavigationStep) -> dict[str, Any]:
     }
 
 
+def render_frame(
+    render_mode: str | None, recorder: EpisodeRecorder | None
+) -> NDArray[np.uint8] | None:
+    """What ``render()`` returns for both envs: the current picture, or None without a mode."""
+    if render_mode is None:
+        gym.logger.warn("render() without a render_mode: make the env with rgb_array")
+        return None
+    if recorder is None:
+        raise RuntimeError("nothing to render yet: call reset() first")
+    return recorder.frame()
+
+
 def check_episode_set(value: object) -> EpisodeSet:
     if value not in EPISODE_SETS:
         raise ValueError(f"episode_set must be one of {EPISODE_SETS}, got {value!r}")
@@ -314,12 +326,7 @@ class FlSwarmNavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         )
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
-        if self.render_mode is None:
-            gym.logger.warn("render() without a render_mode: make the env with rgb_array")
-            return None
-        if self._recorder is None:
-            raise RuntimeError("nothing to render yet: call reset() first")
-        return self._recorder.frame()
+        return render_frame(self.render_mode, self._recorder)
 
     def close(self) -> None:
         self._close_worlds()

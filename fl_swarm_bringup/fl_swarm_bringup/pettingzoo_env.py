@@ -46,6 +46,7 @@ from fl_swarm_bringup.gym_env import (
     action_space,
     check_episode_set,
     observation_space,
+    render_frame,
     resolve_env_config,
     step_info,
 )
@@ -181,12 +182,7 @@ class FlSwarmNavParallel(ParallelEnv[AgentId, NDArray[np.float32], NDArray[np.fl
         return observations, rewards, terminations, truncations, infos
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
-        if self.render_mode is None:
-            gym.logger.warn("render() without a render_mode: make the env with rgb_array")
-            return None
-        if self._recorder is None:
-            raise RuntimeError("nothing to render yet: call reset() first")
-        return self._recorder.frame()
+        return render_frame(self.render_mode, self._recorder)
 
     def close(self) -> None:
         self._close_worlds()
