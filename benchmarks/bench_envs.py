@@ -1,10 +1,10 @@
 """What the gymnasium and PettingZoo environments cost over the arena they wrap.
 
 For 1 robot (``FlSwarmNav-v0``) and 4 robots (``FlSwarmNavParallel``), seeded random commands
-drive the env for a while (``reset`` when its episode, or every robot's, ended). The arena's own
-calls inside it (``step``, ``reset``, ``reset_robots``) are timed as they happen, so both figures
-come from the very same steps and episodes: the ratio of the env's whole step time to the
-arena's is the env's overhead (goal: ≤ 1.10×). The physical limit beside it: the arena's own
+(drawn beforehand) drive the env for a while (``reset`` when its episode, or every robot's,
+ended). The env's calls and the arena's own calls inside them (``step``, ``reset``,
+``reset_robots``) are timed as they happen, so both figures come from the very same steps and
+episodes: the ratio of the env's time to the arena's is the env's overhead (goal: ≤ 1.10×). The physical limit beside it: the arena's own
 step, most of it the lidar's rays (rays/s).
 
     python benchmarks/bench_envs.py [--seconds 20] [--out benchmarks/results/envs.json]
@@ -27,6 +27,7 @@ from fl_swarm_bringup.pettingzoo_env import FlSwarmNavParallel
 
 RESULTS = Path(__file__).resolve().parent / "results"
 GOAL_OVERHEAD = 1.10
+COMMAND_BLOCK = 4096
 
 
 class ArenaClock:
@@ -52,9 +53,16 @@ class ArenaClock:
 
 def measure(robots: int, seconds: float, limit: int) -> dict[str, Any]:
     overrides = [f"training.num_robots={robots}", f"training.steps_per_episode={limit}"]
-    rng = np.random.default_rng(0)
+    # The commands are drawn before timing: the agent's sampling is not the env's cost (one
+    # rng.uniform call per step costs about as much as the observation and reward together).
+    commands = (
+        np.random.default_rng(0)
+        .uniform([0.0, -1.5], [0.25, 1.5], size=(COMMAND_BLOCK, robots, 2))
+        .astype(np.float32)
+    )
     clock = ArenaClock()
     steps = 0
+    env_seconds = 0.0
     if robots == 1:
         env = FlSwarmNavEnv(overrides=overrides)
         env.reset(seed=0)
@@ -63,11 +71,13 @@ def measure(robots: int, seconds: float, limit: int) -> dict[str, Any]:
         beams = env._world.arena.num_beams
         started = time.perf_counter()
         while time.perf_counter() - started < seconds:
-            *_, terminated, truncated, _ = env.step(rng.uniform([0.0, -1.5], [0.25, 1.5]))
-            steps += 1
+            command = commands[steps % COMMAND_BLOCK, 0]
+            began = time.perf_counter()
+            *_, terminated, truncated, _ = env.step(command)
             if terminated or truncated:
                 env.reset()
-        total = time.perf_counter() - started
+            env_seconds += time.perf_counter() - began
+            steps += 1
     else:
         parallel = FlSwarmNavParallel(overrides=overrides)
         parallel.reset(seed=0)
@@ -76,19 +86,21 @@ def measure(robots: int, seconds: float, limit: int) -> dict[str, Any]:
         beams = parallel._world.arena.num_beams
         started = time.perf_counter()
         while time.perf_counter() - started < seconds:
-            low, high = [0.0, -1.5], [0.25, 1.5]
-            parallel.step({a: rng.uniform(low, high) for a in parallel.agents})
-            steps += 1
+            block = commands[steps % COMMAND_BLOCK]
+            actions = {a: block[parallel.possible_agents.index(a)] for a in parallel.agents}
+            began = time.perf_counter()
+            parallel.step(actions)
             if not parallel.agents:
                 parallel.reset()
-        total = time.perf_counter() - started
+            env_seconds += time.perf_counter() - began
+            steps += 1
     return {
         "robots": robots,
         "beams": beams,
         "steps": steps,
         "arena_steps_per_s": steps / clock.seconds,
-        "env_steps_per_s": steps / total,
-        "env_over_arena": total / clock.seconds,
+        "env_steps_per_s": steps / env_seconds,
+        "env_over_arena": env_seconds / clock.seconds,
         "rays_per_s_arena": steps * robots * beams / clock.seconds,
     }
 

@@ -170,8 +170,9 @@ def main(argv: Sequence[str]) -> int:
     plan = []
     for scale in args.scales:
         steps = args.steps or steps_per_robot(SCALES[scale][0])
-        for algo in args.algos:
-            for seed in range(args.seeds):
+        # Seeds outermost: a run cut short leaves every learner with as many seeds.
+        for seed in range(args.seeds):
+            for algo in args.algos:
                 out = args.out / f"{algo}-{scale}-s{seed}.json"
                 if out.exists() and not args.force:
                     print(f"{out.name}: done already (--force redoes it)")

@@ -181,9 +181,28 @@ def laser_features_and_nearest(
     """:func:`laser_features` and :func:`min_valid_range` of one scan, cleaned once (the step
     every robot and env takes ten times a second: few array operations). ``extra``: leave
     that many uninitialised slots after the features (where the goal goes)."""
-    r = clean_ranges(ranges, geometry)
-    plan = _plan(r, geometry, config)
+    raw = np.asarray(ranges)
+    plan = _plan(raw, geometry, config)
     clip = config.clip_range
+    if plan.order.size and plan.covers_every_beam and raw.ndim == 1 and clip <= geometry.range_max:
+        # The usual scan, without cleaning it: minima are exact in any float width, a reading
+        # beyond range_max (+inf, too far) clips to clip_range like the +inf cleaning makes it,
+        # and the nearest beam is the nearest sector. Only a reading below range_min (or -inf,
+        # or a scan of NaN only: the comparison is False) needs the cleaning below.
+        runs = np.fmin.reduceat(raw[plan.order], plan.run_starts)
+        nearest = float(np.fmin.reduce(runs))
+        if nearest >= geometry.range_min:
+            clipped = np.fmin(runs.astype(np.float64), clip)
+            if not plan.every_sector_has_beams:
+                full = np.full(config.num_sectors, clip)
+                full[plan.has_beams] = clipped
+                clipped = full
+            features = np.empty(config.num_sectors + extra, dtype=np.float32)
+            np.subtract(
+                1.0, clipped / clip, out=features[: config.num_sectors], casting="same_kind"
+            )
+            return features, math.inf if nearest > geometry.range_max else nearest
+    r = clean_ranges(raw, geometry)
     if plan.order.size:
         runs = _runs(r, plan)
         clipped = np.fmin(runs, clip)  # an all-invalid sector (NaN) reads far, as no return

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from fl_swarm_agent import observation as observation_module
 from fl_swarm_agent.config import ObservationConfig, RewardConfig
 from fl_swarm_agent.observation import (
     ScanGeometry,
@@ -265,16 +266,27 @@ def _reference_sector_minima(
     return minima
 
 
-def test_the_fast_sector_path_equals_the_definition_on_random_scans() -> None:
+def test_the_fast_sector_path_equals_the_definition_on_random_scans(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    cleanings = []
+    clean = observation_module.clean_ranges
+    monkeypatch.setattr(
+        observation_module, "clean_ranges", lambda *a: cleanings.append(1) or clean(*a)
+    )
     rng = np.random.default_rng(11)
-    for trial in range(300):
+    trials, uncleaned = 300, 0
+    for trial in range(trials):
         beams = int(rng.integers(1, 400))
         increment = float(rng.choice([1.0, -1.0])) * 2 * math.pi / beams * rng.uniform(0.3, 1.0)
         geometry = ScanGeometry(
             float(rng.uniform(-4, 4)), increment, rng.uniform(0, 0.3), rng.uniform(1, 5)
         )
-        ranges = rng.uniform(-0.5, 6.0, size=beams).astype(np.float32)
-        for special in (np.inf, -np.inf, np.nan, 0.0):
+        # Half the scans hold no reading below range_min: the path that needs no cleaning.
+        valid_only = trial % 2 == 1
+        low = geometry.range_min if valid_only else -0.5
+        ranges = rng.uniform(low, 6.0, size=beams).astype(np.float32)
+        for special in (np.inf, np.nan) if valid_only else (np.inf, -np.inf, np.nan, 0.0):
             ranges[rng.random(beams) < 0.05] = special
         if trial % 3 == 0:  # a full circle of sectors, as the paper's observation has
             start, end = -math.pi, math.pi
@@ -282,10 +294,15 @@ def test_the_fast_sector_path_equals_the_definition_on_random_scans() -> None:
             start = float(rng.uniform(-math.pi, 0.0))
             end = start + float(rng.uniform(0.5, 2 * math.pi))
         config = ObservationConfig(
-            num_sectors=int(rng.integers(1, 40)), sector_angle_min=start, sector_angle_max=end
+            num_sectors=int(rng.integers(1, 40)),
+            sector_angle_min=start,
+            sector_angle_max=end,
+            clip_range=float(rng.choice([0.8, 6.0])),  # also beyond range_max
         )
         expected = _reference_sector_minima(ranges, geometry, config.num_sectors, start, end)
+        cleaned_before = len(cleanings)
         features, nearest = laser_features_and_nearest(ranges, geometry, config)
+        uncleaned += len(cleanings) == cleaned_before
         np.testing.assert_allclose(
             sector_minima(
                 ranges,
@@ -303,3 +320,5 @@ def test_the_fast_sector_path_equals_the_definition_on_random_scans() -> None:
             features, (1.0 - clipped / config.clip_range).astype(np.float32)
         )
         assert nearest == min_valid_range(ranges, geometry)
+    # A full circle, valid readings only and clip_range within range_max: one trial in twelve.
+    assert uncleaned >= trials // 15, "the path that skips cleaning was hardly tested"
