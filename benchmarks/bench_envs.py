@@ -4,8 +4,8 @@ For 1 robot (``FlSwarmNav-v0``) and 4 robots (``FlSwarmNavParallel``), seeded ra
 (drawn beforehand) drive the env for a while (``reset`` when its episode, or every robot's,
 ended). The env's calls and the arena's own calls inside them (``step``, ``reset``,
 ``reset_robots``) are timed as they happen, so both figures come from the very same steps and
-episodes: the ratio of the env's time to the arena's is the env's overhead (goal: ≤ 1.10×). The physical limit beside it: the arena's own
-step, most of it the lidar's rays (rays/s).
+episodes: the ratio of the env's time to the arena's is the env's overhead (goal: ≤ 1.10×).
+The physical limit beside it: the arena's own step, most of it the lidar's rays (rays/s).
 
     python benchmarks/bench_envs.py [--seconds 20] [--out benchmarks/results/envs.json]
 """

@@ -1318,6 +1318,33 @@ def env_speed() -> str:
     )
 
 
+# --- docs/recordings.md -------------------------------------------------------------------------
+
+
+@table("recording-size", "recording/recording.json")
+def recording_size() -> str:
+    data = read_json("recording/recording.json")
+    rows = [
+        [
+            f"`{name}`",
+            f"{f['messages']:,}",
+            f"{f['robot_steps']:,}",
+            f"{f['bytes'] / 1e6:.2f} MB",
+            f"**{f['bytes_per_robot_step']:,.0f} B**",
+        ]
+        for name, f in data["files"].items()
+    ]
+    per_step = max(f["bytes_per_robot_step"] for f in data["files"].values())
+    full = 50 * 250 * 4 * per_step  # protocol 2's 50 episodes, 250-step limit, 4 robots
+    return markdown(
+        ["recording", "messages", "robot-steps", "size", "per robot-step"],
+        rows,
+        f"`{data['command']}` ({data['episodes_per_robot']} `test` episodes per robot of "
+        f"`{data['run']}`, zstd chunks). At that rate a whole protocol evaluation (50 episodes "
+        f"per robot, 4 robots, up to 250 steps) records at most {full / 1e6:.0f} MB per layout.",
+    )
+
+
 # --- docs/links-and-security.md ----------------------------------------------------------------
 
 

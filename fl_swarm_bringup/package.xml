@@ -3,7 +3,7 @@
 <package format="3">
   <name>fl_swarm_bringup</name>
   <version>0.1.0</version>
-  <description>How fl-swarm is started: the fl-swarm CLI (train in process or through the ROS graph, evaluate, compare, the paper's experiment), launch files for the simulated swarm, gymnasium and PettingZoo environments of the arena, one robot, the camera PC and the server, and the YAML profiles they pass.</description>
+  <description>How fl-swarm is started: the fl-swarm CLI (train in process or through the ROS graph, evaluate, compare, the paper's experiment), launch files for the simulated swarm, gymnasium and PettingZoo environments of the arena, MCAP recordings of evaluations, one robot, the camera PC and the server, and the YAML profiles they pass.</description>
   <maintainer email="fl-swarm@example.org">fl-swarm developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -27,6 +27,10 @@
        no rosdep rule resolves them on noble: pip installs the pinned ones (requirements.txt). -->
   <exec_depend>python3-gymnasium</exec_depend>
   <exec_depend>python3-pettingzoo</exec_depend>
+  <!-- MCAP recordings (fl_swarm_bringup.recording); pip-installed at the pins like the above. -->
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

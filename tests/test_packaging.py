@@ -56,6 +56,9 @@ IMPORT_TO_DEPENDENCY = {
     "tqdm": "python3-tqdm",
     "gymnasium": "python3-gymnasium",
     "pettingzoo": "python3-pettingzoo",
+    "mcap": "python3-mcap",
+    "mcap_ros2": "python3-mcap-ros2-support",
+    "rosbags": "python3-rosbags",
     "launch": "launch",
     "launch_ros": "launch_ros",
     "setuptools": "python3-setuptools",
@@ -85,6 +88,9 @@ NO_ROSDEP_RULE = {
     "python3-tensorboard": "tensorboard",
     "python3-gymnasium": "gymnasium",
     "python3-pettingzoo": "pettingzoo",
+    "python3-mcap": "mcap",
+    "python3-mcap-ros2-support": "mcap-ros2-support",
+    "python3-rosbags": "rosbags",
 }
 
 

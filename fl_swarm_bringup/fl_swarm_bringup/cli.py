@@ -171,6 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--animate", action="store_true", help="also a GIF of one episode per layout (eval_*.gif)"
     )
+    evaluate.add_argument(
+        "--record",
+        action="store_true",
+        help="also an MCAP recording per layout (eval_*.mcap: scans, poses, commands, goals, the "
+        "arena as markers, on simulated time) for Foxglove or ros2 bag play",
+    )
+    evaluate.add_argument(
+        "--record-episodes",
+        type=int,
+        metavar="N",
+        help="with --record: only each robot's first N episodes (default: all)",
+    )
 
     compare = commands.add_parser("compare", help="put runs side by side")
     compare.add_argument("runs", type=Path, nargs="+")
@@ -290,6 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     modes=args.modes,
                     animate=args.animate,
                     max_steps=args.steps,
+                    record=args.record,
+                    record_episodes=args.record_episodes,
                 ),
             )
             claim.release()

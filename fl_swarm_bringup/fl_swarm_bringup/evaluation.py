@@ -36,7 +36,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -52,6 +52,7 @@ from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_agent.run_log import CsvLog, EpisodeRecord
 from fl_swarm_bringup.in_process import InProcessSwarm
 from fl_swarm_bringup.plots import plot_trajectories
+from fl_swarm_bringup.recording import EvaluationRecorder, first_frame, read_recording
 from fl_swarm_bringup.render import EpisodeRecorder
 from fl_swarm_bringup.reports import time_limit_suffix
 from fl_swarm_bringup.run_config import CONFIG_YAML, LaunchError, load_run_config
@@ -306,6 +307,29 @@ def evaluation_results(
     }
 
 
+def _each(callbacks: Sequence[Callable[[Observation], None]]) -> Callable[[Observation], None]:
+    def call(obs: Observation) -> None:
+        for callback in callbacks:
+            callback(obs)
+
+    return call
+
+
+def _finish_recording(recorder: EvaluationRecorder, picture: Path) -> dict[str, Any]:
+    """Close a recording, read it back whole and draw its first instant from the file."""
+    path = recorder.close()
+    recording = read_recording(path)
+    first_frame(path).save_png(picture)
+    size = path.stat().st_size
+    print(
+        f"fl-swarm: recorded {path} ({sum(recording.counts.values()):,} messages, "
+        f"{size / 1e6:.1f} MB); its first instant drawn from the file: {picture.name}",
+        file=sys.stderr,
+        flush=True,
+    )
+    return {"recording": path.name, "recording_bytes": size, "recording_picture": picture.name}
+
+
 def evaluate_policies(
     run_dir: Path,
     learning: AgentConfig,
@@ -318,13 +342,18 @@ def evaluate_policies(
     animate: bool = False,
     max_steps: int | None = None,
     actors: Sequence[Actor] | None = None,
+    record: bool = False,
+    record_episodes: int | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``episode_set`` per robot and evaluation (see
     :func:`plan_evaluations`); write each one's trajectory picture and episodes
     (``eval_<key>.png`` / ``.csv`` / ``_paths.csv``) and, with ``animate``, a GIF of its first
     episode (``eval_<key>.gif``). Episodes end after ``max_steps`` control steps (default: the
     run's training episode length). ``actors``: one outside policy per robot (another
-    library's agent) instead of the run's checkpoints; ``run_dir`` then only receives files."""
+    library's agent) instead of the run's checkpoints; ``run_dir`` then only receives files.
+    ``record``: also an MCAP recording of each (``eval_<key>.mcap``, the first
+    ``record_episodes`` episodes of every robot, default all; see :mod:`.recording`) and a
+    picture of its first instant drawn from the file read back (``eval_<key>_mcap.png``)."""
     if episode_set not in HELD_OUT_SETS:
         raise LaunchError(
             f"evaluation uses a held-out episode set {HELD_OUT_SETS}, not {episode_set!r}"
@@ -355,6 +384,23 @@ def evaluate_policies(
         trajectories: dict[int, list[list[tuple[float, float]]]] = {}
         goals: dict[int, list[tuple[float, float]]] = {}
         animation: FirstEpisodeAnimation | None = None
+        recorder = (
+            EvaluationRecorder(
+                run_dir / f"eval_{plan.key}{suffix}.mcap",
+                load_layout(plan.layout),
+                {
+                    "run": run_dir.name,
+                    "evaluation": plan.key,
+                    "mode": plan.mode,
+                    "episode_set": episode_set,
+                    "episodes_per_robot": episodes,
+                    "max_steps": steps,
+                },
+                max_episodes=record_episodes,
+            )
+            if record
+            else None
+        )
         for group, seed in zip(plan.groups, plan.seeds, strict=True):
             config = apply_overrides(
                 learning,
@@ -380,8 +426,17 @@ def evaluate_policies(
                 actors=None if actors is None else [actors[robot] for robot in group],
                 record_trajectories=True,
             )
+            watchers: list[Callable[[Observation], None]] = []
             if animate and animation is None:
-                animation = swarm.on_observation = FirstEpisodeAnimation(swarm.arena)
+                animation = FirstEpisodeAnimation(swarm.arena)
+                watchers.append(animation)
+            if recorder is not None:
+                recorder.begin(swarm.arena, group)
+                watchers.append(recorder.observation)
+                swarm.on_commands = recorder.commands
+                swarm.on_episode = recorder.episode
+            if watchers:
+                swarm.on_observation = _each(watchers)
             result = swarm.run()
             print(  # evaluation runs for minutes with long limits: say how far it is
                 f"fl-swarm: evaluated {plan.key} ({episode_set} episodes), "
@@ -400,8 +455,8 @@ def evaluate_policies(
         episodes_csv = run_dir / f"eval_{plan.key}{suffix}.csv"
         episodes_csv.unlink(missing_ok=True)  # a re-evaluation replaces it; CsvLog appends
         with CsvLog(episodes_csv, EpisodeRecord) as log:  # every episode, for later analysis
-            for record in records:
-                log.write(record)
+            for finished in records:
+                log.write(finished)
         paths = evaluation_paths(records, trajectories, goals)
         paths_csv = run_dir / f"eval_{plan.key}{suffix}_paths.csv"
         paths_csv.unlink(missing_ok=True)
@@ -433,6 +488,8 @@ def evaluate_policies(
         }
         if animation is not None:
             entry["animation"] = animation.save(run_dir / f"eval_{plan.key}{suffix}.gif").name
+        if recorder is not None:
+            entry.update(_finish_recording(recorder, run_dir / f"eval_{plan.key}{suffix}_mcap.png"))
         if math.isnan(entry["success_rate"]):
             raise RuntimeError(f"no evaluation episode finished in {plan.key}")
     return out
@@ -447,12 +504,16 @@ def evaluate_run(
     modes: Sequence[Mode] = UNSEEN_MODES,
     animate: bool = False,
     max_steps: int | None = None,
+    record: bool = False,
+    record_episodes: int | None = None,
 ) -> dict[str, Any]:
     """Evaluation episodes of every robot's final policy (see the module's protocol). Written to
     ``evaluation.json`` (``test`` episodes, the training time limit), or with the suffix of
     :func:`evaluation_suffix`."""
     if max_steps is not None and max_steps < 1:
         raise LaunchError(f"--steps must be >= 1, got {max_steps}")
+    if record_episodes is not None and (not record or record_episodes < 1):
+        raise LaunchError(f"--record-episodes takes N >= 1 with --record, got {record_episodes}")
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     train_layout = sim_values.get("layout", SimNodeConfig().layout)
     layouts = list(layouts or [train_layout, UNSEEN_LAYOUT])
@@ -466,6 +527,8 @@ def evaluate_run(
         modes=modes,
         animate=animate,
         max_steps=max_steps,
+        record=record,
+        record_episodes=record_episodes,
     )
     name = evaluation_json(learning, max_steps, episode_set)
     results["file"] = name

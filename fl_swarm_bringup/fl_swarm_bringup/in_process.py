@@ -50,6 +50,7 @@ from fl_swarm_sim.lidar import LidarConfig
 
 EpisodeCallback = Callable[[EpisodeRecord], None]
 ObservationCallback = Callable[[Observation], None]
+CommandsCallback = Callable[[NDArray[np.float64], Observation], None]
 
 
 def _as_float32(value: float) -> float:
@@ -104,6 +105,7 @@ class InProcessSwarm:
         on_observation: ObservationCallback | None = None,
         snapshots: SnapshotSchedule | None = None,
         actors: Sequence[Actor] | None = None,
+        on_commands: CommandsCallback | None = None,
     ) -> None:
         """``policies``: one checkpoint per robot whose actor and critic it starts from (how
         evaluation runs a trained swarm; robot ``i`` may get any robot's checkpoint).
@@ -115,7 +117,9 @@ class InProcessSwarm:
         ``snapshots``: save snapshots of the whole swarm into ``run_dir`` on this schedule
         (training only), so :meth:`resume` can continue after an interruption.
         ``actors``: one outside policy per robot to evaluate instead of checkpoints (``eval``
-        mode only; see :class:`~fl_swarm_agent.robot.RobotController`)."""
+        mode only; see :class:`~fl_swarm_agent.robot.RobotController`).
+        ``on_commands``: called with every step's (N, 2) commands and the observation they
+        answer, before the world steps (e.g. to record them)."""
         if snapshots is not None and (run_dir is None or mode != "train"):
             raise ValueError("snapshots are taken of a training run with a run_dir")
         if actors is not None and len(actors) != arena_config.num_robots:
@@ -152,6 +156,7 @@ class InProcessSwarm:
         self.period = arena_config.control_period
         self.on_episode = on_episode
         self.on_observation = on_observation
+        self.on_commands = on_commands
         if policies is not None:
             if len(policies) != len(self.controllers):
                 raise ValueError(f"{len(policies)} policies for {len(self.controllers)} robots")
@@ -229,6 +234,8 @@ class InProcessSwarm:
                     else:
                         commands[i] = decision.command
                 self._poll_server()
+                if self.on_commands:
+                    self.on_commands(commands, observation)
                 observation = self.arena.step(commands)
                 if resets:
                     observation = self.arena.reset_robots(resets)
