@@ -25,16 +25,17 @@ def test_evaluate_animate_writes_a_gif_of_one_episode_per_layout(tmp_path: Path)
     assert cli.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
     run_dir = tmp_path / "run"
 
-    # Execute
-    code = cli.main(["evaluate", str(run_dir), "--episodes", "2", "--animate"])
+    # Execute: 10-step episodes (drawing frames is the slow part).
+    code = cli.main(["evaluate", str(run_dir), "--episodes", "2", "--steps", "10", "--animate"])
 
-    # Assert: one GIF per layout, named in evaluation.json, whose frames show robots moving.
+    # Assert: one GIF per layout, named in the evaluation's JSON, whose frames show robots moving.
     assert code == 0
-    evaluation = json.loads((run_dir / "evaluation.json").read_text())
+    evaluation = json.loads((run_dir / "evaluation-steps10.json").read_text())
     for layout in ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm"):
-        assert evaluation["layouts"][layout]["animation"] == f"eval_{layout}.gif"
-        frames = imageio.mimread(run_dir / f"eval_{layout}.gif")
-        assert 2 <= len(frames) <= 101
+        assert evaluation["layouts"][layout]["animation"] == f"eval_{layout}-steps10.gif"
+        frames = imageio.mimread(run_dir / f"eval_{layout}-steps10.gif")
+        # The start, up to 10 steps, and the step on which the last robot's reset is requested.
+        assert 2 <= len(frames) <= 10 + 2
         assert not np.array_equal(frames[0], frames[-1])
 
 
