@@ -1263,29 +1263,44 @@ def yardstick() -> str:
     )
 
 
-@table("readme-yardstick", SB3, BEST_AFTER)
+@table("readme-yardstick", SB3, BEST_AFTER, PAPER_RUN_ISSUE19)
 def readme_yardstick() -> str:
-    """One line for the README: the yardstick's success beside ours at 120 × 250."""
+    """One line for the README: the yardstick's success beside ours, per scale."""
     ours = [
         _mode_figures(read_json(f"{BEST_AFTER}/{r['run']}-evaluation.json"))
         for r in experiment(BEST_AFTER)["configurations"]["flddpg"]["runs"]
     ]
-    parts = [
+    best = [
         f"our FLDDPG best recipe {_short([m['rooms']['success'] for m in ours])} "
-        f"({len(ours)} seeds)"
+        f"({len(ours)} seeds)",
+        *_sb3_rooms("best"),
     ]
-    for algo, label in SB3_LABELS.items():
-        runs = [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == "best"]
-        if runs:
-            rooms = [_mode_figures(r["evaluation"])["rooms"]["success"] for r in runs]
-            parts.append(f"{label.removesuffix(' (defaults)')} {_short(rooms)} ({len(runs)} seeds)")
-    return (
+    text = (
         "**Yardstick** (`python benchmarks/bench_sb3.py`): success on the same `test` episodes "
-        "in the training rooms at 120 × 250 and the same environment steps per robot, "
-        "mean ± std over seeds: " + "; ".join(parts) + ". Stable-Baselines3 with its defaults; "
-        "all modes, collisions, timeouts and wall times: "
+        "in the training rooms, with the same environment steps per robot, mean ± std over "
+        "seeds. At 120 × 250: " + "; ".join(best) + "."
+    )
+    paper = _sb3_rooms("paper")
+    if paper and (RESULTS / PAPER_RUN_ISSUE19 / "evaluation.json").exists():
+        rooms = _mode_figures(read_json(f"{PAPER_RUN_ISSUE19}/evaluation.json"))["rooms"]
+        ours_paper = f"our FLDDPG paper recipe {pct(rooms['success'])} (1 seed)"
+        text += " At the paper's 120 × 1024: " + "; ".join([ours_paper, *paper]) + "."
+    return text + (
+        " Stable-Baselines3 with its defaults; all modes, collisions, timeouts and wall times: "
         "[docs/benchmarks.md](docs/benchmarks.md#the-yardstick-stable-baselines3-on-the-same-episodes).\n"
     )
+
+
+def _sb3_rooms(scale: str) -> list[str]:
+    """'SB3 TD3 32 ± 4 % (5 seeds)' per library learner run at ``scale``."""
+    parts = []
+    for algo, label in SB3_LABELS.items():
+        runs = [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == scale]
+        if runs:
+            rooms = [_mode_figures(r["evaluation"])["rooms"]["success"] for r in runs]
+            seeds = f"{len(runs)} seed{'s' * (len(runs) > 1)}"
+            parts.append(f"{label.removesuffix(' (defaults)')} {_short(rooms)} ({seeds})")
+    return parts
 
 
 def _short(values: Sequence[float]) -> str:
