@@ -1327,9 +1327,10 @@ def env_speed() -> str:
     return markdown(
         ["env", "robots", "beams", "arena steps/s", "env steps/s", "env / arena", "arena rays/s"],
         rows,
-        f"`{data['command']}`: seeded random commands; the arena's calls timed inside the env's "
-        f"own steps, so both rates come from the same steps. Goal: env / arena ≤ "
-        f"{data['goal_env_over_arena']:.2f}×.",
+        f"`{data['command']}`: seeded random commands drawn beforehand; the env's calls, and "
+        "the arena's calls inside them, timed as they happen, so both rates come from the same "
+        f"steps. Goal: env / arena ≤ {data['goal_env_over_arena']:.2f}×. The physical limit is "
+        "the arena's step, most of it its lidar's ray casting (arena rays/s).",
     )
 
 

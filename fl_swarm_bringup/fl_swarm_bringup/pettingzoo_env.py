@@ -90,6 +90,7 @@ class FlSwarmNavParallel(ParallelEnv[AgentId, NDArray[np.float32], NDArray[np.fl
         self.render_mode = render_mode
         self.num_robots = self.learning.training.num_robots
         self.possible_agents = [agent_name(i) for i in range(self.num_robots)]
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self.agents: list[AgentId] = []
         self._observation_space = observation_space(self.learning)
         self._action_space = action_space(self.learning)
@@ -165,13 +166,13 @@ class FlSwarmNavParallel(ParallelEnv[AgentId, NDArray[np.float32], NDArray[np.fl
             command = np.asarray(actions[agent], dtype=np.float64).reshape(-1)
             if command.shape != (2,) or not np.isfinite(command).all():
                 raise ValueError(f"{agent}: action must be 2 finite numbers [v, ω]")
-            commands[self.possible_agents.index(agent)] = command
+            commands[self._index[agent]] = command
         steps = world.step(commands)
         if self._recorder is not None and world.latest is not None:
             self._recorder.record(world.latest)
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
-            step = steps[self.possible_agents.index(agent)]
+            step = steps[self._index[agent]]
             assert step is not None
             observations[agent] = step.observation
             rewards[agent] = step.reward.total
