@@ -94,9 +94,11 @@ NO_ROSDEP_RULE = {
 }
 
 
-OPTIONALLY_LOADED = {"torch": {"tqdm"}}
+OPTIONALLY_LOADED = {"torch": {"tqdm"}, "fsspec": {"lz4", "backports-zstd", "zstandard"}}
 """Distributions a library imports when they happen to be installed and does without otherwise
-(torch.hub shows downloads with tqdm if it is there): not a requirement of whoever imports it."""
+(torch.hub shows downloads with tqdm if it is there; fsspec, which torch requires, registers the
+compression codecs it finds, lz4 and zstd since mcap brought them): not a requirement of whoever
+imports it."""
 
 
 def manifest(package: str) -> ET.Element:
