@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 from collections.abc import Iterator
 
 import pytest
@@ -29,6 +30,12 @@ for _package in (
 
 _DOMAIN_CLAIM = isolate_ros_environment()
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+# A shell starts a background job (`make test &`, `nohup`) with SIGINT ignored, and an ignored
+# signal stays ignored in every child: the launcher and nodes the tests stop with Ctrl-C would
+# then never hear it. Give the suite, and so its children, the terminal's default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_report_header(config: pytest.Config) -> str:
