@@ -187,7 +187,6 @@ class _McapFile:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence = 0
-        self.messages = 0
 
     def write(self, topic: str, message: Any, ns: int) -> None:
         typename = message.__msgtype__
@@ -203,7 +202,6 @@ class _McapFile:
                 topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema
             )
         self._sequence += 1
-        self.messages += 1
         data = bytes(_STORE.serialize_cdr(message, typename))
         self._writer.add_message(
             channel, log_time=ns, data=data, publish_time=ns, sequence=self._sequence
@@ -253,10 +251,6 @@ class EvaluationRecorder:
         self._world: _World | None = None
         self._robots_seen: set[int] = set()
         self._last_ns = -1
-
-    @property
-    def messages(self) -> int:
-        return 0 if self._file is None else self._file.messages
 
     def begin(self, arena: Arena, robots: Sequence[int]) -> None:
         """A new world whose local robot ``j`` is robot ``robots[j]``; its clock follows the
