@@ -50,6 +50,7 @@ IMPROVED_BEST = "experiment-improved-fitexp-120x250"
 BEST_BEFORE = "issue19-best-recipe-before"  # the best recipe before and after issue 19
 BEST_AFTER = "issue19-best-recipe-after"
 PAPER_RUN_ISSUE19 = "paper-flddpg-inproc-issue19"  # the paper recipe, one seed, issue 19's build
+PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper_flddpg.py)
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
@@ -1191,7 +1192,18 @@ def _sb3_runs() -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*-s*.json"))]
 
 
-@table("yardstick", SB3, BEST_AFTER, PAPER_RUN_ISSUE19)
+def _paper_flddpg_runs() -> list[str]:
+    """The paper recipe's evaluated seeds: issue 19's seed 0, then ``paper-flddpg/s<N>``."""
+    runs = [PAPER_RUN_ISSUE19] if (RESULTS / PAPER_RUN_ISSUE19 / "evaluation.json").exists() else []
+    folder = RESULTS / PAPER_SEEDS
+    seeds = sorted(folder.glob("s*/evaluation.json"), key=lambda p: int(p.parent.name[1:]))
+    return runs + [f"{PAPER_SEEDS}/{p.parent.name}" for p in seeds]
+
+
+PAPER_SOURCES = (PAPER_RUN_ISSUE19, *([PAPER_SEEDS] if (RESULTS / PAPER_SEEDS).is_dir() else []))
+
+
+@table("yardstick", SB3, BEST_AFTER, *PAPER_SOURCES)
 def yardstick() -> str:
     sb3 = _sb3_runs()
     rows = []
@@ -1209,15 +1221,18 @@ def yardstick() -> str:
                     [r["training_wall_time_s"] for r in runs],
                 )
             )
-        elif (RESULTS / PAPER_RUN_ISSUE19 / "evaluation.json").exists():
-            summary = read_json(f"{PAPER_RUN_ISSUE19}/summary.json")
+        elif paper := _paper_flddpg_runs():
+            summaries = [read_json(f"{run}/summary.json") for run in paper]
             rows.append(
                 _yardstick_row(
                     "FLDDPG, paper recipe (ours)",
                     f"120 × {limit}",
-                    _transitions_per_robot(PAPER_RUN_ISSUE19, summary["robots"]),
-                    [read_json(f"{PAPER_RUN_ISSUE19}/evaluation.json")],
-                    [summary["wall_time_s"]],
+                    statistics.median(
+                        _transitions_per_robot(run, s["robots"])
+                        for run, s in zip(paper, summaries, strict=True)
+                    ),
+                    [read_json(f"{run}/evaluation.json") for run in paper],
+                    [s["wall_time_s"] for s in summaries],
                 )
             )
         else:
@@ -1257,13 +1272,15 @@ def yardstick() -> str:
         "seeds, median and worst seed. SB3 runs: `python benchmarks/bench_sb3.py` "
         "(`benchmarks/results/sb3/`), one agent playing the four training robots in turn, "
         "as many environment steps as one of our robots had; two runs side by side on the two "
-        "cores. Ours: `issue19-best-recipe-after` (two experiments side by side) and "
-        f"`{PAPER_RUN_ISSUE19}` (alone).",
+        "cores. Ours: `issue19-best-recipe-after` (two experiments side by side); the paper "
+        f"recipe's seed 0 `{PAPER_RUN_ISSUE19}` (alone, two torch threads), further seeds "
+        f"`{PAPER_SEEDS}/s<N>` (`python benchmarks/bench_paper_flddpg.py`, two side by side, "
+        "one thread each).",
         *([f"Not run yet: {'; '.join(missing)}."] if missing else []),
     )
 
 
-@table("readme-yardstick", SB3, BEST_AFTER, PAPER_RUN_ISSUE19)
+@table("readme-yardstick", SB3, BEST_AFTER, *PAPER_SOURCES)
 def readme_yardstick() -> str:
     """One line for the README: the yardstick's success beside ours, per scale."""
     ours = [
@@ -1281,9 +1298,13 @@ def readme_yardstick() -> str:
         "seeds. At 120 × 250: " + "; ".join(best) + "."
     )
     paper = _sb3_rooms("paper")
-    if paper and (RESULTS / PAPER_RUN_ISSUE19 / "evaluation.json").exists():
-        rooms = _mode_figures(read_json(f"{PAPER_RUN_ISSUE19}/evaluation.json"))["rooms"]
-        ours_paper = f"our FLDDPG paper recipe {pct(rooms['success'])} (1 seed)"
+    if paper and (ours_runs := _paper_flddpg_runs()):
+        rooms = [
+            _mode_figures(read_json(f"{run}/evaluation.json"))["rooms"]["success"]
+            for run in ours_runs
+        ]
+        seeds = f"{len(rooms)} seed{'s' * (len(rooms) > 1)}"
+        ours_paper = f"our FLDDPG paper recipe {_short(rooms)} ({seeds})"
         text += " At the paper's 120 × 1024: " + "; ".join([ours_paper, *paper]) + "."
     return text + (
         " Stable-Baselines3 with its defaults; all modes, collisions, timeouts and wall times: "

@@ -31,6 +31,8 @@ setup(
         "console_scripts": [
             # The swarm's command line (not a node): train, evaluate, compare, experiment.
             "fl-swarm = fl_swarm_bringup.cli:main",
+            # Records a graph run's ROS traffic as MCAP (fl-swarm train --record).
+            "recorder_node = fl_swarm_bringup.recorder_node:main",
         ],
     },
 )

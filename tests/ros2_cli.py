@@ -94,14 +94,20 @@ def _command_line(pid: int) -> str:
 class Command:
     """One ``ros2 ...`` command running in its own session, its output in ``log_path``."""
 
-    def __init__(self, argv: Sequence[str], log_path: Path, env: Mapping[str, str]) -> None:
+    def __init__(
+        self,
+        argv: Sequence[str],
+        log_path: Path,
+        env: Mapping[str, str],
+        cwd: Path | None = None,
+    ) -> None:
         self.argv = list(argv)
         self.log_path = log_path
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(log_path, "wb") as out:
             self.process = subprocess.Popen(
                 self.argv, stdout=out, stderr=subprocess.STDOUT, env=dict(env),
-                start_new_session=True,
+                start_new_session=True, cwd=cwd,
             )  # fmt: skip
         self.pid = self.process.pid
         self.seen: dict[int, int] = {}

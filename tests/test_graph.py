@@ -7,6 +7,7 @@ runner and against the federated traffic a test node records from the wire.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -17,13 +18,19 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import UInt8MultiArray
 
+from fl_swarm_agent.navigation import navigation_step, observe_task
+from fl_swarm_agent.observation import ScanGeometry
 from fl_swarm_bringup import cli, training
+from fl_swarm_bringup.recording import read_recording, recorded_messages
 from fl_swarm_bringup.reports import episodes_done, load_episodes, load_transfers
 from fl_swarm_bringup.run_config import LaunchError, resolve_config
 from fl_swarm_bringup.supervisor import Supervisor
 from fl_swarm_msgs_py import topics, wire
+from fl_swarm_msgs_py.planar import quaternion_to_yaw
 from fl_swarm_msgs_py.qos import FEDERATED_READER_QOS
 from fl_swarm_msgs_py.ros_bridge import from_ros
 
@@ -44,8 +51,9 @@ from swarm_runs import (  # noqa: E402
 
 
 def test_graph_and_in_process_take_identical_decisions(tmp_path):
-    # Prepare: the same FLDDPG configuration, through ROS (`fl-swarm train`) and in one process.
-    argv = train_argv(tmp_path, "graph", 2, 2, 40)
+    # Prepare: the same FLDDPG configuration, through ROS (`fl-swarm train --record`: a recorder
+    # node listens too, which must change nothing) and in one process.
+    argv = [*train_argv(tmp_path, "graph", 2, 2, 40), "--record"]
     graph = resolve_config(cli.build_parser().parse_args(argv))
     inproc = run_config(tmp_path, "inproc", 2, 2, 40)
     # Execute
@@ -69,6 +77,76 @@ def test_graph_and_in_process_take_identical_decisions(tmp_path):
         (t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(inproc.run_dir)
     )
     assert graph_bytes == inproc_bytes and graph_bytes
+    # The recording holds the graph run: each logged episode replayed from its bytes.
+    assert_recording_holds_the_run(graph, robots=2)
+
+
+def assert_recording_holds_the_run(run, *, robots: int) -> None:
+    """Every robot's episodes, replayed from the recorded scans, poses and goals through the
+    agent's own task code (:func:`navigation_step`), end as the run logged them, after as many
+    steps, with the same reward; every step from 1 on is there once, every command answers a
+    recorded scan; an independent reader (rosbags) counts the same messages."""
+    run_dir, config = run.run_dir, run.learning
+    path = run_dir / training.RECORDING_MCAP
+    recording = read_recording(path)
+    assert recording.metadata["source"] == "graph run" and "capped_at_ns" not in recording.metadata
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["recording_messages"] == sum(recording.counts.values())
+    assert (run_dir / summary["recording_picture"]).stat().st_size > 10_000
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == recording.counts
+    period_ns = run.sim.control_period_ns
+    logged = {r: [] for r in range(robots)}
+    for record in load_episodes(run_dir):
+        logged[record.robot_id].append(record)
+    for robot in range(robots):
+        t = lambda name, robot=robot: topics.robot_topic(robot, name)  # noqa: E731
+        scans = {ns: m for _, ns, m in recorded_messages(path, [t(topics.SCAN)])}
+        poses = {ns: m for _, ns, m in recorded_messages(path, [t(topics.POSE)])}
+        goals = [(ns, m) for _, ns, m in recorded_messages(path, [t(topics.GOAL)])]
+        commands = [ns for _, ns, _ in recorded_messages(path, [t(topics.CMD_VEL_STAMPED)])]
+        steps = sorted(scans)
+        assert steps == [k * period_ns for k in range(1, len(steps) + 1)]  # from step 1, no gap
+        assert sorted(poses) == steps and set(commands) <= set(steps)
+        assert len(commands) == len(set(commands))  # one answer per step
+        episodes = sorted(logged[robot], key=lambda r: r.episode)
+        assert len(goals) == len(episodes)
+        for (start_ns, goal), record in zip(goals, episodes, strict=True):
+            replayed = replay_episode(scans, poses, goal, start_ns, period_ns, config)
+            assert replayed[:2] == (record.steps, record.outcome), f"robot {robot} {record}"
+            assert replayed[2] == pytest.approx(record.reward, rel=1e-9, abs=1e-9)
+
+
+def replay_episode(scans, poses, goal, start_ns, period_ns, config) -> tuple[int, str, float]:
+    """(steps, outcome, reward) of the episode whose goal came at ``start_ns``, from the
+    recorded sensors after each of its steps."""
+
+    def sensors(ns):
+        scan, pose = scans[ns], poses[ns]
+        geometry = ScanGeometry(
+            scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max
+        )
+        q = pose.pose.orientation
+        yaw = quaternion_to_yaw(q.x, q.y, q.z, q.w)
+        xy_yaw = (pose.pose.position.x, pose.pose.position.y, yaw)
+        return np.asarray(scan.ranges), geometry, xy_yaw
+
+    target = (goal.pose.position.x, goal.pose.position.y)
+    distance = float(observe_task(*sensors(start_ns), target, config)[-2])
+    reward, k = 0.0, 0
+    while True:
+        k += 1
+        step = navigation_step(
+            *sensors(start_ns + k * period_ns),
+            target,
+            previous_goal_distance=distance,
+            steps_taken=k,
+            config=config,
+        )
+        reward += step.reward.total
+        distance = step.goal_distance
+        if step.ending is not None:
+            return k, str(step.ending), reward
 
 
 class WireRecorder:

@@ -372,7 +372,8 @@ def test_ros2_run_starts_every_executable(
     lean = LEAN_NODES.get(executable)
     argv = [ros2, "run", package, executable, "--ros-args", "-r", f"__node:={name}"]
     argv += lean[0] if lean else []
-    node = Command(argv, tmp_path / f"{executable}.log", env)
+    # In tmp_path: a node that writes where it is started (the recorder's file) leaves it there.
+    node = Command(argv, tmp_path / f"{executable}.log", env, cwd=tmp_path)
     commands.append(node)
 
     # Execute: the node is up when it answers a parameter request (it spins only once built),

@@ -130,6 +130,19 @@ def build_parser() -> argparse.ArgumentParser:
         "restarted agent resumes from its last checkpoint",
     )
     train.add_argument(
+        "--record",
+        action="store_true",
+        help="graph runs: record the run's ROS traffic (every robot's scan, pose, goal and "
+        "commands, the round status) into <run>/recording.mcap, from a recorder node",
+    )
+    train.add_argument(
+        "--record-max-mb",
+        type=float,
+        default=DEFAULT_RECORD_MAX_MB,
+        metavar="MB",
+        help=f"with --record: stop recording past this many MB (default {DEFAULT_RECORD_MAX_MB:g})",
+    )
+    train.add_argument(
         "--evaluate",
         type=int,
         default=0,
@@ -236,6 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+DEFAULT_RECORD_MAX_MB = 2000.0
+"""``--record-max-mb``, counted before compression: a robot's step is ~1.5 kB of scan (360
+beams of float32), pose and command, so this holds over 300,000 robot-steps."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -247,6 +265,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.in_process and args.restarts:
                 raise LaunchError(
                     "--restarts restarts crashed node processes; an in-process run has none"
+                )
+            if args.in_process and args.record:
+                raise LaunchError(
+                    "--record records a graph run's ROS traffic; an in-process run has none "
+                    "(drop --in-process, or record its evaluation: fl-swarm evaluate RUN --record)"
                 )
             if args.in_process and args.transport != DDS:
                 raise LaunchError(
@@ -282,6 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     transfer_deadline_s=args.transfer_deadline,
                     restarts=args.restarts,
                     checkpoint_every=args.checkpoint_every,
+                    record_max_mb=args.record_max_mb if args.record else None,
                 )
             )
             _print_summary(run.run_dir, summary)

@@ -12,11 +12,15 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Final
 
 from fl_swarm_agent.config import AgentConfig, flat_items
 from fl_swarm_bringup.run_config import LaunchError, RunConfig
 from fl_swarm_msgs_py.topics import robot_namespace
+
+RECORDER_NODE = "recorder_node"
+SIM_NODE = "sim_node"
 
 AGGREGATOR_RUN_SUBDIR = "aggregator"
 """Where in the run directory the aggregator keeps its ledger and checkpoints."""
@@ -52,6 +56,44 @@ class NodeSpec:
         return dict(self.parameters)
 
 
+@dataclass(frozen=True)
+class RecordingRequest:
+    """A recorder node for the graph: where its MCAP goes, its size cap, and the file it writes
+    once it hears every command writer (the launcher holds the sim back until then)."""
+
+    path: Path
+    max_megabytes: float
+    ready_file: Path
+
+
+def recorder_parameters(run: RunConfig, recording: RecordingRequest) -> dict[str, Any]:
+    """The recorder node's parameters for ``run``: its robots, layout and metadata (what a
+    reader needs to draw the recording, :func:`fl_swarm_bringup.recording.arena_metadata`)."""
+    # Imported here: the recording module brings mcap and rosbags, which a launch without a
+    # recorder never needs.
+    from fl_swarm_bringup.recording import arena_metadata
+    from fl_swarm_sim.layouts import load_layout
+
+    metadata = {
+        **arena_metadata(load_layout(run.sim.layout), run.sim.to_arena_config()),
+        "source": "graph run",
+        "run": run.run_dir.name,
+        "robots": str(run.learning.training.num_robots),
+        "strategy": run.learning.federated.strategy,
+        "seed": str(run.learning.seed),
+    }
+    return {
+        "path": str(recording.path),
+        "num_robots": run.learning.training.num_robots,
+        "layout": run.sim.layout,
+        "max_megabytes": recording.max_megabytes,
+        "lockstep": run.sim.mode == "lockstep",
+        "metadata": json.dumps(metadata),
+        "ready_file": str(recording.ready_file),
+        "use_sim_time": True,
+    }
+
+
 def learning_overrides(config: AgentConfig) -> list[str]:
     """The whole learning tree as dotted overrides, so every node gets the same values."""
     items = flat_items(config)
@@ -66,22 +108,29 @@ def graph_nodes(
     step_timeout_s: float,
     federated_params: Mapping[str, Any] | None = None,
     agent_params: Mapping[str, Any] | None = None,
+    recording: RecordingRequest | None = None,
 ) -> list[NodeSpec]:
-    """The swarm's nodes: the sim node, the aggregator and one agent per robot, in that order.
+    """The swarm's nodes: the sim node, the aggregator and one agent per robot, in that order,
+    then the recorder node if ``recording``.
 
     ``federated_params`` go to the aggregator and every agent (transport, swarm key, deadline),
-    ``agent_params`` to the agents only (e.g. ``checkpoint_every``).
+    ``agent_params`` to the agents only (e.g. ``checkpoint_every``). With a recorder, the sim
+    waits for two subscribers (agent and recorder) on every robot's scan and pose before step 1.
     """
     learning = run.learning
     overrides = learning_overrides(learning)
     federated = dict(federated_params or {})
     nodes = [
         NodeSpec(
-            "sim_node",
+            SIM_NODE,
             "fl_swarm_sim",
             "sim_node",
             None,
-            {**dataclasses.asdict(run.sim), "step_timeout_s": step_timeout_s},
+            {
+                **dataclasses.asdict(run.sim),
+                "step_timeout_s": step_timeout_s,
+                **({"start_subscribers": 2} if recording is not None else {}),
+            },
             restartable=False,
         ),
         NodeSpec(
@@ -116,6 +165,17 @@ def graph_nodes(
                 restartable=True,
             )
         )
+    if recording is not None:
+        nodes.append(
+            NodeSpec(
+                RECORDER_NODE,
+                "fl_swarm_bringup",
+                "recorder_node",
+                None,
+                recorder_parameters(run, recording),
+                restartable=False,
+            )
+        )
     return nodes
 
 
@@ -142,4 +202,16 @@ def ros_param_value(value: Any) -> str:
         return "true" if value else "false"
     if isinstance(value, list | tuple):
         return "[" + ",".join(f"'{item}'" for item in value) + "]"
+    if isinstance(value, str) and value and _yaml_reads(value) != value:
+        # rcl reads the value as YAML: a JSON text would be a mapping; quote it as a string.
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
+
+
+def _yaml_reads(text: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None

@@ -51,7 +51,7 @@ from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_bringup.render import EpisodeRecorder
 from fl_swarm_msgs_py import topics
 from fl_swarm_msgs_py.planar import quaternion_to_yaw, yaw_to_quaternion
-from fl_swarm_sim.arena import Arena, Observation
+from fl_swarm_sim.arena import Arena, ArenaConfig, Observation
 from fl_swarm_sim.layouts import Layout, load_layout
 
 PROFILE = "ros2"
@@ -190,6 +190,11 @@ class _McapFile:
 
     def write(self, topic: str, message: Any, ns: int) -> None:
         typename = message.__msgtype__
+        self.write_raw(topic, typename, bytes(_STORE.serialize_cdr(message, typename)), ns)
+
+    def write_raw(self, topic: str, typename: str, data: bytes, ns: int) -> None:
+        """A message already serialised (CDR with its encapsulation header, as rclpy's raw
+        subscriptions give it) of type ``typename`` (``sensor_msgs/msg/LaserScan``)."""
         channel = self._channels.get(topic)
         if channel is None:
             schema = self._schemas.get(typename)
@@ -202,7 +207,6 @@ class _McapFile:
                 topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema
             )
         self._sequence += 1
-        data = bytes(_STORE.serialize_cdr(message, typename))
         self._writer.add_message(
             channel, log_time=ns, data=data, publish_time=ns, sequence=self._sequence
         )
@@ -213,6 +217,36 @@ class _McapFile:
     def close(self) -> None:
         self._writer.finish()  # type: ignore[no-untyped-call]
         self._stream.close()
+
+
+def arena_metadata(layout: Layout, config: ArenaConfig) -> dict[str, str]:
+    """What a reader needs to draw a recording again (:func:`first_frame`): the layout and the
+    robots' and goals' sizes, from the simulator's configuration."""
+    return {
+        "layout": layout.name,
+        "robot_radius": repr(config.robot_radius),
+        "goal_radius": repr(config.goal_radius),
+        "lidar_offset": json.dumps([config.lidar.offset[0], config.lidar.offset[1]]),
+        "control_period": repr(config.control_period),
+    }
+
+
+def _write_arenas(file: _McapFile, layout: Layout, ns: int) -> None:
+    """The layout's arenas in ``world`` and their walls and boxes, once."""
+    frames = [
+        _transform(ns, WORLD_FRAME, arena_frame(layout, k), x, y, 0.0)
+        for k, (x, y) in enumerate(arena_offsets(layout))
+    ]
+    file.write(TF_STATIC, _tf(frames), ns)
+    markers = []
+    for k, spec in enumerate(layout.arenas):
+        height = spec.obstacle_height
+        for n, box in enumerate(spec.solids):
+            pose = _pose(box.center[0], box.center[1], height / 2.0, box.yaw)
+            scale = _vector(box.size[0], box.size[1], height)
+            frame = arena_frame(layout, k)
+            markers.append(_marker(ns, frame, f"arena_{k}", n, CUBE, pose, scale, GREY))
+    file.write(ARENA_MARKERS, _T["visualization_msgs/msg/MarkerArray"](markers=markers), ns)
 
 
 @dataclass
@@ -267,17 +301,9 @@ class EvaluationRecorder:
         if self._file is None:
             self._file = _McapFile(self.path)
             self._file.metadata(
-                METADATA_NAME,
-                {
-                    "layout": self.layout.name,
-                    "robot_radius": repr(cfg.robot_radius),
-                    "goal_radius": repr(cfg.goal_radius),
-                    "lidar_offset": json.dumps([cfg.lidar.offset[0], cfg.lidar.offset[1]]),
-                    "control_period": repr(cfg.control_period),
-                    **self.metadata,
-                },
+                METADATA_NAME, {**arena_metadata(self.layout, cfg), **self.metadata}
             )
-            self._write_arenas(offset)
+            _write_arenas(self._file, self.layout, offset)
         new = [r for r in self._world.robots if r not in self._robots_seen]
         self._robots_seen.update(new)
         if new:  # each robot's lidar on its base, once
@@ -357,26 +383,6 @@ class EvaluationRecorder:
 
     # -- helpers ----------------------------------------------------------------------------
 
-    def _write_arenas(self, ns: int) -> None:
-        """The arenas in ``world`` and their walls and boxes, once."""
-        assert self._file is not None
-        frames = [
-            _transform(ns, WORLD_FRAME, arena_frame(self.layout, k), x, y, 0.0)
-            for k, (x, y) in enumerate(arena_offsets(self.layout))
-        ]
-        self._file.write(TF_STATIC, _tf(frames), ns)
-        markers = []
-        for k, spec in enumerate(self.layout.arenas):
-            height = spec.obstacle_height
-            for n, box in enumerate(spec.solids):
-                pose = _pose(box.center[0], box.center[1], height / 2.0, box.yaw)
-                scale = _vector(box.size[0], box.size[1], height)
-                frame = arena_frame(self.layout, k)
-                markers.append(_marker(ns, frame, f"arena_{k}", n, CUBE, pose, scale, GREY))
-        self._file.write(
-            ARENA_MARKERS, _T["visualization_msgs/msg/MarkerArray"](markers=markers), ns
-        )
-
     def _write_goals(
         self,
         ns: int,
@@ -431,6 +437,81 @@ class EvaluationRecorder:
         if self._file is None or self._world is None:
             raise RuntimeError("begin() a world before recording it")
         return self._file, self._world
+
+
+def header_stamp_ns(data: bytes) -> int:
+    """The ``header.stamp`` [ns] of a serialised stamped message (CDR: a 4-byte encapsulation
+    header, then ``std_msgs/Header``, whose stamp comes first)."""
+    little = data[1] & 1  # the encapsulation's representation: CDR_LE is 0x0001
+    sec, nanosec = struct.unpack_from("<iI" if little else ">iI", data, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+class TrafficRecorder:
+    """Records the ROS traffic of a graph run as it arrives, into one MCAP file: messages as
+    serialised by their publishers (rclpy's raw subscriptions), never decoded, up to a size cap.
+
+    The arena (``/tf_static`` and ``/arena/markers``) is written with the first message, at its
+    time, so the recording opens on the arena. Once the messages' bytes would pass ``max_bytes``
+    nothing more is written: :attr:`capped` tells, and the file's metadata says when (the cap
+    counts bytes before compression, so the file stays below it, give or take its index).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        layout: Layout,
+        metadata: Mapping[str, Any],
+        *,
+        max_bytes: int,
+    ) -> None:
+        if max_bytes < 1:
+            raise ValueError(f"max_bytes must be >= 1, got {max_bytes}")
+        self.path = path
+        self.layout = layout
+        self.max_bytes = max_bytes
+        self.metadata = {str(k): str(v) for k, v in metadata.items()}
+        self.messages = 0
+        self.message_bytes = 0
+        self.capped_at_ns: int | None = None
+        """Time of the first message the cap kept out (None: nothing was kept out)."""
+        self._file = _McapFile(path)
+        self._started = False
+        self._closed = False
+
+    @property
+    def capped(self) -> bool:
+        return self.capped_at_ns is not None
+
+    def write(self, topic: str, typename: str, data: bytes, ns: int) -> bool:
+        """Record one message (``typename`` as ``sensor_msgs/msg/LaserScan``) received at
+        ``ns``; False when the cap keeps it (and every later one) out."""
+        if self._closed:
+            raise RuntimeError(f"{self.path} is closed")
+        if self.capped:
+            return False
+        if self.message_bytes + len(data) > self.max_bytes:
+            self.capped_at_ns = ns
+            return False
+        if not self._started:
+            self._started = True
+            _write_arenas(self._file, self.layout, ns)
+        self._file.write_raw(topic, typename, data, ns)
+        self.messages += 1
+        self.message_bytes += len(data)
+        return True
+
+    def close(self) -> Path:
+        """Finish the file (its metadata says whether the cap was hit); safe to call twice."""
+        if not self._closed:
+            self._closed = True
+            capped = {} if self.capped_at_ns is None else {"capped_at_ns": str(self.capped_at_ns)}
+            self._file.metadata(
+                METADATA_NAME,
+                {**self.metadata, "max_bytes": str(self.max_bytes), **capped},
+            )
+            self._file.close()
+        return self.path
 
 
 # -- reading -----------------------------------------------------------------------------------
@@ -503,15 +584,18 @@ def recorded_messages(
             yield channel.topic, message.log_time, decoded
 
 
-def _arena_of_frame(layout: Layout, frame: str) -> int:
+def _arena_of_frame(layout: Layout, frame: str, robot: int) -> int:
     if len(layout.arenas) == 1:
         return 0
+    if frame == topics.ARENA_FRAME:  # a graph run's pose: the robot's own room (i % arenas)
+        return robot % len(layout.arenas)
     return int(frame.rsplit("_", 1)[1])
 
 
 def first_frame(path: str | Path) -> EpisodeRecorder:
-    """The recording's first instant as an :class:`EpisodeRecorder` holding one frame (the
-    robots with a pose then), to draw with the trajectory pictures' renderer."""
+    """The recording's first instant with a scan as an :class:`EpisodeRecorder` holding one
+    frame (the robots with a pose then, and their latest goals), to draw with the trajectory
+    pictures' renderer. (A graph run's recording may begin with round status before step 1.)"""
     recording = read_recording(path)
     meta = recording.metadata
     layout = load_layout(meta["layout"])
@@ -520,12 +604,15 @@ def first_frame(path: str | Path) -> EpisodeRecorder:
     scans: dict[int, Any] = {}
     goals: dict[int, tuple[float, float]] = {}
     wanted = {"scan", "pose", "goal"}
+    first_scan_ns: int | None = None
     for topic, ns, msg in recorded_messages(path):
-        if ns > recording.start_ns:
+        if first_scan_ns is not None and ns > first_scan_ns:
             break
         parts = topic.strip("/").split("/")
         if len(parts) != 2 or parts[1] not in wanted:
             continue
+        if parts[1] == "scan" and first_scan_ns is None:
+            first_scan_ns = ns
         robot = int(parts[0].removeprefix(topics.ROBOT_NAMESPACE_PREFIX))
         if parts[1] == "pose":
             q = msg.pose.orientation
@@ -534,7 +621,7 @@ def first_frame(path: str | Path) -> EpisodeRecorder:
                 msg.pose.position.y,
                 quaternion_to_yaw(q.x, q.y, q.z, q.w),
             )
-            arenas[robot] = _arena_of_frame(layout, msg.header.frame_id)
+            arenas[robot] = _arena_of_frame(layout, msg.header.frame_id, robot)
         elif parts[1] == "scan":
             scans[robot] = msg
         else:

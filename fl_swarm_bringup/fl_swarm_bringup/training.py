@@ -21,7 +21,10 @@ from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_bringup.node_set import (
     DEFAULT_STEP_TIMEOUT_S,
     NODE_ENVIRONMENT,
+    RECORDER_NODE,
+    SIM_NODE,
     NodeSpec,
+    RecordingRequest,
     graph_nodes,
     node_argv,
 )
@@ -130,6 +133,10 @@ def train_in_process(
     return summary
 
 
+RECORDING_MCAP = "recording.mcap"
+"""A graph run's recording of its ROS traffic (``fl-swarm train --record``)."""
+
+
 def graph_specs(
     run: RunConfig,
     *,
@@ -137,6 +144,7 @@ def graph_specs(
     step_timeout_s: float,
     federated_params: Mapping[str, Any],
     agent_params: Mapping[str, Any] | None = None,
+    recording: RecordingRequest | None = None,
 ) -> list[ProcessSpec]:
     """The swarm's processes (:func:`~fl_swarm_bringup.node_set.graph_nodes`) as ``ros2 run``
     would start them; aggregator and agents carry the command that resumes them after a crash."""
@@ -147,6 +155,7 @@ def graph_specs(
         step_timeout_s=step_timeout_s,
         federated_params=federated_params,
         agent_params=agent_params,
+        recording=recording,
     ):
 
         def argv(resumed: bool, node: NodeSpec = node) -> list[str]:
@@ -177,6 +186,7 @@ def train_graph(
     restarts: int = 0,
     checkpoint_every: int | None = None,
     place: Callable[[ProcessSpec], ProcessSpec] | None = None,
+    record_max_mb: float | None = None,
 ) -> dict[str, Any]:
     """Start the swarm as separate processes, follow it until every robot is done.
 
@@ -189,6 +199,9 @@ def train_graph(
     (``argv`` and ``restart_argv``) before it starts, e.g. to run it in another network
     namespace (``tests/netns.py``). ``checkpoint_every`` is the agents' parameter (episodes
     between checkpoints; None: the node's default): a restarted agent resumes from its last.
+    ``record_max_mb``: also record the run's ROS traffic into ``<run>/recording.mcap`` (a
+    recorder node, capped at that many MB); the sim starts once the recorder hears every
+    agent's command writer, so the recording misses nothing from step 1 on.
     """
     if checkpoint_every is not None and checkpoint_every < 0:
         raise LaunchError(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
@@ -222,18 +235,39 @@ def train_graph(
     progress = Progress(total)
     started = time.monotonic()
     agent_params = {} if checkpoint_every is None else {"checkpoint_every": checkpoint_every}
+    recording = None
+    if record_max_mb is not None:
+        if record_max_mb <= 0:
+            raise LaunchError(f"--record-max-mb must be > 0, got {record_max_mb:g}")
+        if resume:
+            raise LaunchError(
+                "--record with --resume: a resumed run would overwrite the first part's "
+                "recording; record a fresh run"
+            )
+        recording = RecordingRequest(
+            run.run_dir / RECORDING_MCAP, record_max_mb, logs / "recorder.ready"
+        )
+        recording.ready_file.unlink(missing_ok=True)
     specs = graph_specs(
         run,
         resume=resume,
         step_timeout_s=step_timeout_s,
         federated_params=federated_params,
         agent_params=agent_params,
+        recording=recording,
     )
     try:
         restarted: list[tuple[str, int]] = []
         with Supervisor(max_restarts=restarts) as supervisor:
+            # With a recorder, the sim (without which nothing moves) starts once it is ready.
+            held = [s for s in specs if recording is not None and s.name == SIM_NODE]
             for spec in specs:
-                supervisor.start(place(spec) if place is not None else spec)
+                if spec not in held:
+                    supervisor.start(place(spec) if place is not None else spec)
+            if recording is not None:
+                _wait_for_recorder(supervisor, recording, timeout_s=RECORDER_READY_TIMEOUT_S)
+                for spec in held:
+                    supervisor.start(place(spec) if place is not None else spec)
             while True:
                 supervisor.check()
                 for name, code in supervisor.restarts[len(restarted) :]:
@@ -263,6 +297,10 @@ def train_graph(
             claim.release()
     progress.update(total, *_live_from_disk(run), force=True)
     progress.close()
+    extra: dict[str, Any] = {}
+    if recording is not None:
+        extra = recording_summary(recording.path)
+        print(f"fl-swarm: recording {recording.path} ({extra['recording_note']})", file=sys.stderr)
     # A resumed graph run's wall time is this launch's only: the nodes' clocks restart with it.
     return finish_run(
         run,
@@ -271,7 +309,53 @@ def train_graph(
         transport=transport,
         restarts=restarted,
         resumed=resume,
+        **extra,
     )
+
+
+RECORDER_READY_TIMEOUT_S = 120.0
+"""How long the sim is held back for the recorder to hear every command writer (DDS discovery
+takes seconds; the agents' start-up, torch included, more on a loaded machine)."""
+
+
+def _wait_for_recorder(
+    supervisor: Supervisor, recording: RecordingRequest, *, timeout_s: float
+) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not recording.ready_file.is_file():
+        supervisor.check()
+        if time.monotonic() > deadline:
+            raise LaunchError(
+                f"the recorder did not hear every agent's command writer within {timeout_s:g} s "
+                f"(see {recording.ready_file.parent / (RECORDER_NODE + '.log')})"
+            )
+        time.sleep(0.1)
+
+
+def recording_summary(path: Path) -> dict[str, Any]:
+    """What ``summary.json`` says of a graph run's recording, read back from the file, and its
+    first frame drawn from it beside it (``recording_mcap.png``)."""
+    from fl_swarm_bringup.recording import RecordingError, first_frame, read_recording
+
+    picture = path.with_name(path.stem + "_mcap.png")
+    try:
+        recording = read_recording(path)
+        first_frame(path).save_png(picture)
+    except RecordingError as error:
+        return {"recording": path.name, "recording_error": str(error), "recording_note": str(error)}
+    messages = sum(recording.counts.values())
+    capped = "capped_at_ns" in recording.metadata
+    note = f"{messages} messages, {path.stat().st_size / 1e6:.1f} MB" + (
+        f", cut at the {float(recording.metadata['max_bytes']) / 1e6:g} MB cap" if capped else ""
+    )
+    return {
+        "recording": path.name,
+        "recording_bytes": path.stat().st_size,
+        "recording_messages": messages,
+        "recording_capped": capped,
+        "recording_picture": picture.name,
+        "recording_note": note,
+    }
 
 
 def _live_from_disk(run: RunConfig) -> tuple[float, float, float]:

@@ -21,7 +21,9 @@ from fl_swarm_bringup.recording import (
     ARENA_MARKERS,
     EPISODE_EVENTS,
     RecordingError,
+    TrafficRecorder,
     first_frame,
+    header_stamp_ns,
     read_recording,
     recorded_messages,
 )
@@ -249,3 +251,71 @@ def test_record_episodes_keeps_each_robots_first_episodes(tmp_path: Path) -> Non
 def test_record_episodes_needs_record(tmp_path: Path) -> None:
     with pytest.raises(LaunchError, match="--record"):
         evaluate_run(tmp_path, record_episodes=2)
+
+
+# -- the graph run's recorder (the pure part; the node is tested in tests/test_graph.py) -------
+
+_STORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _scan_bytes(ns: int, beams: int = 360) -> bytes:
+    """A LaserScan stamped ``ns`` as a publisher serialises it (CDR, little endian)."""
+    t = _STORE.types
+    sec, nanosec = divmod(ns, 1_000_000_000)
+    scan = t["sensor_msgs/msg/LaserScan"](
+        header=t["std_msgs/msg/Header"](
+            stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+            frame_id="robot_0/base_scan",
+        ),
+        angle_min=0.0,
+        angle_max=6.28,
+        angle_increment=6.28 / beams,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.12,
+        range_max=3.5,
+        ranges=np.full(beams, 1.5, dtype=np.float32),
+        intensities=np.zeros(0, dtype=np.float32),
+    )
+    return bytes(_STORE.serialize_cdr(scan, "sensor_msgs/msg/LaserScan"))
+
+
+def test_the_stamp_is_read_from_the_serialised_header() -> None:
+    assert header_stamp_ns(_scan_bytes(12_300_000_007)) == 12_300_000_007
+    big_endian = _STORE.serialize_cdr(
+        _STORE.deserialize_cdr(_scan_bytes(5_000_000_001), "sensor_msgs/msg/LaserScan"),
+        "sensor_msgs/msg/LaserScan",
+        little_endian=False,
+    )
+    assert header_stamp_ns(bytes(big_endian)) == 5_000_000_001
+
+
+def test_the_traffic_recorder_keeps_the_bytes_and_stops_at_its_cap(tmp_path: Path) -> None:
+    # Prepare: a cap that holds exactly three scans.
+    scans = [_scan_bytes(k * 100_000_000) for k in range(1, 6)]
+    path = tmp_path / "capped.mcap"
+    recorder = TrafficRecorder(
+        path, load_layout("train_4x4"), {"source": "test"}, max_bytes=3 * len(scans[0])
+    )
+    topic = topics.robot_topic(0, topics.SCAN)
+
+    # Execute
+    kept = [
+        recorder.write(topic, "sensor_msgs/msg/LaserScan", s, header_stamp_ns(s)) for s in scans
+    ]
+    recorder.close()
+    recorder.close()  # a second close changes nothing
+
+    # Assert: three kept, the fourth and after refused, the file complete and saying so.
+    assert kept == [True, True, True, False, False] and recorder.capped
+    recording = read_recording(path)
+    assert recording.counts[topic] == 3
+    assert recording.counts[ARENA_MARKERS] == 1  # the arena, with the first message
+    assert recording.metadata["capped_at_ns"] == str(400_000_000)
+    assert recording.metadata["source"] == "test"
+    assert [ns for _, ns, _ in recorded_messages(path, [topic])] == [k * 10**8 for k in (1, 2, 3)]
+    with AnyReader([path], default_typestore=_STORE) as reader:
+        (connection,) = [c for c in reader.connections if c.topic == topic]
+        assert [bytes(raw) for _, _, raw in reader.messages([connection])] == scans[:3]
+    with pytest.raises(RuntimeError, match="closed"):
+        recorder.write(topic, "sensor_msgs/msg/LaserScan", scans[0], 0)

@@ -92,6 +92,12 @@ class SimNodeConfig(NodeParameters):
         "Lockstep: wall seconds to wait for all agents to connect before step 1.",
         finite_at_least_zero(),
     )
+    start_subscribers: int = parameter(
+        1,
+        "Lockstep: subscribers every robot's scan and pose wait for before step 1 "
+        "(2: its agent and a recorder that must not miss step 1).",
+        at_least(1),
+    )
     command_timeout_s: float = parameter(
         0.5,
         "Free-run: a command older than this (wall clock) is replaced by zero.",

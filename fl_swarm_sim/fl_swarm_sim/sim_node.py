@@ -47,8 +47,9 @@ Lockstep protocol (``mode:=lockstep``, the default for training)
    command is only ever applied to the step whose stamp it carries. An answer stamped for a
    step not yet published is dropped too. A second answer for the same step is ignored.
 5. Before observation 1 the node waits (up to ``start_timeout_s``) until every robot's
-   ``scan`` has a subscriber and its ``cmd_vel_stamped`` a publisher, so no agent misses step 1
-   for want of discovery.
+   ``scan`` and ``pose`` have ``start_subscribers`` subscribers (1: its agent; 2 with a recorder)
+   and its ``cmd_vel_stamped`` a publisher, so no agent (or recorder) misses step 1 for want of
+   discovery.
 
 Plain ``cmd_vel`` carries no step, so in lockstep the node does not subscribe to it.
 
@@ -285,7 +286,8 @@ class SimNode(Node):
         missing = [
             i
             for i in range(self.config.num_robots)
-            if self._scan_pubs[i].get_subscription_count() < 1
+            if self._scan_pubs[i].get_subscription_count() < self.config.start_subscribers
+            or self._pose_pubs[i].get_subscription_count() < self.config.start_subscribers
             or self._stamped_subs[i].get_publisher_count() < 1
         ]
         timed_out = time.monotonic() >= self._start_deadline
