@@ -73,7 +73,9 @@ class RecorderParams(NodeParameters):
     )
     lockstep: bool = parameter(True, "The sim runs in lockstep (reliable scan and pose).")
     metadata: str = parameter("{}", "JSON object of strings for the file's metadata.")
-    ready_file: str = parameter("", "Written once every command writer is heard ('': none).")
+    ready_file: str = parameter(
+        "", "Written once every robot's command writer and the round status are heard ('': none)."
+    )
 
     def validate(self) -> None:
         super().validate()
@@ -122,11 +124,11 @@ class RecorderNode(Node):
             )
             for topic, msg_type, qos in wanted
         }
-        # The writers that exist before step 1: each agent's command, the aggregator's status.
+        # The writers that exist before step 1: each agent's command (stamped in lockstep),
+        # the aggregator's status.
+        command = TwistStamped if p.lockstep else Twist
         self._awaited = [
-            self._recorded[t]
-            for t, msg_type, _ in wanted
-            if msg_type is TwistStamped or t == status
+            self._recorded[t] for t, msg_type, _ in wanted if msg_type is command or t == status
         ]
         # A steady timer: with use_sim_time a ROS timer waits for /clock, i.e. for the sim.
         steady = Clock(clock_type=ClockType.STEADY_TIME)

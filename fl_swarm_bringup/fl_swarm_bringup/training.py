@@ -203,6 +203,13 @@ def train_graph(
     recorder node, capped at that many MB); the sim starts once the recorder hears every
     agent's command writer, so the recording misses nothing from step 1 on.
     """
+    if record_max_mb is not None and record_max_mb <= 0:
+        raise LaunchError(f"--record-max-mb must be > 0, got {record_max_mb:g}")
+    if record_max_mb is not None and resume:
+        raise LaunchError(
+            "--record with --resume: a resumed run would overwrite the first part's recording; "
+            "record a fresh run"
+        )
     if checkpoint_every is not None and checkpoint_every < 0:
         raise LaunchError(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     if transport not in TRANSPORTS:
@@ -237,13 +244,6 @@ def train_graph(
     agent_params = {} if checkpoint_every is None else {"checkpoint_every": checkpoint_every}
     recording = None
     if record_max_mb is not None:
-        if record_max_mb <= 0:
-            raise LaunchError(f"--record-max-mb must be > 0, got {record_max_mb:g}")
-        if resume:
-            raise LaunchError(
-                "--record with --resume: a resumed run would overwrite the first part's "
-                "recording; record a fresh run"
-            )
         recording = RecordingRequest(
             run.run_dir / RECORDING_MCAP, record_max_mb, logs / "recorder.ready"
         )

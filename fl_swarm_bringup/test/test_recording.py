@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from fl_swarm_agent.config import AgentConfig
+from fl_swarm_bringup import cli
 from fl_swarm_bringup.evaluation import evaluate_policies, evaluate_run
 from fl_swarm_bringup.recording import (
     ARENA_MARKERS,
@@ -319,3 +320,19 @@ def test_the_traffic_recorder_keeps_the_bytes_and_stops_at_its_cap(tmp_path: Pat
         assert [bytes(raw) for _, _, raw in reader.messages([connection])] == scans[:3]
     with pytest.raises(RuntimeError, match="closed"):
         recorder.write(topic, "sensor_msgs/msg/LaserScan", scans[0], 0)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--in-process"], "an in-process run has none"),
+        (["--record-max-mb", "0"], "--record-max-mb must be > 0"),
+    ],
+)
+def test_train_record_refuses_what_it_cannot_record(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
+    argv = ["train", "--robots", "1", "--episodes", "1", "--steps", "5", "--record", *extra]
+    code = cli.main([*argv, "--runs-dir", str(tmp_path), "--name", "refused"])
+    assert code != 0
+    assert message in capsys.readouterr().err
