@@ -206,7 +206,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     experiment.add_argument("experiment", choices=["paper"])
     experiment.add_argument("--out", type=Path, help="results folder (runs/experiment-paper)")
-    experiment.add_argument("--jobs", type=int, default=2, help="runs at a time (default 2)")
+    experiment.add_argument(
+        "--jobs", type=int, default=2, help="runs at a time on this machine (default 2)"
+    )
+    experiment.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="local: a pool of --jobs processes here (default); ray: one Ray task per run, on "
+        "the cluster at --address or a local instance (docs/cluster.md)",
+    )
+    experiment.add_argument(
+        "--address",
+        help="with --backend ray: the cluster, as ray.init takes it (auto, ray://host:10001); "
+        "default: start a local Ray instance on loopback",
+    )
     experiment.add_argument("--graph", action="store_true", help="train through the ROS graph")
     experiment.add_argument(
         "--snapshot-every",

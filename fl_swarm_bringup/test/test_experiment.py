@@ -618,3 +618,112 @@ def test_a_malformed_paper_file_is_refused_naming_the_file_and_the_entry(edit, m
     # Execute / Assert
     with pytest.raises(ExperimentError, match=re.escape(message)):
         read_paper(data, "bad.yaml")
+
+
+# -- the Ray backend (a local Ray instance on loopback, started and stopped by fl-swarm) -------
+
+
+def _episode_rows(run_dir: Path) -> list[tuple[Any, ...]]:
+    return [
+        (e.robot_id, e.episode, e.reward, e.steps, e.outcome)
+        for robot in (0, 1)
+        for e in read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord)
+    ]
+
+
+@pytest.mark.slow
+def test_the_smoke_experiment_through_ray_gives_the_local_pools_results(smoke_experiment, tmp_path):
+    # Prepare
+    local, _ = smoke_experiment
+    out = tmp_path / "experiment-ray"
+
+    # Execute: the same command, each run a Ray task.
+    result = fl_swarm(
+        "experiment", "paper", "--scale", "smoke", "--seeds", "1", "--only", "iddpg", "flddpg",
+        "--backend", "ray", "--out", str(out),
+    )  # fmt: skip
+
+    # Assert: the runs are deterministic, so every episode, evaluation and report figure is the
+    # local pool's; the files came back from the workers' own folders.
+    assert result.returncode == 0, result.stderr
+    for name in ("iddpg-s0", "flddpg-s0"):
+        ours, theirs = out / "runs" / name, local / "runs" / name
+        assert _episode_rows(ours) == _episode_rows(theirs)
+        a, b = (json.loads((d / "evaluation.json").read_text()) for d in (ours, theirs))
+        assert a["layouts"] == b["layouts"]
+        assert "(on a Ray worker)" in (out / "logs" / f"{name}.log").read_text()
+        assert not (ours / "train.lock").exists()
+    ray_results, local_results = (
+        json.loads((d / "results.json").read_text()) for d in (out, local)
+    )
+    for key in ("iddpg", "flddpg"):
+        (mine,), (theirs,) = (
+            r["configurations"][key]["runs"] for r in (ray_results, local_results)
+        )
+        differ = {k for k in mine if mine[k] != theirs[k]}
+        assert differ == {"run_wall_time_s", "training_wall_time_s"}, differ  # only the clock
+
+
+def _processes() -> dict[int, tuple[int, str]]:
+    """pid → (parent pid, command line) of every process."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            found[int(entry.name)] = (ppid, cmdline)
+    return found
+
+
+@pytest.mark.slow
+def test_a_ray_task_whose_worker_dies_is_retried_from_the_heads_snapshot(tmp_path):
+    # Prepare: a Ray experiment of one run that snapshots itself every second.
+    out = tmp_path / "experiment"
+    command = [
+        str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
+        "--seeds", "1", "--only", "flddpg", "--episodes", "40", "--steps", "100",
+        "--snapshot-every", "1", "--backend", "ray", "--out", str(out),
+    ]  # fmt: skip
+    held = out / "runs" / "flddpg-s0" / "snapshot" / "latest.json"
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    try:
+        # Execute: once the head holds a snapshot (sent back by the worker), SIGKILL the Ray
+        # worker process running the task (its fl-swarm goes with it).
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        while not held.is_file():
+            assert process.poll() is None, process.stderr.read()
+            assert time.monotonic() < deadline, "the head never received a snapshot"
+            time.sleep(0.2)
+        processes = _processes()
+        (worker,) = {
+            ppid
+            for ppid, cmdline in processes.values()
+            if " train " in cmdline and "flddpg-s0" in cmdline and "--in-process" in cmdline
+        }
+        os.kill(worker, signal.SIGKILL)
+        _, stderr = process.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+    # Assert: retried, resumed from the head's snapshot, every episode logged exactly once.
+    assert process.returncode == 0, stderr
+    assert "flddpg-s0: its worker was lost" in stderr
+    assert "flddpg-s0: unfinished; resuming it from its snapshot step_" in stderr
+    run_dir = out / "runs" / "flddpg-s0"
+    assert run_state(run_dir) == "done"
+    for robot in (0, 1):
+        episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
+        assert [e.episode for e in episodes] == list(range(40))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert len(summary["resumes"]) == 1
+    log = (out / "logs" / "flddpg-s0.log").read_text()
+    assert [
+        line.endswith("--resume (on a Ray worker)")
+        for line in log.splitlines()
+        if line.startswith("$ ")
+    ] == [False, True]

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from fl_swarm_bringup.experiment.data import ExperimentError
 from fl_swarm_bringup.experiment.plan import (
     COMMAND_TXT,
     DEFAULT_OUT,
@@ -39,9 +40,22 @@ def experiment_main(args: Any, argv: Sequence[str]) -> int:
         note = exploration_note(plan)
         if note:
             print(f"experiment: warning: {note}", file=sys.stderr)
-        statuses = run_experiment(
-            plan, out, jobs=args.jobs, graph=args.graph, snapshot_every_s=args.snapshot_every
-        )
+        if args.backend == "ray":
+            from fl_swarm_bringup.experiment.ray_backend import run_experiment_ray
+
+            statuses = run_experiment_ray(
+                plan,
+                out,
+                address=args.address,
+                graph=args.graph,
+                snapshot_every_s=args.snapshot_every,
+            )
+        else:
+            if args.address is not None:
+                raise ExperimentError("--address is the Ray cluster's: give --backend ray too")
+            statuses = run_experiment(
+                plan, out, jobs=args.jobs, graph=args.graph, snapshot_every_s=args.snapshot_every
+            )
         if any(s.state in ("done", "failed") for s in statuses):
             # Appended: a folder is often filled by several commands (--only, more --seeds).
             with open(out / COMMAND_TXT, "a") as history:

@@ -38,6 +38,15 @@ from fl_swarm_bringup.reports import SUMMARY_JSON, episodes_done
 from fl_swarm_bringup.run_config import CONFIG_YAML
 from fl_swarm_bringup.run_lock import run_holder
 
+RUN_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+"""What every run's process adds to its environment: one BLAS thread, output as it comes."""
+
+
+def write_run_timing(run_dir: Path, argv: list[str], elapsed_s: float) -> None:
+    """The finished run's command and wall time (this process's plus what it resumed from)."""
+    timing = {"argv": argv, "wall_time_s": elapsed_s + resumed_from_s(run_dir)}
+    (run_dir / RUN_TIMING_JSON).write_text(json.dumps(timing, indent=2))
+
 
 def fl_swarm_executable() -> Path:
     """The installed ``fl-swarm`` (what the README's ``$FL`` is), through the ament index."""
@@ -122,12 +131,7 @@ def run_experiment(
     running: dict[str, tuple[subprocess.Popen[bytes], TextIO, list[str]]] = {}
     try:
         queue = _commands(plan, out, statuses, display, graph, snapshot_every_s)
-        env = {
-            **os.environ,
-            "OMP_NUM_THREADS": "1",
-            "MKL_NUM_THREADS": "1",
-            "PYTHONUNBUFFERED": "1",
-        }
+        env = {**os.environ, **RUN_ENVIRONMENT}
         (out / "logs").mkdir(parents=True, exist_ok=True)
         started = shown = time.monotonic()
         last_states: list[str] = []
@@ -149,7 +153,7 @@ def run_experiment(
             for name, (process, run_log, argv) in list(running.items()):
                 status = statuses[name]
                 run_dir = runs_dir(out) / name
-                status.episodes_done = _episodes_so_far(run_dir, plan.episodes)
+                status.episodes_done = episodes_so_far(run_dir, plan.episodes)
                 code = process.poll()
                 if code is None:
                     if (run_dir / SUMMARY_JSON).is_file():
@@ -161,12 +165,7 @@ def run_experiment(
                 elapsed = status.finished - (status.started or status.finished)
                 if code == 0 and run_state(run_dir) == DONE:
                     status.state = "done"
-                    (run_dir / RUN_TIMING_JSON).write_text(
-                        json.dumps(
-                            {"argv": argv, "wall_time_s": elapsed + _resumed_from_s(run_dir)},
-                            indent=2,
-                        )
-                    )
+                    write_run_timing(run_dir, argv, elapsed)
                 else:
                     status.state = "failed"
                     status.note = f"exit {code}, see {out / 'logs' / (name + '.log')}"
@@ -189,57 +188,76 @@ def _commands(
     display: ExperimentProgress,
     graph: bool,
     snapshot_every_s: float | None,
+    argv_runs_dir: Path | None = None,
 ) -> list[tuple[PlannedRun, list[str]]]:
-    """The ``fl-swarm`` command each run still needs, decided from its files: none (finished,
-    or another live process trains it), an evaluation, a resumed training or a fresh one (an
-    unfinished run that cannot resume is set aside first)."""
-    queue: list[tuple[PlannedRun, list[str]]] = []
+    """The ``fl-swarm`` command each run still needs (see :func:`run_command`)."""
+    queue = []
     for run in plan.runs:
-        run_dir = runs_dir(out) / run.name
-        holder = run_holder(run_dir)
-        if holder is not None:
-            # Resuming it would cut its logs back to its snapshot under the live process.
-            statuses[run.name].state = "busy"
-            statuses[run.name].episodes_done = _episodes_so_far(run_dir, plan.episodes)
-            display.note(f"{run.name}: process {holder} is training it; left alone")
-            continue
-        state = run_state(run_dir)
-        if state == DONE:
-            statuses[run.name].state = "skipped"
-            statuses[run.name].episodes_done = statuses[run.name].episodes_total
-            display.note(f"skipping {run.name}: finished (summary.json and evaluation.json)")
-            continue
-        if state == TRAINED:
-            display.note(f"{run.name}: trained but not evaluated; evaluating it")
-            queue.append((run, evaluate_argv(plan, run_dir)))
-            continue
-        resume_from = None
-        if state == UNFINISHED:
-            resume_from = _resume_point(run_dir, plan.robots, graph=graph)
-        if resume_from is not None:
-            statuses[run.name].episodes_done = _episodes_so_far(run_dir, plan.episodes)
-            display.note(f"{run.name}: unfinished; resuming it from {resume_from}")
-        elif state == UNFINISHED:
-            why = (
-                "it stopped before every robot's first checkpoint"
-                if graph
-                else "it stopped before its first snapshot"
-            )
-            kept = set_aside_unfinished(out, run.name)
-            display.note(
-                f"{run.name}: unfinished run found; restarting it from scratch ({why}); the "
-                f"unfinished one is in {kept}"
-            )
-        argv = train_argv(
-            plan,
-            run,
-            runs_dir(out),
-            graph=graph,
-            resume=resume_from is not None,
-            snapshot_every_s=snapshot_every_s,
+        argv = run_command(
+            plan, run, out, statuses, display, graph, snapshot_every_s, argv_runs_dir
         )
-        queue.append((run, argv))
+        if argv is not None:
+            queue.append((run, argv))
     return queue
+
+
+def run_command(
+    plan: ExperimentPlan,
+    run: PlannedRun,
+    out: Path,
+    statuses: Mapping[str, RunStatus],
+    display: ExperimentProgress,
+    graph: bool,
+    snapshot_every_s: float | None,
+    argv_runs_dir: Path | None = None,
+) -> list[str] | None:
+    """The ``fl-swarm`` command ``run`` still needs, decided from its files under ``out``:
+    none (finished, or another live process trains it), an evaluation, a resumed training or a
+    fresh one (an unfinished run that cannot resume is set aside first). ``argv_runs_dir``: where
+    the command finds the runs (default: ``out``'s; a Ray worker has its own copy)."""
+    run_dir = runs_dir(out) / run.name
+    argv_runs = argv_runs_dir if argv_runs_dir is not None else runs_dir(out)
+    holder = run_holder(run_dir)
+    if holder is not None:
+        # Resuming it would cut its logs back to its snapshot under the live process.
+        statuses[run.name].state = "busy"
+        statuses[run.name].episodes_done = episodes_so_far(run_dir, plan.episodes)
+        display.note(f"{run.name}: process {holder} is training it; left alone")
+        return None
+    state = run_state(run_dir)
+    if state == DONE:
+        statuses[run.name].state = "skipped"
+        statuses[run.name].episodes_done = statuses[run.name].episodes_total
+        display.note(f"skipping {run.name}: finished (summary.json and evaluation.json)")
+        return None
+    if state == TRAINED:
+        display.note(f"{run.name}: trained but not evaluated; evaluating it")
+        return evaluate_argv(plan, argv_runs / run.name)
+    resume_from = None
+    if state == UNFINISHED:
+        resume_from = _resume_point(run_dir, plan.robots, graph=graph)
+    if resume_from is not None:
+        statuses[run.name].episodes_done = episodes_so_far(run_dir, plan.episodes)
+        display.note(f"{run.name}: unfinished; resuming it from {resume_from}")
+    elif state == UNFINISHED:
+        why = (
+            "it stopped before every robot's first checkpoint"
+            if graph
+            else "it stopped before its first snapshot"
+        )
+        kept = set_aside_unfinished(out, run.name)
+        display.note(
+            f"{run.name}: unfinished run found; restarting it from scratch ({why}); the "
+            f"unfinished one is in {kept}"
+        )
+    return train_argv(
+        plan,
+        run,
+        argv_runs,
+        graph=graph,
+        resume=resume_from is not None,
+        snapshot_every_s=snapshot_every_s,
+    )
 
 
 def _resume_point(run_dir: Path, robots: int, *, graph: bool) -> str | None:
@@ -264,13 +282,13 @@ def _resume_point(run_dir: Path, robots: int, *, graph: bool) -> str | None:
     return None if snapshot is None else f"its snapshot {snapshot.name}"
 
 
-def _resumed_from_s(run_dir: Path) -> float:
+def resumed_from_s(run_dir: Path) -> float:
     """Training time [s] a resumed run had done before the process that finished it."""
     summary = json.loads((run_dir / SUMMARY_JSON).read_text())
     return float(summary.get("resumed_from_elapsed_s", 0.0))
 
 
-def _episodes_so_far(run_dir: Path, episodes: int) -> int:
+def episodes_so_far(run_dir: Path, episodes: int) -> int:
     if not run_dir.is_dir():
         return 0
     return sum(min(count, episodes) for count in episodes_done(run_dir).values())
