@@ -13,7 +13,8 @@ task running the very ``fl-swarm train ... --evaluate N`` the local pool runs.
 - **Resources**: a task reserves :func:`cpus_per_run` CPUs, what the run keeps busy.
 - ``address`` is what ``ray.init`` takes (``auto``, ``ray://host:port``); without it a local
   Ray instance is started on loopback, with no dashboard and no usage reporting, its workers
-  not niced (as the local pool's runs), and stopped at the end. Ctrl-C cancels every task (its ``fl-swarm`` gets SIGINT, as in a terminal).
+  not niced (as the local pool's runs), and stopped at the end.
+- Ctrl-C cancels every task (its ``fl-swarm`` gets SIGINT, as in a terminal).
 """
 
 from __future__ import annotations
@@ -204,7 +205,8 @@ def start_ray(address: str | None) -> Any:
         import ray
     except ImportError as error:
         raise ExperimentError(
-            f"--backend ray needs Ray installed (requirements.txt pins it): {error}"
+            f"--backend ray needs Ray: pip install ray at the version requirements.txt pins "
+            f"({error})"
         ) from error
     if address is None:
         ray.init(
