@@ -8,6 +8,10 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <!-- the recorder node's raw subscriptions: their message types -->
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
@@ -31,6 +35,7 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2-support</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
+  <exec_depend>python3-ray</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -59,6 +59,7 @@ IMPORT_TO_DEPENDENCY = {
     "mcap": "python3-mcap",
     "mcap_ros2": "python3-mcap-ros2-support",
     "rosbags": "python3-rosbags",
+    "ray": "python3-ray",
     "launch": "launch",
     "launch_ros": "launch_ros",
     "setuptools": "python3-setuptools",
@@ -91,14 +92,19 @@ NO_ROSDEP_RULE = {
     "python3-mcap": "mcap",
     "python3-mcap-ros2-support": "mcap-ros2-support",
     "python3-rosbags": "rosbags",
+    "python3-ray": "ray",
 }
 
 
-OPTIONALLY_LOADED = {"torch": {"tqdm"}, "fsspec": {"lz4", "backports-zstd", "zstandard"}}
+OPTIONALLY_LOADED = {
+    "torch": {"tqdm"},
+    "fsspec": {"lz4", "backports-zstd", "zstandard"},
+    "ray": {"psutil", "backports-zstd"},
+}
 """Distributions a library imports when they happen to be installed and does without otherwise
 (torch.hub shows downloads with tqdm if it is there; fsspec, which torch requires, registers the
-compression codecs it finds, lz4 and zstd since mcap brought them): not a requirement of whoever
-imports it."""
+compression codecs it finds, lz4 and zstd since mcap brought them; Ray uses psutil and zstd when
+they are there): not a requirement of whoever imports it."""
 
 
 def manifest(package: str) -> ET.Element:
