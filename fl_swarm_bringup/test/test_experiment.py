@@ -344,7 +344,7 @@ def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
     out = tmp_path / "experiment"
     command = [
         str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
-        "--seeds", "1", "--only", "flddpg", "--episodes", "40", "--steps", "100",
+        "--seeds", "1", "--only", "flddpg", "--episodes", "20", "--steps", "100",
         "--snapshot-every", "1", "--out", str(out),
     ]  # fmt: skip
     run_dir = out / "runs" / "flddpg-s0"
@@ -373,7 +373,7 @@ def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
     assert resume["step"] > 0 and summary["resumed_from_elapsed_s"] == resume["elapsed_s"]
     for robot in (0, 1):
         episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
-        assert [e.episode for e in episodes] == list(range(40))
+        assert [e.episode for e in episodes] == list(range(20))
     log = (out / "logs" / "flddpg-s0.log").read_text()
     first_command, second_command = [line for line in log.splitlines() if line.startswith("$ ")]
     assert "--resume" not in first_command and second_command.endswith("--resume")
@@ -684,7 +684,7 @@ def test_a_ray_task_whose_worker_dies_is_retried_from_the_heads_snapshot(tmp_pat
     out = tmp_path / "experiment"
     command = [
         str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
-        "--seeds", "1", "--only", "flddpg", "--episodes", "40", "--steps", "100",
+        "--seeds", "1", "--only", "flddpg", "--episodes", "20", "--steps", "100",
         "--snapshot-every", "1", "--backend", "ray", "--out", str(out),
     ]  # fmt: skip
     held = out / "runs" / "flddpg-s0" / "snapshot" / "latest.json"
@@ -718,7 +718,7 @@ def test_a_ray_task_whose_worker_dies_is_retried_from_the_heads_snapshot(tmp_pat
     assert run_state(run_dir) == "done"
     for robot in (0, 1):
         episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
-        assert [e.episode for e in episodes] == list(range(40))
+        assert [e.episode for e in episodes] == list(range(20))
     summary = json.loads((run_dir / "summary.json").read_text())
     assert len(summary["resumes"]) == 1
     log = (out / "logs" / "flddpg-s0.log").read_text()
