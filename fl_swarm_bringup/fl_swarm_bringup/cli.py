@@ -264,8 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 DEFAULT_RECORD_MAX_MB = 2000.0
-"""``--record-max-mb``, counted before compression: a robot's step is ~1.5 kB of scan (360
-beams of float32), pose and command, so this holds over 300,000 robot-steps."""
+"""``--record-max-mb``, counted before compression (a 360-beam scan alone is 1.44 kB of float32
+per robot and step)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

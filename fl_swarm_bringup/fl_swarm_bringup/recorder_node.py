@@ -41,7 +41,8 @@ from fl_swarm_msgs_py.parameters import (
 )
 from fl_swarm_msgs_py.parameters_ros import declare_parameters
 from fl_swarm_msgs_py.qos import COMMAND_QOS, FEDERATED_READER_QOS, LATEST_STATE_QOS, sensor_qos
-from fl_swarm_sim.layouts import LayoutError, load_layout
+from fl_swarm_sim.layouts import load_layout
+from fl_swarm_sim.node_config import known_layout
 
 STAMPED = (LaserScan, PoseStamped, TwistStamped)
 """Types logged at their header's stamp."""
@@ -49,14 +50,6 @@ STAMPED = (LaserScan, PoseStamped, TwistStamped)
 
 class RecorderConfigError(ParameterError):
     """A recorder parameter the node cannot start with."""
-
-
-def _layout_problem(name: str) -> str | None:
-    try:
-        load_layout(name)
-    except LayoutError as error:
-        return f": {error}"
-    return None
 
 
 @dataclass(frozen=True)
@@ -67,7 +60,7 @@ class RecorderParams(NodeParameters):
         "", "The .mcap file to write ('': fl_swarm_<UTC time>.mcap here); its folder must exist."
     )
     num_robots: int = parameter(4, "Robots /robot_0 … /robot_<N-1> to record.", at_least(1))
-    layout: str = parameter("train_4x4", "The run's layout (drawn as markers).", _layout_problem)
+    layout: str = parameter("train_4x4", "The run's layout (drawn as markers).", known_layout)
     max_megabytes: float = parameter(
         1024.0, "Size cap [MB] of the messages recorded; then nothing more.", finite_positive
     )

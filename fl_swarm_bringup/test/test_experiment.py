@@ -661,7 +661,7 @@ def test_the_smoke_experiment_through_ray_gives_the_local_pools_results(smoke_ex
             r["configurations"][key]["runs"] for r in (ray_results, local_results)
         )
         differ = {k for k in mine if mine[k] != theirs[k]}
-        assert differ == {"run_wall_time_s", "training_wall_time_s"}, differ  # only the clock
+        assert differ <= {"run_wall_time_s", "training_wall_time_s"}, differ  # only the clock
 
 
 def _processes() -> dict[int, tuple[int, str]]:

@@ -188,14 +188,11 @@ def _commands(
     display: ExperimentProgress,
     graph: bool,
     snapshot_every_s: float | None,
-    argv_runs_dir: Path | None = None,
 ) -> list[tuple[PlannedRun, list[str]]]:
     """The ``fl-swarm`` command each run still needs (see :func:`run_command`)."""
     queue = []
     for run in plan.runs:
-        argv = run_command(
-            plan, run, out, statuses, display, graph, snapshot_every_s, argv_runs_dir
-        )
+        argv = run_command(plan, run, out, statuses, display, graph, snapshot_every_s)
         if argv is not None:
             queue.append((run, argv))
     return queue
