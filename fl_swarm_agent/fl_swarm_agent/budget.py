@@ -57,9 +57,15 @@ from typing import Literal, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from fl_swarm_agent.config import AgentConfig, BudgetScope, StrategyName
+from fl_swarm_agent.config import (
+    AgentConfig,
+    AlgorithmName,
+    BudgetScope,
+    NetworkConfig,
+    StrategyName,
+)
 from fl_swarm_agent.ddpg import module_arrays
-from fl_swarm_agent.networks import Actor, Critic
+from fl_swarm_agent.networks import Actor, make_critic
 from fl_swarm_msgs_py.wire import (
     Encoding,
     ExperienceDownload,
@@ -232,15 +238,21 @@ class CommLedger:
 
 
 def model_tensors(config: AgentConfig, *, critic: bool = True) -> dict[str, NDArray[np.float32]]:
-    """Zero tensors named and shaped like the federated payload of ``config``'s networks."""
+    """Zero tensors named and shaped like the federated payload of ``config``'s networks (with
+    TD3's twin critic when ``ddpg.algorithm`` is td3: a larger payload, so fewer syncs)."""
     net = config.network
-    shapes = _model_shapes(net.obs_dim, net.action_dim, tuple(net.hidden_sizes), critic)
+    shapes = _model_shapes(
+        net.obs_dim,
+        net.action_dim,
+        tuple(net.hidden_sizes),
+        config.ddpg.algorithm if critic else None,
+    )
     return {name: np.zeros(shape, np.float32) for name, shape in shapes}
 
 
 @functools.lru_cache(maxsize=16)
 def _model_shapes(
-    obs_dim: int, action_dim: int, hidden: tuple[int, ...], critic: bool
+    obs_dim: int, action_dim: int, hidden: tuple[int, ...], critic: AlgorithmName | None
 ) -> tuple[tuple[str, tuple[int, ...]], ...]:
     """Names and shapes of the payload (they depend on the sizes only, not on the bounds)."""
     actor = Actor(
@@ -252,9 +264,11 @@ def _model_shapes(
         head=["tanh"] * action_dim,
     )
     tensors = module_arrays("actor", actor)
-    if critic:
-        network = Critic(obs_dim=obs_dim, action_dim=action_dim, hidden_sizes=hidden)
-        tensors.update(module_arrays("critic", network))
+    if critic is not None:
+        sizes = NetworkConfig(
+            obs_dim=obs_dim, action_dim=action_dim, hidden_sizes=(hidden[0], hidden[1])
+        )
+        tensors.update(module_arrays("critic", make_critic(sizes, critic)))
     return tuple((name, tuple(value.shape)) for name, value in tensors.items())
 
 

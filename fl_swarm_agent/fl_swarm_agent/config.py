@@ -39,6 +39,7 @@ TargetMergePolicy = Literal["soft_update", "copy_online", "keep"]
 EncodingName = Literal["float32", "float16", "int8"]
 BudgetScope = Literal["per_robot", "total"]
 PrecisionName = Literal["auto", "float32", "bfloat16"]
+AlgorithmName = Literal["ddpg", "td3"]
 
 
 class ConfigError(ValueError):
@@ -67,6 +68,8 @@ class NetworkConfig:
 class DDPGConfig:
     """Learner hyper-parameters; the paper gives γ, the authors' code the rest."""
 
+    algorithm: AlgorithmName = "ddpg"
+    """'ddpg' (paper) or 'td3': twin critics, min target, smoothed target action, delayed actor."""
     gamma: float = 0.99
     """Discount factor γ (paper table)."""
     actor_lr: float = 1e-3
@@ -91,6 +94,12 @@ class DDPGConfig:
     """c in the actor loss -Q + c·mean(pre²) (paper: 0): keeps the sigmoid/tanh heads live."""
     actor_gradient: ActorGradientKind = "chain"
     """'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound."""
+    target_noise: float = 0.2
+    """TD3 target smoothing: std of the noise on π'(s') as a fraction of half the action range."""
+    target_noise_clip: float = 0.5
+    """TD3: that noise is clipped to ± this fraction of half the action range."""
+    policy_delay: int = 2
+    """TD3: one actor step (and Polyak target step) every this many critic steps."""
     precision: PrecisionName = "auto"
     """Training matmuls: 'auto' = bfloat16 on CPUs with bf16 units, else float32 (emulated=slow)."""
 
@@ -260,6 +269,7 @@ def validate(config: AgentConfig) -> None:
         "ddpg.train_every": config.ddpg.train_every,
         "ddpg.gradient_steps": config.ddpg.gradient_steps,
         "ddpg.target_update_every": config.ddpg.target_update_every,
+        "ddpg.policy_delay": config.ddpg.policy_delay,
         "replay.capacity": config.replay.capacity,
         "observation.num_sectors": config.observation.num_sectors,
         "training.episodes": config.training.episodes,
@@ -295,6 +305,8 @@ def validate(config: AgentConfig) -> None:
         "ddpg.actor_lr": config.ddpg.actor_lr,
         "ddpg.critic_lr": config.ddpg.critic_lr,
         "ddpg.actor_preactivation_penalty": config.ddpg.actor_preactivation_penalty,
+        "ddpg.target_noise": config.ddpg.target_noise,
+        "ddpg.target_noise_clip": config.ddpg.target_noise_clip,
         "reward.approach_scale": config.reward.approach_scale,
         "exploration.sigma": config.exploration.sigma,
         "federated.sync_period": config.federated.sync_period,

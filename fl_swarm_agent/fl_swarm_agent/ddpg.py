@@ -13,8 +13,17 @@ algorithm, or a Polyak step with ``ddpg.polyak_tau``). The TD target is
 collision); a time-limit end (truncation) still bootstraps. The authors' public code bootstraps
 through terminal states; this learner does not.
 
+``ddpg.algorithm: td3`` turns the learner into TD3 (Fujimoto et al. 2018): the critic is a
+:class:`~fl_swarm_agent.networks.TwinCritic`, the target is
+``y = r + γ (1 - done) min(Q1', Q2')(s', clip(π'(s') + ε, low, high))`` with ε Gaussian,
+``ddpg.target_noise`` × half the action range, clipped at ``ddpg.target_noise_clip`` × the same,
+both critics regress on it, and the actor (and, with Polyak targets, the targets) step once every
+``ddpg.policy_delay`` critic steps. ε is drawn from the robot's own generator, so a run is
+deterministic and a checkpoint resumes it exactly.
+
 :meth:`DDPGAgent.get_weights` returns the federated payload: named float32 arrays
-``actor.<state_dict key>`` and ``critic.<state_dict key>``.
+``actor.<state_dict key>`` and ``critic.<state_dict key>`` (TD3: ``critic.q1.*`` and
+``critic.q2.*``, so a TD3 payload is about 1.5 times a DDPG one).
 
 ``ddpg.precision`` (:mod:`fl_swarm_agent.precision`) sets what the training matmuls run in;
 weights, Adam moments, targets and the TD target stay float32 either way, so a bfloat16 robot's
@@ -37,7 +46,7 @@ from torch import nn
 from fl_swarm_agent.checkpoint import load_agent, save_agent
 from fl_swarm_agent.config import AgentConfig, TargetMergePolicy
 from fl_swarm_agent.fedavg import soft_update
-from fl_swarm_agent.networks import Actor, Critic
+from fl_swarm_agent.networks import Actor, TwinCritic, make_critic
 from fl_swarm_agent.noise import make_exploration
 from fl_swarm_agent.precision import compute_context, resolve_precision
 from fl_swarm_agent.replay_buffer import Batch, ReplayBuffer, Transition
@@ -143,7 +152,7 @@ class DDPGAgent:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             self.actor = Actor.from_config(config.network)
-            self.critic = Critic.from_config(config.network)
+            self.critic = make_critic(config.network, config.ddpg.algorithm)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critic = copy.deepcopy(self.critic)
         for module in (self.target_actor, self.target_critic):
@@ -230,8 +239,6 @@ class DDPGAgent:
             for _ in range(ddpg.gradient_steps):
                 batch = self.replay.sample(ddpg.batch_size, self.rng)
                 losses = self.train_on_batch(batch)
-                if ddpg.target_update == "polyak":
-                    self.polyak_targets(ddpg.polyak_tau)
         if (
             ddpg.target_update == "hard"
             and self.steps > 0
@@ -243,30 +250,62 @@ class DDPGAgent:
         return losses
 
     def train_on_batch(self, batch: Batch) -> dict[str, float]:
-        """One critic and one actor gradient step on ``batch``."""
+        """One critic gradient step on ``batch`` and, when due, one actor step (DDPG: always;
+        TD3: every ``ddpg.policy_delay`` critic steps); the losses of the steps taken."""
+        ddpg = self.config.ddpg
         obs = torch.from_numpy(batch.obs)
         action = torch.from_numpy(batch.action)
         reward = torch.from_numpy(batch.reward).unsqueeze(-1)
         next_obs = torch.from_numpy(batch.next_obs)
         done = torch.from_numpy(batch.done).unsqueeze(-1)
         with torch.no_grad():
-            with compute_context(self.precision):
-                next_q = self.target_critic(next_obs, self.target_actor(next_obs))
-            y = td_target(reward, done, next_q.float(), self.config.ddpg.gamma)
+            y = td_target(reward, done, self.target_q(next_obs), ddpg.gamma)
         with compute_context(self.precision):
-            q = self.critic(obs, action).float()
-        critic_loss = torch.nn.functional.mse_loss(q, y)
+            values = self.critic_values(obs, action)
+        q = values[0]
+        critic_loss = torch.stack([torch.nn.functional.mse_loss(v, y) for v in values]).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
         torch.autograd.backward(critic_loss)
         self.critic_optimizer.step()
-
-        actor_loss = self.actor_step(obs)
         self.updates += 1
-        return {
-            "critic_loss": float(critic_loss.item()),
-            "actor_loss": actor_loss,
-            "q_mean": float(q.mean().item()),
-        }
+        losses = {"critic_loss": float(critic_loss.item()), "q_mean": float(q.mean().item())}
+        if self.actor_due():
+            losses["actor_loss"] = self.actor_step(obs)
+            if ddpg.target_update == "polyak":
+                self.polyak_targets(ddpg.polyak_tau)
+        return losses
+
+    def target_q(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """Q'(s', π'(s')) (DDPG) or min(Q1', Q2')(s', smoothed π'(s')) (TD3), float32."""
+        with compute_context(self.precision):
+            next_action = self.target_actor(next_obs)
+            if isinstance(self.target_critic, TwinCritic):
+                smoothed = self.smoothed_target_action(next_action.float())
+                next_q = self.target_critic.minimum(next_obs, smoothed)
+            else:
+                next_q = self.target_critic(next_obs, next_action)
+        return next_q.float()
+
+    def critic_values(self, obs: torch.Tensor, action: torch.Tensor) -> list[torch.Tensor]:
+        """Q(s, a) of each critic the loss regresses (one, or TD3's two), float32."""
+        if isinstance(self.critic, TwinCritic):
+            return [value.float() for value in self.critic.pair(obs, action)]
+        return [self.critic(obs, action).float()]
+
+    def actor_due(self) -> bool:
+        """After the critic step just taken: DDPG steps the actor every time, TD3 every
+        ``ddpg.policy_delay`` critic steps (the critic settles before the actor climbs it)."""
+        delay = self.config.ddpg.policy_delay if self.config.ddpg.algorithm == "td3" else 1
+        return self.updates % delay == 0
+
+    def smoothed_target_action(self, action: torch.Tensor) -> torch.Tensor:
+        """TD3's target policy smoothing: π'(s') + clipped Gaussian noise, within the bounds."""
+        ddpg = self.config.ddpg
+        low, high = self.actor.action_low, self.actor.action_high
+        half_range = (high - low) / 2.0
+        unit = torch.from_numpy(self.rng.standard_normal(tuple(action.shape), dtype=np.float32))
+        noise = (unit * ddpg.target_noise).clamp(-ddpg.target_noise_clip, ddpg.target_noise_clip)
+        return torch.clamp(action + noise * half_range, low, high)
 
     def actor_step(self, obs: torch.Tensor) -> float:
         """One actor gradient step on ``obs`` (``ddpg.actor_gradient``); the loss, -Q (+ the

@@ -8,6 +8,8 @@ and are never sent, averaged or quantised; a checkpoint saves the network config
 refuses to load into an agent whose configuration differs.
 
 Critic: obs → 512, ReLU; the action is concatenated after this first layer → 512, ReLU → 1.
+With ``ddpg.algorithm: td3`` the critic is a :class:`TwinCritic`, two such networks ``q1`` and
+``q2`` (state_dict keys ``q1.fc1.weight``, ...), so checkpoints and federated payloads carry both.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from fl_swarm_agent.config import NetworkConfig
+from fl_swarm_agent.config import AlgorithmName, NetworkConfig
 
 
 class Actor(nn.Module):
@@ -117,6 +119,38 @@ class Critic(nn.Module):
         x = torch.relu(self.fc2(torch.cat([x, action], dim=-1)))
         q: torch.Tensor = self.fc_out(x)
         return q
+
+
+class TwinCritic(nn.Module):
+    """TD3's clipped double Q: two independent critics ``q1`` and ``q2`` of the same shape.
+
+    ``forward`` is ``q1`` (the one the actor climbs, as in TD3); :meth:`pair` gives both for the
+    critic loss and :meth:`minimum` their elementwise minimum for the TD target."""
+
+    def __init__(
+        self, *, obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (512, 512)
+    ) -> None:
+        super().__init__()
+        self.q1 = Critic(obs_dim=obs_dim, action_dim=action_dim, hidden_sizes=hidden_sizes)
+        self.q2 = Critic(obs_dim=obs_dim, action_dim=action_dim, hidden_sizes=hidden_sizes)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        q: torch.Tensor = self.q1(obs, action)
+        return q
+
+    def pair(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.q1(obs, action), self.q2(obs, action)
+
+    def minimum(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.minimum(*self.pair(obs, action))
+
+
+def make_critic(config: NetworkConfig, algorithm: AlgorithmName = "ddpg") -> Critic | TwinCritic:
+    """The critic ``algorithm`` trains: one Q network (DDPG) or a twin pair (TD3)."""
+    kind = TwinCritic if algorithm == "td3" else Critic
+    return kind(
+        obs_dim=config.obs_dim, action_dim=config.action_dim, hidden_sizes=config.hidden_sizes
+    )
 
 
 def parameter_count(module: nn.Module) -> int:

@@ -22,6 +22,8 @@ network:
 
 # Learner hyper-parameters.
 ddpg:
+  # 'ddpg' (paper) or 'td3': twin critics, min target, smoothed target action, delayed actor.
+  algorithm: ddpg
   # Discount factor γ (paper table).
   gamma: 0.99
   # Adam learning rate of the actor (authors' code).
@@ -46,6 +48,12 @@ ddpg:
   actor_preactivation_penalty: 0.0
   # 'chain': dQ/da through the heads (paper); 'inverting': head slope → room to the bound.
   actor_gradient: chain
+  # TD3 target smoothing: std of the noise on π'(s') as a fraction of half the action range.
+  target_noise: 0.2
+  # TD3: that noise is clipped to ± this fraction of half the action range.
+  target_noise_clip: 0.5
+  # TD3: one actor step (and Polyak target step) every this many critic steps.
+  policy_delay: 2
   # Training matmuls: 'auto' = bfloat16 on CPUs with bf16 units, else float32 (emulated=slow).
   precision: auto
 
