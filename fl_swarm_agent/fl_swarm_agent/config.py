@@ -148,6 +148,15 @@ class ObservationConfig:
     """Start angle of the first sector [rad] in the scan frame."""
     sector_angle_max: float = math.pi
     """End angle of the last sector [rad] in the scan frame."""
+    history: int = 1
+    """Sector scans in the observation, newest first (paper: 1; k > 1 stacks the last k)."""
+    previous_action: bool = False
+    """Append the previous step's command [v, ω] (zeros at an episode's start; paper: no)."""
+
+    def policy_size(self, action_dim: int) -> int:
+        """Length of the policy's observation: history × sectors, goal distance and angle, and
+        the previous command if it is appended (the paper's: 24 + 2 = 26)."""
+        return self.history * self.num_sectors + 2 + (action_dim if self.previous_action else 0)
 
 
 @dataclass
@@ -272,6 +281,7 @@ def validate(config: AgentConfig) -> None:
         "ddpg.policy_delay": config.ddpg.policy_delay,
         "replay.capacity": config.replay.capacity,
         "observation.num_sectors": config.observation.num_sectors,
+        "observation.history": config.observation.history,
         "training.episodes": config.training.episodes,
         "training.steps_per_episode": config.training.steps_per_episode,
         "training.num_robots": config.training.num_robots,

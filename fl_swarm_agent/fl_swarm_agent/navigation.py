@@ -16,7 +16,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.config import AgentConfig, ConfigError
 from fl_swarm_agent.observation import (
     ScanGeometry,
     build_observation,
@@ -55,6 +55,22 @@ class NavigationStep:
         if self.outcome.collided:
             return Outcome.COLLISION
         return Outcome.TIMEOUT if self.truncated else None
+
+
+def check_policy_size(config: AgentConfig) -> None:
+    """The networks must take what the observation section builds: raise :class:`ConfigError`
+    naming the value ``network.obs_dim`` needs (the two are separate keys, since the learner
+    also serves tasks other than navigation)."""
+    obs = config.observation
+    size = obs.policy_size(config.network.action_dim)
+    if config.network.obs_dim != size:
+        parts = f"{obs.history} × {obs.num_sectors} sectors + goal distance and angle"
+        if obs.previous_action:
+            parts += f" + previous command ({config.network.action_dim})"
+        raise ConfigError(
+            f"network.obs_dim is {config.network.obs_dim} but the observation has {size} "
+            f"entries ({parts}): set network.obs_dim={size}"
+        )
 
 
 def observe_task(

@@ -1,6 +1,9 @@
 """Observation of the paper's navigation task from a LaserScan-like array and poses.
 
-Observation (26,) float32 = 24 laser sectors + goal distance [m] + goal angle [rad].
+Observation (26,) float32 = 24 laser sectors + goal distance [m] + goal angle [rad]: the task's
+observation, which the reward and the episode's end are computed from. What the policy sees can
+add to it (:class:`ObservationStack`): the last ``observation.history`` scans' sectors and the
+previous command (``observation.previous_action``), as most lidar navigation learners do.
 
 Laser sectors, for any beam count (360 in sim, 720 on an RPLidar A2) and any angle range:
 
@@ -239,3 +242,72 @@ def build_observation(
     distance, angle = goal_polar(pose, goal)
     laser = laser_features(ranges, geometry, config)
     return np.concatenate([laser, np.array([distance, angle], dtype=np.float32)])
+
+
+class ObservationStack:
+    """One robot's policy observation, built step by step from its task observations.
+
+    Layout (``ObservationConfig.policy_size``): the sectors of the last ``history`` scans, newest
+    first, then goal distance and angle, then the previous command if ``previous_action``. At an
+    episode's start the history is the first scan repeated and the previous command is zero
+    (the robot stands). With the paper's settings (history 1, no previous command) the task's
+    observation is passed through unchanged."""
+
+    def __init__(self, config: ObservationConfig, action_dim: int) -> None:
+        self.sectors = config.num_sectors
+        self.history = config.history
+        self.previous_action = config.previous_action
+        self.action_dim = action_dim
+        self.size = config.policy_size(action_dim)
+        self._latest: FloatArray | None = None
+
+    @property
+    def passthrough(self) -> bool:
+        return self.history == 1 and not self.previous_action
+
+    @property
+    def latest(self) -> FloatArray:
+        """The policy observation after the last :meth:`start` or :meth:`push`."""
+        if self._latest is None:
+            raise RuntimeError("no episode yet: call start() first")
+        return self._latest
+
+    def start(self, task: FloatArray) -> FloatArray:
+        """The first observation of an episode (or after a sensor gap)."""
+        self._check(task)
+        if self.passthrough:
+            self._latest = task
+            return task
+        scans = np.tile(task[: self.sectors], self.history)
+        self._latest = self._assemble(scans, task, np.zeros(self.action_dim))
+        return self._latest
+
+    def push(self, task: FloatArray, action: NDArray[np.floating]) -> FloatArray:
+        """The observation after a step that executed ``action`` and then saw ``task``."""
+        self._check(task)
+        if self.passthrough:
+            self._latest = task
+            return task
+        older = self.latest[: (self.history - 1) * self.sectors]
+        scans = np.concatenate([task[: self.sectors], older])
+        self._latest = self._assemble(scans, task, np.asarray(action).reshape(-1))
+        return self._latest
+
+    def _assemble(
+        self, scans: NDArray[np.floating], task: FloatArray, action: NDArray[np.floating]
+    ) -> FloatArray:
+        out = np.empty(self.size, dtype=np.float32)
+        laser = self.history * self.sectors
+        out[:laser] = scans
+        out[laser : laser + 2] = task[self.sectors : self.sectors + 2]
+        if self.previous_action:
+            if action.shape != (self.action_dim,):
+                raise ValueError(f"action has shape {action.shape}, expected ({self.action_dim},)")
+            out[laser + 2 :] = action
+        return out
+
+    def _check(self, task: FloatArray) -> None:
+        if task.shape != (self.sectors + 2,):
+            raise ValueError(
+                f"task observation has shape {task.shape}, expected ({self.sectors + 2},)"
+            )

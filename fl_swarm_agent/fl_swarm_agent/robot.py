@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 from fl_swarm_agent.budget import CommLedger
 from fl_swarm_agent.config import AgentConfig
 from fl_swarm_agent.ddpg import DDPGAgent
-from fl_swarm_agent.navigation import Outcome, navigation_step, observe_task
-from fl_swarm_agent.observation import ScanGeometry
+from fl_swarm_agent.navigation import Outcome, check_policy_size, navigation_step, observe_task
+from fl_swarm_agent.observation import ObservationStack, ScanGeometry
 from fl_swarm_agent.replay_buffer import Transition
 from fl_swarm_agent.run_log import EpisodeRecord
 from fl_swarm_agent.strategies import RobotStrategy, make_robot_strategy
@@ -117,11 +117,14 @@ class RobotController:
         standard library's agent is evaluated on exactly our protocol)."""
         if actor is not None and mode != "eval":
             raise ValueError("an outside actor only acts in eval mode; training is the learner's")
+        check_policy_size(config)
         self.robot_id = robot_id
         self.config = config
         self.mode: Mode = mode
         self._clock = clock
         self.agent = DDPGAgent(config, robot_id=robot_id)
+        self.inputs = ObservationStack(config.observation, config.network.action_dim)
+        """The policy's observation (scan history, previous command) from the task's."""
         self.actor = actor
         self.ledger = ledger or CommLedger.for_run(config, auth_key=auth_key)
         self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
@@ -160,20 +163,21 @@ class RobotController:
 
         config = self.config
         if self.phase is Phase.STARTING:
-            observation = observe_task(ranges, geometry, pose, goal, config)
+            task = observe_task(ranges, geometry, pose, goal, config)
             self._episode = _Episode(
-                index=self.episodes_done, start_time_s=time_s, goal_distance=float(observation[-2])
+                index=self.episodes_done, start_time_s=time_s, goal_distance=float(task[-2])
             )
             self.phase = Phase.RUNNING
-            return self._act(observation)
+            return self._act(self.inputs.start(task))
 
         episode = self._episode
         if episode.observation is None:
             # The sensors failed since the last action (interrupt()): no transition bridges
             # the gap; act afresh from here, progress measured from here.
-            observation = observe_task(ranges, geometry, pose, goal, config)
-            episode.goal_distance = float(observation[-2])
-            return self._act(observation)
+            # The scan history restarts too: it would span the gap.
+            task = observe_task(ranges, geometry, pose, goal, config)
+            episode.goal_distance = float(task[-2])
+            return self._act(self.inputs.start(task))
         step = navigation_step(
             ranges,
             geometry,
@@ -183,7 +187,9 @@ class RobotController:
             steps_taken=episode.steps + 1,
             config=config,
         )
-        observation, outcome, truncated = step.observation, step.outcome, step.truncated
+        assert episode.action is not None
+        observation = self.inputs.push(step.observation, episode.action)
+        outcome, truncated = step.outcome, step.truncated
         episode.steps += 1
         episode.reward += step.reward.total
         episode.goal_distance = step.goal_distance

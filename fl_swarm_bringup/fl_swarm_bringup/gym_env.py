@@ -48,7 +48,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fl_swarm_agent.config import AgentConfig
-from fl_swarm_agent.navigation import NavigationStep, navigation_step, observe_task
+from fl_swarm_agent.navigation import (
+    NavigationStep,
+    check_policy_size,
+    navigation_step,
+    observe_task,
+)
+from fl_swarm_agent.observation import ObservationStack
 from fl_swarm_bringup.evaluation import room_per_robot
 from fl_swarm_bringup.in_process import transmitted_pose, transmitted_scan_geometry
 from fl_swarm_bringup.render import EpisodeRecorder
@@ -80,11 +86,19 @@ def resolve_env_config(
 
 
 def observation_space(learning: AgentConfig) -> gym.spaces.Box:
-    """Laser sectors in [0, 1], goal distance in [0, ∞) m, goal angle in [-π, π] rad."""
-    sectors = learning.observation.num_sectors
-    low = np.array([0.0] * sectors + [0.0, -math.pi], dtype=np.float32)
-    high = np.array([1.0] * sectors + [np.inf, math.pi], dtype=np.float32)
-    return gym.spaces.Box(low, high, dtype=np.float32)
+    """Laser sectors in [0, 1] (``observation.history`` scans of them), goal distance in
+    [0, ∞) m, goal angle in [-π, π] rad, and with ``observation.previous_action`` the last
+    command within the action bounds."""
+    obs = learning.observation
+    laser = obs.history * obs.num_sectors
+    low = [0.0] * laser + [0.0, -math.pi]
+    high = [1.0] * laser + [np.inf, math.pi]
+    if obs.previous_action:
+        low += list(learning.network.action_low)
+        high += list(learning.network.action_high)
+    return gym.spaces.Box(
+        np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
+    )
 
 
 def action_space(learning: AgentConfig) -> gym.spaces.Box:
@@ -107,11 +121,20 @@ class NavigationWorld:
     """An arena world and the navigation task of every robot in it, stepped together."""
 
     def __init__(self, learning: AgentConfig, arena_config: ArenaConfig) -> None:
+        check_policy_size(learning)
         self.learning = learning
         self.arena = Arena(arena_config)
         self.geometry = transmitted_scan_geometry(arena_config.lidar)
         self.latest: Observation | None = None
         self._episodes: list[_RunningEpisode] = []
+        self._action_bounds = (
+            np.asarray(learning.network.action_low),
+            np.asarray(learning.network.action_high),
+        )
+        self._inputs = [
+            ObservationStack(learning.observation, learning.network.action_dim)
+            for _ in range(self.arena.num_robots)
+        ]
 
     @property
     def started(self) -> bool:
@@ -126,10 +149,17 @@ class NavigationWorld:
         else:
             self.latest = self.arena.reset_robots(robots)
         for i in robots:
-            self._episodes[i] = _RunningEpisode(float(self.observation(i)[-2]))
+            task = self._task_observation(i)
+            self._episodes[i] = _RunningEpisode(float(task[-2]))
+            self._inputs[i].start(task)
         return self.latest
 
     def observation(self, robot: int) -> NDArray[np.float32]:
+        """What ``robot``'s policy sees now (its task observation, with the scan history and
+        previous command when the observation section asks for them)."""
+        return self._inputs[robot].latest
+
+    def _task_observation(self, robot: int) -> NDArray[np.float32]:
         latest = self._latest()
         return observe_task(
             latest.ranges[robot], self.geometry, *self._pose_and_goal(latest, robot), self.learning
@@ -160,6 +190,8 @@ class NavigationWorld:
             )
             episode.goal_distance = step.goal_distance
             episode.done = step.ending is not None
+            # The command as the policy's bounds see it (the observation space's range).
+            self._inputs[i].push(step.observation, np.clip(commands[i], *self._action_bounds))
             steps.append(step)
         return steps
 
@@ -318,7 +350,7 @@ class FlSwarmNavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._recorder is not None and world.latest is not None:
             self._recorder.record(world.latest)
         return (
-            step.observation,
+            world.observation(0),
             step.reward.total,
             step.outcome.terminated,
             step.truncated,

@@ -174,7 +174,7 @@ class FlSwarmNavParallel(ParallelEnv[AgentId, NDArray[np.float32], NDArray[np.fl
         for agent in self.agents:
             step = steps[self._index[agent]]
             assert step is not None
-            observations[agent] = step.observation
+            observations[agent] = world.observation(self._index[agent])
             rewards[agent] = step.reward.total
             terminations[agent] = step.outcome.terminated
             truncations[agent] = step.truncated

@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 from numpy.typing import NDArray
 from pettingzoo.test import parallel_api_test
 
-from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.config import AgentConfig, ConfigError
 from fl_swarm_bringup import gym_env
 from fl_swarm_bringup.evaluation import evaluate_policies
 from fl_swarm_bringup.gym_env import ENV_ID, FlSwarmNavEnv
@@ -215,3 +215,30 @@ def test_step_refuses_bad_actions_and_steps_after_the_end() -> None:
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(2, dtype=np.float32))
     env.close()
+
+
+def test_the_envs_observe_the_scan_history_and_the_previous_command_when_asked() -> None:
+    # Prepare: two scans and the previous command, 2 × 24 + 2 + 2 = 52 entries.
+    options = [*SHORT, "observation.history=2", "observation.previous_action=true"]
+    env = FlSwarmNavEnv(overrides=[*options, "network.obs_dim=52"])
+    check_env(env, skip_render_check=True)
+    low, high = env.action_space.low, env.action_space.high
+    first, _ = env.reset(seed=3)
+
+    # Execute: one command inside the bounds, one beyond them.
+    after_one, *_ = env.step(np.array([0.2, 0.5], dtype=np.float32))
+    after_two, *_ = env.step(np.array([9.0, -9.0], dtype=np.float32))
+
+    # Assert
+    assert env.observation_space.shape == (52,) and env.observation_space.contains(after_two)
+    assert first[-2:].tolist() == [0.0, 0.0] and np.array_equal(first[:24], first[24:48])
+    assert after_one[-2:].tolist() == pytest.approx([0.2, 0.5])
+    assert after_two[-2:].tolist() == pytest.approx([high[0], low[1]])  # as the bounds see it
+    assert np.array_equal(after_two[24:48], after_one[:24])
+    env.close()
+    parallel = FlSwarmNavParallel(overrides=[*options, "network.obs_dim=52"])
+    observations, _ = parallel.reset(seed=0)
+    assert all(o.shape == (52,) for o in observations.values())
+    parallel.close()
+    with pytest.raises(ConfigError, match=r"network\.obs_dim=52"):
+        FlSwarmNavEnv(overrides=options).reset(seed=0)

@@ -93,6 +93,10 @@ observation:
   sector_angle_min: -3.141592653589793
   # End angle of the last sector [rad] in the scan frame.
   sector_angle_max: 3.141592653589793
+  # Sector scans in the observation, newest first (paper: 1; k > 1 stacks the last k).
+  history: 1
+  # Append the previous step's command [v, ω] (zeros at an episode's start; paper: no).
+  previous_action: false
 
 # Reward terms.
 reward:
