@@ -40,6 +40,7 @@ EncodingName = Literal["float32", "float16", "int8"]
 BudgetScope = Literal["per_robot", "total"]
 PrecisionName = Literal["auto", "float32", "bfloat16"]
 AlgorithmName = Literal["ddpg", "td3"]
+RewardKind = Literal["paper", "fl4sr_code"]
 
 
 class ConfigError(ValueError):
@@ -163,6 +164,8 @@ class ObservationConfig:
 class RewardConfig:
     """The paper's reward r = r_g + r_p + r_c + r_a with its table values."""
 
+    kind: RewardKind = "paper"
+    """'paper': the terms below; 'fl4sr_code': the authors' code's 40·Δd, +100 goal, -10 crash."""
     goal_reward: float = 100.0
     """R_g, given when the goal is reached."""
     collision_penalty: float = -100.0
@@ -175,6 +178,8 @@ class RewardConfig:
     """Multiplier of r_a (paper: 1; docs/experiments.md, "Beyond the paper": why less helps)."""
     approach_range: float = 0.0
     """r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper)."""
+    step_cost: float = 0.0
+    """Subtracted from every step's reward, either kind (paper: 0): time spent is not free."""
     goal_radius: float = 0.2
     """Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value)."""
     collision_distance: float = 0.15
@@ -318,6 +323,7 @@ def validate(config: AgentConfig) -> None:
         "ddpg.target_noise": config.ddpg.target_noise,
         "ddpg.target_noise_clip": config.ddpg.target_noise_clip,
         "reward.approach_scale": config.reward.approach_scale,
+        "reward.step_cost": config.reward.step_cost,
         "exploration.sigma": config.exploration.sigma,
         "federated.sync_period": config.federated.sync_period,
         "federated.budget_bytes": config.federated.budget_bytes,

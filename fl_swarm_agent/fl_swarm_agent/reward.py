@@ -12,6 +12,12 @@
   ``reward.approach_range`` (beyond the paper) gives r_a a shorter reach than the observation's
   clip range: max(s_laser) is then read again as 1 - r_nearest/approach_range.
 
+``reward.kind: fl4sr_code`` is the reward of the authors' public code (fl4sr, ``Enviroment.py``)
+instead of the paper's text: 40·Δd progress, +100 at the goal, -10 on collision, no approach
+term. The code pays the +100 within 0.5 m of the goal; here the goal is where ``goal_radius``
+puts it for either kind, since that radius also decides what counts as a success.
+``reward.step_cost`` (either kind) is subtracted every step.
+
 Goal reached: distance < ``goal_radius``. Collision: nearest valid range < ``collision_distance``.
 Either makes the transition terminal; the time limit does not.
 """
@@ -29,16 +35,30 @@ from fl_swarm_agent.config import RewardConfig
 
 @dataclass(frozen=True)
 class RewardTerms:
-    """The four terms of the paper's reward and their sum."""
+    """The four terms of the paper's reward, the per-step cost, and their sum."""
 
     goal: float
     progress: float
     collision: float
     approach: float
+    step: float = 0.0
+    """-``reward.step_cost`` (0 in the paper)."""
 
     @property
     def total(self) -> float:
-        return self.goal + self.progress + self.collision + self.approach
+        return self.goal + self.progress + self.collision + self.approach + self.step
+
+
+@dataclass(frozen=True)
+class CodeReward:
+    """The constants of the authors' code's reward (``reward.kind: fl4sr_code``)."""
+
+    progress_factor: float = 40.0
+    goal_reward: float = 100.0
+    collision_penalty: float = -10.0
+
+
+FL4SR_CODE = CodeReward()
 
 
 @dataclass(frozen=True)
@@ -85,6 +105,15 @@ def compute_reward(
 ) -> RewardTerms:
     """The reward terms of one step; ``laser`` is the inverted normalised (24,) reading, over
     the observation's ``clip_range`` [m]."""
+    step = -config.step_cost
+    if config.kind == "fl4sr_code":
+        return RewardTerms(
+            goal=FL4SR_CODE.goal_reward if outcome.reached_goal else 0.0,
+            progress=FL4SR_CODE.progress_factor * (previous_goal_distance - goal_distance),
+            collision=FL4SR_CODE.collision_penalty if outcome.collided else 0.0,
+            approach=0.0,
+            step=step,
+        )
     # max() is exact in any float width: no float64 copy of the readings is needed.
     reading = approach_reading(np.asarray(laser), clip_range, config.approach_range)
     approach = (
@@ -97,4 +126,5 @@ def compute_reward(
         progress=config.progress_factor * (previous_goal_distance - goal_distance),
         collision=config.collision_penalty if outcome.collided else 0.0,
         approach=approach,
+        step=step,
     )

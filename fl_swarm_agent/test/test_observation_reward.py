@@ -322,3 +322,51 @@ def test_the_fast_sector_path_equals_the_definition_on_random_scans(
         assert nearest == min_valid_range(ranges, geometry)
     # A full circle, valid readings only and clip_range within range_max: one trial in twelve.
     assert uncleaned >= trials // 15, "the path that skips cleaning was hardly tested"
+
+
+def test_the_authors_code_reward_pays_forty_per_metre_a_hundred_at_the_goal_minus_ten_on_a_crash():
+    # Prepare: an obstacle in range (the paper's approach term would be active).
+    config = RewardConfig(kind="fl4sr_code")
+    laser = np.zeros(24)
+    laser[3] = 0.5
+    moving = StepOutcome(reached_goal=False, collided=False)
+
+    # Execute
+    step = compute_reward(
+        previous_goal_distance=1.0, goal_distance=0.9, laser=laser, outcome=moving,
+        config=config, clip_range=CLIP_RANGE,
+    )  # fmt: skip
+    goal = compute_reward(
+        previous_goal_distance=0.25, goal_distance=0.15, laser=laser,
+        outcome=StepOutcome(reached_goal=True, collided=False), config=config,
+        clip_range=CLIP_RANGE,
+    )  # fmt: skip
+    crash = compute_reward(
+        previous_goal_distance=1.0, goal_distance=1.02, laser=laser,
+        outcome=StepOutcome(reached_goal=False, collided=True), config=config,
+        clip_range=CLIP_RANGE,
+    )  # fmt: skip
+
+    # Assert: 40·Δd, no approach term; +100 and -10 on the terminal steps.
+    assert step.total == pytest.approx(40 * 0.1) and step.approach == 0.0
+    assert goal.total == pytest.approx(100 + 40 * 0.1)
+    assert crash.total == pytest.approx(-10 - 40 * 0.02)
+
+
+@pytest.mark.parametrize("kind", ["paper", "fl4sr_code"])
+def test_a_step_cost_is_taken_from_every_step_of_either_reward(kind: str) -> None:
+    laser = np.zeros(24)
+    outcome = StepOutcome(reached_goal=False, collided=False)
+    free, costly = (
+        compute_reward(
+            previous_goal_distance=1.0,
+            goal_distance=0.95,
+            laser=laser,
+            outcome=outcome,
+            config=RewardConfig(kind=kind, step_cost=cost),
+            clip_range=CLIP_RANGE,
+        )
+        for cost in (0.0, 0.05)
+    )
+    assert costly.step == -0.05 and free.step == 0.0
+    assert costly.total == pytest.approx(free.total - 0.05)

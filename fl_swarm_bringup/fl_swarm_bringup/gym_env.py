@@ -223,6 +223,7 @@ def step_info(step: NavigationStep) -> dict[str, Any]:
             "progress": terms.progress,
             "collision": terms.collision,
             "approach": terms.approach,
+            "step": terms.step,
         },
         "outcome": None if step.ending is None else step.ending.value,
     }

@@ -100,6 +100,8 @@ observation:
 
 # Reward terms.
 reward:
+  # 'paper': the terms below; 'fl4sr_code': the authors' code's 40·Δd, +100 goal, -10 crash.
+  kind: paper
   # R_g, given when the goal is reached.
   goal_reward: 100.0
   # R_c, given on collision.
@@ -112,6 +114,8 @@ reward:
   approach_scale: 1.0
   # r_a's reach [m], at most observation.clip_range (0: clip_range, as in the paper).
   approach_range: 0.0
+  # Subtracted from every step's reward, either kind (paper: 0): time spent is not free.
+  step_cost: 0.0
   # Goal reached when the goal distance is below this [m] (paper silent; ROBOTIS value).
   goal_radius: 0.2
   # Collision below this nearest range [m]; > 0.137, what a blocked Burger's lidar reads.
