@@ -114,6 +114,12 @@ class AgentNode(Node):
         torch.set_num_threads(self.config.training.torch_threads)
         self._started = time.monotonic()
         mode = "eval" if self.params.mode == "eval" else "train"
+        if mode == "train" and self.config.training.curriculum:
+            # The reset_episode service (std_srvs/Trigger) carries no goal reach to the sim.
+            raise ValueError(
+                "training.curriculum trains in process only (fl-swarm train --in-process): "
+                "the reset_episode service cannot carry the curriculum's goal reach to the sim"
+            )
         swarm_key = self.params.swarm_key()
         self._auth_key = swarm_key.key if swarm_key is not None else None
         for warning in swarm_key.warnings if swarm_key is not None else ():

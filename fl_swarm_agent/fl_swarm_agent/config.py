@@ -200,6 +200,16 @@ class TrainingConfig:
     """Seconds between two control steps (authors' code: 10 Hz)."""
     torch_threads: int = 1
     """torch.set_num_threads for the learner process."""
+    curriculum: bool = False
+    """Goal-distance curriculum: near goals first, farther as the robot succeeds (paper: no)."""
+    curriculum_start_m: float = 1.5
+    """Curriculum: the farthest a goal may first be from its start [m] (the room's minimum 1 m)."""
+    curriculum_step_m: float = 0.5
+    """Curriculum: how much farther goals may be each time the robot is promoted [m]."""
+    curriculum_window: int = 10
+    """Curriculum: the robot's last this many training episodes decide its promotion."""
+    curriculum_success: float = 0.6
+    """Curriculum: success rate over the window that promotes (and restarts the window)."""
 
 
 @dataclass
@@ -291,6 +301,7 @@ def validate(config: AgentConfig) -> None:
         "training.steps_per_episode": config.training.steps_per_episode,
         "training.num_robots": config.training.num_robots,
         "training.torch_threads": config.training.torch_threads,
+        "training.curriculum_window": config.training.curriculum_window,
         "federated.min_participants": config.federated.min_participants,
         "federated.shared_memory_capacity": config.federated.shared_memory_capacity,
     }
@@ -311,6 +322,7 @@ def validate(config: AgentConfig) -> None:
         "exploration.random_action_decay": config.exploration.random_action_decay,
         "exploration.random_action_min": config.exploration.random_action_min,
         "exploration.sigma_decay": config.exploration.sigma_decay,
+        "training.curriculum_success": config.training.curriculum_success,
     }
     for key, fraction in unit.items():
         if not 0.0 <= fraction <= 1.0:
@@ -333,6 +345,8 @@ def validate(config: AgentConfig) -> None:
         "reward.goal_radius": config.reward.goal_radius,
         "reward.collision_distance": config.reward.collision_distance,
         "training.control_period": config.training.control_period,
+        "training.curriculum_start_m": config.training.curriculum_start_m,
+        "training.curriculum_step_m": config.training.curriculum_step_m,
     }
     for key, amount in non_negative.items():
         if amount < 0:

@@ -293,6 +293,12 @@ class ObservationStack:
         self._latest = self._assemble(scans, task, np.asarray(action).reshape(-1))
         return self._latest
 
+    def resume(self, latest: FloatArray) -> None:
+        """Continue an episode whose last policy observation was ``latest`` (a snapshot's)."""
+        if latest.shape != (self.size,):
+            raise ValueError(f"observation has shape {latest.shape}, expected ({self.size},)")
+        self._latest = np.asarray(latest, dtype=np.float32)
+
     def _assemble(
         self, scans: NDArray[np.floating], task: FloatArray, action: NDArray[np.floating]
     ) -> FloatArray:

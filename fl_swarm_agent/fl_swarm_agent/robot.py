@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from fl_swarm_agent.budget import CommLedger
 from fl_swarm_agent.config import AgentConfig
+from fl_swarm_agent.curriculum import GoalCurriculum
 from fl_swarm_agent.ddpg import DDPGAgent
 from fl_swarm_agent.navigation import Outcome, check_policy_size, navigation_step, observe_task
 from fl_swarm_agent.observation import ObservationStack, ScanGeometry
@@ -125,6 +126,12 @@ class RobotController:
         self.agent = DDPGAgent(config, robot_id=robot_id)
         self.inputs = ObservationStack(config.observation, config.network.action_dim)
         """The policy's observation (scan history, previous command) from the task's."""
+        self.curriculum = (
+            GoalCurriculum(config.training)
+            if config.training.curriculum and mode == "train"
+            else None
+        )
+        """How far this robot's next training goal may be (``training.curriculum``), or None."""
         self.actor = actor
         self.ledger = ledger or CommLedger.for_run(config, auth_key=auth_key)
         self.strategy: RobotStrategy = make_robot_strategy(self.agent, ledger=self.ledger)
@@ -213,6 +220,11 @@ class RobotController:
             return Decision(decision.command, losses=losses)
         return self._end_episode(step.ending, time_s, losses)
 
+    @property
+    def goal_reach(self) -> float:
+        """The farthest the next episode's goal may be from its start [m] (inf: anywhere)."""
+        return math.inf if self.curriculum is None else self.curriculum.reach
+
     def on_download(self, message: Message) -> bool:
         """Merge a federated message; True if it was applied. Ends a sync wait when it can.
 
@@ -265,6 +277,8 @@ class RobotController:
     ) -> Decision:
         episode = self._episode
         self.episodes_done += 1
+        if self.curriculum is not None:
+            self.curriculum.record(outcome is Outcome.GOAL)
         outgoing: list[Message] = []
         if self.mode == "train":
             metrics = {"reward": episode.reward, "steps": float(episode.steps)}
@@ -352,6 +366,7 @@ def save_controller(controller: RobotController, directory: Path) -> Path:
             "rejected": dict(strategy.rejected),
         },
         "ledger_rows": controller.ledger.rows(),
+        "curriculum": None if controller.curriculum is None else controller.curriculum.state(),
     }
     _write_state(directory / CONTROLLER_STATE_FILE, state)
     return directory
@@ -392,6 +407,8 @@ def load_controller(controller: RobotController, directory: Path) -> None:
     strategy._last_upload_bytes = int(saved["last_upload_bytes"])
     strategy.rejected.update(saved["rejected"])
     controller.ledger.restore(state["ledger_rows"])
+    if controller.curriculum is not None and state.get("curriculum") is not None:
+        controller.curriculum.restore(state["curriculum"])
     done = controller.episodes_done >= controller.config.training.episodes
     controller.phase = Phase.FINISHED if done else Phase.AWAITING_RESET
 
@@ -442,5 +459,7 @@ def load_episode_state(controller: RobotController, directory: Path) -> None:
         else np.asarray(saved["observation"], dtype=np.float32),
         action=None if saved["action"] is None else np.asarray(saved["action"], dtype=np.float64),
     )
+    if controller._episode.observation is not None:
+        controller.inputs.resume(controller._episode.observation)
     controller._sync_started_wall_s = float(state["sync_started_wall_s"])
     controller.interrupted_transitions = int(state["interrupted_transitions"])

@@ -292,6 +292,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "(drop --in-process or --transport)"
                 )
             run = resolve_resumed_config(args) if args.resume else resolve_config(args)
+            if not args.in_process and run.learning.training.curriculum:
+                raise LaunchError(
+                    "training.curriculum trains in process only: the graph's reset_episode "
+                    "service cannot carry a goal reach to the sim (add --in-process)"
+                )
             claim = _claim(run.run_dir)
             prepare_run_dir(run, resume=args.resume)
             how = "in-process" if args.in_process else "ROS graph"

@@ -19,8 +19,9 @@ and :meth:`InProcessSwarm.resume` continues from the latest one (:mod:`fl_swarm_
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -207,7 +208,9 @@ class InProcessSwarm:
         if self._restored is not None:
             observation, self._restored = self._restored, None
         else:
-            observation = self.arena.reset()
+            observation = self.arena.reset(
+                goal_reach=self._goal_reach(range(len(self.controllers)))
+            )
         if self.on_observation:
             self.on_observation(observation)
         step = self._first_step
@@ -238,7 +241,9 @@ class InProcessSwarm:
                     self.on_commands(commands, observation)
                 observation = self.arena.step(commands)
                 if resets:
-                    observation = self.arena.reset_robots(resets)
+                    observation = self.arena.reset_robots(
+                        resets, goal_reach=self._goal_reach(resets)
+                    )
                 if self.on_observation:
                     self.on_observation(observation)
                 if self._snapshot_due(step, last_snapshot):
@@ -249,6 +254,11 @@ class InProcessSwarm:
         self.result.steps = step
         self.result.wall_time_s = self.elapsed()
         return self.result
+
+    def _goal_reach(self, robots: Iterable[int]) -> dict[int, float]:
+        """The curriculum's goal reach of each of ``robots`` that has one."""
+        reach = {i: self.controllers[i].goal_reach for i in robots}
+        return {i: r for i, r in reach.items() if math.isfinite(r)}
 
     def _snapshot_due(self, step: int, last: tuple[int, float]) -> bool:
         if self.snapshots is None or not can_snapshot(self):

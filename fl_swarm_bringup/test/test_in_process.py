@@ -102,3 +102,33 @@ def test_every_strategy_completes(strategy):
     assert len(result.episodes) == 4
     sent = sum(c.ledger.spent() for c in result.controllers)
     assert (sent == 0) == (strategy == "iddpg")
+
+
+def test_a_curriculum_places_each_training_goal_within_the_robots_reach():
+    # Prepare: promote after every episode (window 1, any success rate), 1.2 m then +0.4 m.
+    config = tiny_config(
+        "training.episodes=4",
+        "training.curriculum=true",
+        "training.curriculum_start_m=1.2",
+        "training.curriculum_step_m=0.4",
+        "training.curriculum_window=1",
+        "training.curriculum_success=0.0",
+    )
+    starts: dict[tuple[int, int], float] = {}
+
+    def note_new_episodes(observation):
+        for i, episode in enumerate(observation.episode_ids):
+            distance = float(np.linalg.norm(observation.poses[i, :2] - observation.goals[i]))
+            starts.setdefault((i, int(episode)), distance)
+
+    # Execute
+    swarm = InProcessSwarm(
+        config, ArenaConfig(num_robots=2, seed=1), on_observation=note_new_episodes
+    )
+    result = swarm.run(max_steps=5_000)
+
+    # Assert: episode k of each robot had its goal within 1.2 + 0.4 k m of its start.
+    assert sorted(starts) == [(i, k) for i in (0, 1) for k in range(4)]
+    for (robot, episode), distance in starts.items():
+        assert 1.0 <= distance <= 1.2 + 0.4 * episode + 1e-9, (robot, episode, distance)
+    assert [c.curriculum.promotions for c in result.controllers] == [4, 4]

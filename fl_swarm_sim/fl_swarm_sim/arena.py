@@ -55,7 +55,7 @@ from fl_swarm_sim.kinematics import (
 )
 from fl_swarm_sim.layouts import Layout, load_layout
 from fl_swarm_sim.lidar import LDS_01, Lidar, LidarConfig, RayWorld
-from fl_swarm_sim.sampling import sample_clear_point
+from fl_swarm_sim.sampling import PlacementError, sample_clear_point
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -64,6 +64,8 @@ IntArray = npt.NDArray[np.int64]
 _CONTACT_SLACK_M = 0.01
 """Extra distance [m] below which a robot's contacts are queried (Bullet's distances are exact
 to far less; this only has to be safe)."""
+START_ATTEMPTS_FOR_A_REACH = 20
+"""Starts tried for one episode before a goal reach is declared impossible in a room."""
 
 
 @dataclass(frozen=True)
@@ -299,18 +301,29 @@ class Arena:
         """(N, 2) current goals [m] in each robot's arena frame (a copy)."""
         return self._goals.copy()
 
-    def reset(self, seed: int | None = None) -> Observation:
-        """Start a new episode for every robot (in id order); reseed first if ``seed`` is given."""
+    def reset(
+        self, seed: int | None = None, *, goal_reach: Mapping[int, float] | None = None
+    ) -> Observation:
+        """Start a new episode for every robot (in id order); reseed first if ``seed`` is given.
+
+        ``goal_reach``: robot id → the farthest its goal may be from its start [m] (a
+        curriculum's; robots not in it, and by default all, get goals anywhere in their room)."""
         if seed is not None:
             self._seed_generators(seed)
         self._episode_ids[:] = -1
         self._step_index = 0
         self._poses[:] = np.nan  # nobody placed yet: no robot blocks another's start
-        self._place(range(self.num_robots))
+        self._place(range(self.num_robots), goal_reach or {})
         return self.observe()
 
-    def reset_robots(self, robot_ids: Iterable[int] | BoolArray) -> Observation:
-        """Start a new episode for the given robots (ids or an (N,) mask), in id order."""
+    def reset_robots(
+        self,
+        robot_ids: Iterable[int] | BoolArray,
+        *,
+        goal_reach: Mapping[int, float] | None = None,
+    ) -> Observation:
+        """Start a new episode for the given robots (ids or an (N,) mask), in id order;
+        ``goal_reach`` as in :meth:`reset`."""
         ids = np.asarray(list(robot_ids) if not isinstance(robot_ids, np.ndarray) else robot_ids)
         if ids.dtype == np.bool_:
             ids = np.flatnonzero(ids)
@@ -319,7 +332,7 @@ class Arena:
             raise IndexError(f"robot ids must be in [0, {self.num_robots}), got {ids.tolist()}")
         if len(ids):
             self._poses[ids] = np.nan
-            self._place(int(i) for i in ids)
+            self._place((int(i) for i in ids), goal_reach or {})
         return self.observe()
 
     def set_episode(
@@ -553,7 +566,7 @@ class Arena:
                     break
         return touching
 
-    def _place(self, robot_ids: Iterable[int]) -> None:
+    def _place(self, robot_ids: Iterable[int], goal_reach: Mapping[int, float]) -> None:
         """New start, yaw and goal for each robot in ``robot_ids`` (ascending), then sync bodies."""
         cfg = self.config
         clearance = cfg.robot_radius + cfg.spawn_margin
@@ -566,16 +579,30 @@ class Arena:
                 for j, p in enumerate(self._poses)
                 if j != i and self.arena_index[j] == k and not np.isnan(p[0])
             ]
-            start = sample_clear_point(
-                spec,
-                rng,
-                clearance,
-                avoid=others,
-                avoid_distance=2 * cfg.robot_radius + cfg.spawn_margin,
-            )
-            goal = sample_clear_point(
-                spec, rng, clearance, far_from=start, min_distance=cfg.min_start_goal_distance
-            )
+            reach = goal_reach.get(i, math.inf)
+            # A short reach can leave no clear goal around a start in a cramped corner: then
+            # draw another start (never needed, so never drawn, without a reach).
+            for attempt in range(1 if math.isinf(reach) else START_ATTEMPTS_FOR_A_REACH):
+                start = sample_clear_point(
+                    spec,
+                    rng,
+                    clearance,
+                    avoid=others,
+                    avoid_distance=2 * cfg.robot_radius + cfg.spawn_margin,
+                )
+                try:
+                    goal = sample_clear_point(
+                        spec,
+                        rng,
+                        clearance,
+                        far_from=start,
+                        min_distance=cfg.min_start_goal_distance,
+                        max_distance=reach,
+                    )
+                    break
+                except PlacementError:
+                    if attempt == START_ATTEMPTS_FOR_A_REACH - 1 or math.isinf(reach):
+                        raise
             yaw = float(wrap_angle(np.array(rng.uniform(-math.pi, math.pi))))
             self._poses[i] = (start[0], start[1], yaw)
             self._goals[i] = goal

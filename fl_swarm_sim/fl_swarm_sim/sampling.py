@@ -52,13 +52,18 @@ def sample_clear_point(
     avoid_distance: float = 0.0,
     far_from: tuple[float, float] | None = None,
     min_distance: float = 0.0,
+    max_distance: float = math.inf,
 ) -> tuple[float, float]:
     """A uniformly random point ``clearance`` [m] clear of every solid of ``spec``.
 
     It is also at least ``avoid_distance`` from each point of ``avoid`` (other robots) and at
-    least ``min_distance`` from ``far_from`` (the start, when sampling a goal). Raises
-    :class:`PlacementError` after :data:`MAX_ATTEMPTS` rejections.
+    least ``min_distance`` and at most ``max_distance`` from ``far_from`` (the start, when
+    sampling a goal). Raises :class:`PlacementError` after :data:`MAX_ATTEMPTS` rejections.
     """
+    if max_distance < min_distance:
+        raise PlacementError(
+            f"max_distance {max_distance} m is below min_distance {min_distance} m"
+        )
     width, depth = spec.size
     if 2 * clearance >= min(width, depth):
         raise PlacementError(
@@ -78,7 +83,8 @@ def sample_clear_point(
             gaps = np.linalg.norm(pts[:, None, :] - avoid_arr[None, :, :], axis=2)
             ok &= (gaps >= avoid_distance).all(axis=1)
         if far_from is not None:
-            ok &= np.linalg.norm(pts - np.asarray(far_from), axis=1) >= min_distance
+            distance = np.linalg.norm(pts - np.asarray(far_from), axis=1)
+            ok &= (distance >= min_distance) & (distance <= max_distance)
         good = np.flatnonzero(ok)
         if len(good):
             x, y = pts[good[0]]
@@ -86,6 +92,7 @@ def sample_clear_point(
     raise PlacementError(
         f"no point in arena {spec.name!r} is {clearance} m clear of obstacles"
         f"{' and the other robots' if len(avoid_arr) else ''}"
-        f"{f' and {min_distance} m from the start' if far_from is not None else ''} "
+        f"{f' and {min_distance} m from the start' if far_from is not None else ''}"
+        f"{f' (at most {max_distance} m)' if far_from and max_distance < math.inf else ''} "
         f"after {MAX_ATTEMPTS} attempts"
     )

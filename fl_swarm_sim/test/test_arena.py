@@ -269,3 +269,36 @@ def test_a_world_of_one_robot_of_a_swarm_gives_it_that_robots_room_and_episodes(
         ArenaConfig(first_robot_id=-1)
     whole.close()
     alone.close()
+
+
+def test_a_goal_reach_keeps_goals_near_their_starts_and_clear_of_every_solid() -> None:
+    # Prepare: the training rooms (obstacles in them), robots 0 and 2 with a reach of 1.3 m.
+    cfg = ArenaConfig(num_robots=4, seed=5)
+    clearance = cfg.robot_radius + cfg.spawn_margin
+    reach = {0: 1.3, 2: 1.3}
+    with Arena(cfg) as arena:
+        farthest_free = 0.0
+        for k in range(40):
+            # Execute
+            obs = (
+                arena.reset(goal_reach=reach)
+                if k == 0
+                else arena.reset_robots(range(4), goal_reach=reach)
+            )
+
+            # Assert: within [min_start_goal_distance, reach] and clear; the others anywhere.
+            dist = np.linalg.norm(obs.poses[:, :2] - obs.goals, axis=1)
+            assert (dist[[0, 2]] <= 1.3).all() and (dist >= cfg.min_start_goal_distance).all()
+            for i in range(4):
+                spec = arena.layout.arenas[arena.arena_index[i]]
+                assert clearance_to_solids(obs.goals[i : i + 1], spec)[0] >= clearance
+            farthest_free = max(farthest_free, float(dist[[1, 3]].max()))
+        assert farthest_free > 1.3  # without a reach, goals do go farther
+
+
+def test_a_reach_below_the_minimum_start_goal_distance_is_refused() -> None:
+    with (
+        Arena(ArenaConfig(num_robots=1, seed=0)) as arena,
+        pytest.raises(PlacementError, match="below min_distance"),
+    ):
+        arena.reset(goal_reach={0: 0.5})

@@ -133,6 +133,16 @@ training:
   control_period: 0.1
   # torch.set_num_threads for the learner process.
   torch_threads: 1
+  # Goal-distance curriculum: near goals first, farther as the robot succeeds (paper: no).
+  curriculum: false
+  # Curriculum: the farthest a goal may first be from its start [m] (the room's minimum 1 m).
+  curriculum_start_m: 1.5
+  # Curriculum: how much farther goals may be each time the robot is promoted [m].
+  curriculum_step_m: 0.5
+  # Curriculum: the robot's last this many training episodes decide its promotion.
+  curriculum_window: 10
+  # Curriculum: success rate over the window that promotes (and restarts the window).
+  curriculum_success: 0.6
 
 # Training strategy and communication.
 federated:
