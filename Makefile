@@ -21,10 +21,11 @@ ENV := source install/setup.bash &&
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := install/.built
 
-.PHONY: help venv build run test lint typecheck pytest bench tables clean system-deps
+.PHONY: help venv build run demo test lint typecheck pytest bench tables clean system-deps
 
 help:
 	@echo "make run    - train a simulated swarm and evaluate it (bootstraps everything)"
+	@echo "make demo   - the shipped trained policy in the unseen arena (GIF + picture)"
 	@echo "make test   - ruff, mypy and the whole pytest suite (bootstraps everything)"
 	@echo "make bench  - benchmarks; results land in benchmarks/results/"
 	@echo "make tables - regenerate the results tables in README.md and docs/ from those results"
@@ -78,6 +79,11 @@ RUN_NAME ?= make-run-$(shell date +%Y%m%d-%H%M%S)
 run: $(BUILD_STAMP)
 	$(ENV) $(FL_SWARM) train --config fl_swarm_bringup/config/make_run.yaml --name $(RUN_NAME) \
 		--evaluate 50
+	@echo "==> next: the policy that ships with fl-swarm, 4 robots at once in the unseen arena:"
+	@echo "    make demo    (= $(FL_SWARM) demo; a GIF and a picture in runs/demo/)"
+
+demo: $(BUILD_STAMP)
+	$(ENV) $(FL_SWARM) demo
 
 BENCH_STAMP := $(VENV)/.bench-installed
 

@@ -10,8 +10,9 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    # The experiment's recipes and the paper's reference numbers are data the code reads.
-    package_data={package_name: ["experiment/*.yaml"]},
+    # The experiment's recipes, the paper's reference numbers and the shipped policy are data
+    # the code reads.
+    package_data={package_name: ["experiment/*.yaml", "policies/*/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -74,6 +74,12 @@ from std_srvs.srv import Trigger
 
 from fl_swarm_agent.agent_params import AgentNodeConfig, ParameterError
 from fl_swarm_agent.observation import ScanGeometry, clean_ranges, min_valid_range
+from fl_swarm_agent.policy_package import (
+    driving_config,
+    is_policy_package,
+    load_policy,
+    policy_differences,
+)
 from fl_swarm_agent.robot import Decision, Phase, RobotController
 from fl_swarm_agent.run_artifacts import RobotRunFiles
 from fl_swarm_msgs_py import redelivery, topics, transfer, wire
@@ -111,6 +117,16 @@ class AgentNode(Node):
         super().__init__("agent", **kwargs)
         self.params = declare_parameters(self, AgentNodeConfig)
         self.config = self.params.learning_config()
+        self._package = (
+            load_policy(self.params.policy)
+            if self.params.policy and is_policy_package(self.params.policy)
+            else None
+        )
+        if self._package is not None:
+            # The policy's inputs and outputs are the package's, whatever the parameters say.
+            for change in policy_differences(self.config, self._package):
+                self.get_logger().info(f"policy {self.params.policy} sets {change}")
+            self.config = driving_config(self.config, self._package)
         torch.set_num_threads(self.config.training.torch_threads)
         self._started = time.monotonic()
         mode = "eval" if self.params.mode == "eval" else "train"
@@ -249,7 +265,10 @@ class AgentNode(Node):
                 )
                 return
             self.get_logger().info(f"nothing to resume in {self.params.run_dir}: starting fresh")
-        if self.params.policy:
+        if self._package is not None:
+            self.controller.agent.set_weights(self._package.weights, targets_too=True)
+            self.get_logger().info(f"loaded policy package {self.params.policy}")
+        elif self.params.policy:
             self.controller.agent.load(self.params.policy, restore_global_rng=False)
             self.get_logger().info(f"loaded policy {self.params.policy}")
 

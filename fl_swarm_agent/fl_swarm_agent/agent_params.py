@@ -107,8 +107,10 @@ class AgentNodeConfig(NodeParameters):
     )
     policy: str = parameter(
         "",
-        "Checkpoint directory to load (e.g. <run>/robot_<i>/checkpoints/robot_<i>_ep.../): "
-        "the policy in eval mode, a warm start in train mode.",
+        "Checkpoint directory to load (e.g. <run>/robot_<i>/checkpoints/robot_<i>_ep.../) or "
+        "a policy package (actor.safetensors + policy.yaml, e.g. the shipped one): the policy "
+        "in eval mode, a warm start in train mode. A package also sets the network and "
+        "observation it was trained with.",
         existing_checkpoint,
     )
     resume: bool = parameter(False, "Continue from this robot's latest checkpoint in run_dir.")

@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from fl_swarm_agent.policy_package import is_policy_package
 from fl_swarm_bringup.compare import write_comparison
 from fl_swarm_bringup.evaluation import (
     DEFAULT_EPISODE_SET,
@@ -39,6 +41,14 @@ from fl_swarm_bringup.evaluation import (
     evaluate_run,
 )
 from fl_swarm_bringup.experiment.plan import RECIPES, SCALES
+from fl_swarm_bringup.policy import (
+    DEMO_EPISODES,
+    export_policy,
+    model_card,
+    print_demo,
+    run_demo,
+    shipped_policy_dir,
+)
 from fl_swarm_bringup.reports import EVALUATION_JSON
 from fl_swarm_bringup.run_config import (
     CONFIG_YAML,
@@ -196,6 +206,36 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="with --record: only each robot's first N episodes (default: all)",
     )
+
+    export = commands.add_parser(
+        "export", help="one robot's actor as a policy package, evaluated, with a model card"
+    )
+    export.add_argument("run", type=Path)
+    export.add_argument(
+        "--robot",
+        default="best",
+        help="robot id, or best (default): the best on the run's validation evaluation",
+    )
+    export.add_argument("--out", type=Path, required=True, help="the package directory")
+    export.add_argument(
+        "--episodes",
+        type=int,
+        default=DEFAULT_EPISODES,
+        help=f"test episodes per robot and evaluation for the card (default {DEFAULT_EPISODES})",
+    )
+    export.add_argument(
+        "--steps", type=int, help="time limit in control steps (default: the run's)"
+    )
+
+    demo = commands.add_parser(
+        "demo", help="the shipped policy in the unseen arena, every robot at once: GIF + picture"
+    )
+    demo.add_argument("--policy", type=Path, help="a policy package (default: the shipped one)")
+    demo.add_argument(
+        "--episodes", type=int, default=DEMO_EPISODES, help=f"per robot (default {DEMO_EPISODES})"
+    )
+    demo.add_argument("--robots", type=int, help="default: as many as the policy trained with")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"))
 
     compare = commands.add_parser("compare", help="put runs side by side")
     compare.add_argument("runs", type=Path, nargs="+")
@@ -357,6 +397,31 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return experiment_main(args, sys.argv if argv is None else ["fl-swarm", *argv])
             except ExperimentError as error:
                 raise LaunchError(str(error)) from error
+        elif args.command == "export":
+            if not (args.run / CONFIG_YAML).is_file():
+                raise LaunchError(f"{args.run} is not a run: it has no {CONFIG_YAML}")
+            if args.robot != "best" and not args.robot.isdigit():
+                raise LaunchError(f"--robot takes a robot id or best, got {args.robot!r}")
+            card = export_policy(
+                args.run,
+                None if args.robot == "best" else int(args.robot),
+                args.out,
+                episodes=args.episodes,
+                max_steps=args.steps,
+                command="fl-swarm " + shlex.join(sys.argv[1:] if argv is None else argv),
+            )
+            print(model_card(card), file=sys.stderr)
+            print(f"fl-swarm: policy package {args.out}", file=sys.stderr)
+        elif args.command == "demo":
+            policy = args.policy or shipped_policy_dir()
+            if not is_policy_package(policy):
+                raise LaunchError(f"{policy} is not a policy package (fl-swarm export makes one)")
+            if args.episodes < 1:
+                raise LaunchError(f"--episodes must be >= 1, got {args.episodes}")
+            print(f"fl-swarm: demo of {policy} → {args.out}", file=sys.stderr)
+            print_demo(
+                run_demo(policy, args.out, episodes=args.episodes, robots=args.robots), args.out
+            )
         elif args.command == "compare":
             out = write_comparison(args.runs, args.out)
             print(f"fl-swarm: comparison in {out}", file=sys.stderr)

@@ -51,13 +51,38 @@ def profile_values() -> dict[str, Any]:
     return dict(data["/**"]["ros__parameters"])
 
 
-@pytest.fixture
-def policy(tmp_path: Path) -> Path:
-    """A checkpoint of a freshly initialised agent with the default (paper) networks."""
+PACKAGED_OPTIONS = (
+    "ddpg.algorithm=td3",
+    "observation.history=2",
+    "observation.previous_action=true",
+    "network.obs_dim=52",
+)
+"""What the packaged policy was made with: TD3 and both observation options."""
+
+
+@pytest.fixture(params=["checkpoint", "package"])
+def policy(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
+    """A checkpoint of a freshly initialised agent with the default (paper) networks, or a
+    policy package (fl_swarm_agent.policy_package) of a TD3 agent with a two-scan history and
+    the previous command in its 52 inputs, after a few gradient steps on random transitions."""
+    from fl_swarm_agent.config import apply_overrides
     from fl_swarm_agent.ddpg import DDPGAgent
+    from fl_swarm_agent.policy_package import save_policy
+    from fl_swarm_agent.replay_buffer import Transition
 
     path = tmp_path / "policy"
-    DDPGAgent(AgentConfig()).save(str(path), include_replay=False)
+    if request.param == "checkpoint":
+        DDPGAgent(AgentConfig()).save(str(path), include_replay=False)
+        return path
+    config = apply_overrides(AgentConfig(), [*PACKAGED_OPTIONS, "ddpg.learning_starts=64"])
+    agent = DDPGAgent(config)
+    rng = np.random.default_rng(0)
+    for _ in range(96):
+        obs, next_obs = rng.uniform(size=(2, 52)).astype(np.float32)
+        agent.observe(Transition(obs, agent.act(obs), float(rng.normal()), next_obs, False))
+        agent.update()
+    assert agent.updates > 0
+    save_policy(path, config, agent.get_actor_weights())
     return path
 
 
@@ -268,6 +293,9 @@ def test_agent_node_with_the_profile_drives_the_kobuki_topic_and_stops_when_the_
         first_zero = next(i for i, (_, v, w) in enumerate(after) if v == w == 0.0)
         assert all(v == w == 0.0 for _, v, w in after[first_zero:]), after
         assert f"(> {values['max_sensor_age_s']} s): stopping the robot" in log.read_text()
+        if (policy / "policy.yaml").is_file():  # the package set the inputs it was made with
+            assert "sets network.obs_dim: 26 -> 52" in log.read_text()
+            assert "loaded policy package" in log.read_text()
         assert agent.poll() is None, log.read_text()
     finally:
         agent.send_signal(signal.SIGINT)

@@ -1,0 +1,207 @@
+"""Issue 21's search for a recipe that learns on every seed: one change at a time on top of the
+best recipe so far, chosen on ``validation`` episodes.
+
+Every variant is ``fl-swarm train --in-process`` with the base (``--scale``: ``make_run``, the
+packaged ``make_run.yaml`` at 50 × 250 with its fitted exploration, or ``120x250``, the paper's
+defaults at 120 × 250 with the random-action decay fitted to that length), the ``improved``
+recipe (``experiment/recipes.yaml``) and the variant's overrides, then ``fl-swarm evaluate RUN
+--set validation`` (50 episodes per robot in the training rooms and the unseen arena, solo and
+swarm). Nothing here is a reported result: the chosen recipe is reported once, on ``test``.
+
+Runs go ``--jobs`` at a time with one torch thread each; a run whose validation file exists is
+kept (the script resumes). Writes ``benchmarks/results/robust/ablation-<scale>.json`` (per run:
+overrides, validation success / collision / timeout rates, the last 10 training episodes,
+training wall time, the command) and ``ablation-<scale>.png``.
+
+    python benchmarks/bench_robust.py [--scale make_run] [--seeds 1] [--only NAME ...] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from bench_ablation import training_tail
+
+from fl_swarm_agent.config import AgentConfig, apply_overrides
+from fl_swarm_bringup.experiment import RECIPES
+from fl_swarm_bringup.experiment.plan import fitted_random_action_decay
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "robust"
+VALIDATION_JSON = "evaluation-validation.json"
+LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
+
+
+def scale_base(scale: str) -> tuple[list[str], list[str]]:
+    """(``fl-swarm train`` arguments, overrides) of a scale's base run with the improved recipe."""
+    improved = list(RECIPES["improved"].overrides)
+    if scale == "make_run":
+        config = ROOT / "fl_swarm_bringup" / "config" / "make_run.yaml"
+        return ["--config", str(config)], improved
+    length = ["training.episodes=120", "training.steps_per_episode=250"]
+    decay = fitted_random_action_decay(apply_overrides(AgentConfig(), length))
+    return [], [*length, *improved, f"exploration.random_action_decay={decay:.6f}"]
+
+
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "improved": (),
+    "td3": ("ddpg.algorithm=td3",),
+    "previous_action": ("observation.previous_action=true", "network.obs_dim=28"),
+    "history_3": ("observation.history=3", "network.obs_dim=74"),
+    "curriculum": ("training.curriculum=true",),
+    "fl4sr_code_reward": ("reward.kind=fl4sr_code",),
+    "step_cost_0.02": ("reward.step_cost=0.02",),
+    "robots_8": ("training.num_robots=8",),
+}
+"""Variant name → overrides on top of the scale's base and the improved recipe."""
+
+
+def run_dir(runs: Path, name: str, seed: int) -> Path:
+    return runs / f"{name}-s{seed}"
+
+
+def commands(fl: str, runs: Path, scale: str, name: str, seed: int) -> tuple[list[str], ...]:
+    """Train the variant, then evaluate it on the validation episodes."""
+    arguments, overrides = scale_base(scale)
+    path = run_dir(runs, name, seed)
+    train = [fl, "train", "--in-process", *arguments, "--seed", str(seed)]
+    train += ["--runs-dir", str(runs), "--name", path.name]
+    for override in (*overrides, *VARIANTS[name]):
+        train += ["--set", override]
+    return train, [fl, "evaluate", str(path), "--set", "validation"]
+
+
+def result_of(runs: Path, scale: str, name: str, seed: int) -> dict[str, Any]:
+    path = run_dir(runs, name, seed)
+    layouts = json.loads((path / VALIDATION_JSON).read_text())["layouts"]
+    summary = json.loads((path / "summary.json").read_text())
+    train, evaluate = commands("fl-swarm", runs.relative_to(ROOT), scale, name, seed)
+    return {
+        "variant": name,
+        "seed": seed,
+        "overrides": list(VARIANTS[name]),
+        "command": f"{shlex.join(train)} && {shlex.join(evaluate)}",
+        "validation": {
+            layout: {k: layouts[layout][k] for k in ("success_rate", "collision_rate")}
+            | {"timeout_rate": layouts[layout]["timeout_rate"]}
+            for layout in LAYOUTS
+        },
+        "training": training_tail(path),
+        "training_wall_time_s": summary.get("wall_time_s"),
+    }
+
+
+def plot(results: list[dict[str, Any]], out: Path, scale: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(results) + 1.8))
+    y = np.arange(len(results))
+    for offset, layout in zip((-0.27, 0.0, 0.27), LAYOUTS, strict=True):
+        values = [100 * r["validation"][layout]["success_rate"] for r in results]
+        ax.barh(y + offset, values, height=0.27, label=layout)
+    ax.set_yticks(y, [f"{r['variant']} s{r['seed']}" for r in results])
+    ax.invert_yaxis()
+    ax.set_xlim(0, 100)
+    ax.axvline(90, color="grey", linestyle=":", label="issue 21's goal (90 %)")
+    ax.set_xlabel("validation success [%]")
+    ax.set_title(f"FLDDPG, improved recipe at {scale} scale: one change at a time (validation)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scale", choices=("make_run", "120x250"), default="make_run")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS))
+    parser.add_argument("--report-only", action="store_true")
+    args = parser.parse_args()
+    runs = ROOT / "runs" / f"robust-{args.scale}"
+    fl = str(ROOT / "install" / "fl_swarm_bringup" / "lib" / "fl_swarm_bringup" / "fl-swarm")
+    names = args.only or list(VARIANTS)
+    todo = [
+        (name, seed)
+        for seed in range(args.seeds)
+        for name in names
+        if not args.report_only and not (run_dir(runs, name, seed) / VALIDATION_JSON).is_file()
+    ]
+    runs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    running: dict[tuple[str, int], subprocess.Popen[bytes]] = {}
+    started, failed = time.monotonic(), []
+    while todo or running:
+        while todo and len(running) < args.jobs:
+            name, seed = todo.pop(0)
+            path = run_dir(runs, name, seed)
+            train, evaluate = commands(fl, runs, args.scale, name, seed)
+            if (path / "summary.json").is_file():
+                script = shlex.join(evaluate)  # trained already: only evaluate
+            else:
+                resume = ["--resume"] if (path / "config.yaml").is_file() else []
+                script = f"{shlex.join([*train, *resume])} && {shlex.join(evaluate)}"
+            log = open(runs / f"{path.name}.log", "ab")  # noqa: SIM115
+            running[(name, seed)] = subprocess.Popen(
+                ["sh", "-c", script], stdout=log, stderr=log, env=env
+            )
+            print(f"[{time.monotonic() - started:6.0f} s] started {path.name}", flush=True)
+        time.sleep(5)
+        for key, process in list(running.items()):
+            if process.poll() is not None:
+                del running[key]
+                ok = process.returncode == 0
+                if not ok:
+                    failed.append(key)
+                verdict = "done" if ok else f"FAILED ({process.returncode})"
+                print(f"[{time.monotonic() - started:6.0f} s] {verdict} {key[0]}-s{key[1]}")
+    results = [
+        result_of(runs, args.scale, name, seed)
+        for name in VARIANTS
+        for seed in range(args.seeds)
+        if (run_dir(runs, name, seed) / VALIDATION_JSON).is_file()
+    ]
+    print(f"\n{'variant':<28} {'rooms':>6} {'solo':>6} {'swarm':>6} {'coll.':>6} {'timeout':>8}")
+    for r in results:
+        v = r["validation"]
+        rooms = v["train_4x4"]
+        print(
+            f"{r['variant'] + ' s' + str(r['seed']):<28} "
+            + " ".join(f"{100 * v[layout]['success_rate']:5.0f}%" for layout in LAYOUTS)
+            + f" {100 * rooms['collision_rate']:5.0f}% {100 * rooms['timeout_rate']:7.0f}%"
+        )
+    OUT.mkdir(parents=True, exist_ok=True)
+    out = OUT / f"ablation-{args.scale}.json"
+    out.write_text(
+        json.dumps(
+            {
+                "command": "python benchmarks/bench_robust.py " + " ".join(sys.argv[1:]),
+                "base": dict(zip(("arguments", "overrides"), scale_base(args.scale), strict=True)),
+                "episode_set": "validation",
+                "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+                "results": results,
+            },
+            indent=1,
+        )
+    )
+    plot(results, OUT / f"ablation-{args.scale}.png", args.scale)
+    print(f"results: {out}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
