@@ -20,6 +20,8 @@ Every run writes a run directory::
 set) of the trained policies in the training layout and in the unseen evaluation layout, there
 one robot at a time (``solo``) and all at once (``swarm``); ``--set validation`` is for choosing
 (:mod:`fl_swarm_bringup.evaluation`). ``fl-swarm compare RUN...`` puts runs side by side.
+``fl-swarm export RUN`` makes one robot's actor a policy package with a model card, and
+``fl-swarm demo`` runs the shipped one in the unseen arena (:mod:`fl_swarm_bringup.policy`).
 """
 
 from __future__ import annotations
