@@ -1,5 +1,7 @@
 """``fl-swarm train --transport chunked``: uploads and downloads go as acknowledged chunks, and
-the graph still takes exactly the in-process runner's decisions (lockstep is deterministic)."""
+the graph still takes exactly the in-process runner's decisions (lockstep is deterministic).
+The swarm learns with TD3 on two scans and the previous command, so the agent nodes' observation
+and TD3's twin-critic payloads go through the graph too."""
 
 from __future__ import annotations
 
@@ -15,12 +17,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from swarm_runs import final_weights, run_config
 
+LEARNER_OPTIONS = (
+    "ddpg.algorithm=td3",
+    "observation.history=2",
+    "observation.previous_action=true",
+    "network.obs_dim=52",
+)
+
 
 def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
     # Prepare
+    options = LEARNER_OPTIONS
     graph, inproc = (
-        run_config(tmp_path, "graph", 2, 2, 40),
-        run_config(tmp_path, "inproc", 2, 2, 40),
+        run_config(tmp_path, "graph", 2, 2, 40, *options),
+        run_config(tmp_path, "inproc", 2, 2, 40, *options),
     )
 
     # Execute
@@ -39,6 +49,7 @@ def test_a_chunked_graph_takes_the_in_process_decisions(tmp_path):
             final_weights(inproc.run_dir, inproc.learning, robot),
         )
         assert all(np.array_equal(a[k], b[k]) for k in a), f"robot {robot} weights differ"
+        assert "critic.q2.fc1.weight" in a and a["actor.fc1.weight"].shape[1] == 52
     transfers = [
         sorted((t.robot_id, t.direction, t.round, t.bytes) for t in load_transfers(r.run_dir))
         for r in (graph, inproc)
