@@ -238,6 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--robots", type=int, help="default: as many as the policy trained with")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
+    demo.add_argument(
+        "--record",
+        action="store_true",
+        help="also an MCAP recording (scans, poses, commands, goals, the arena) of the demo",
+    )
 
     compare = commands.add_parser("compare", help="put runs side by side")
     compare.add_argument("runs", type=Path, nargs="+")
@@ -421,9 +426,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.episodes < 1:
                 raise LaunchError(f"--episodes must be >= 1, got {args.episodes}")
             print(f"fl-swarm: demo of {policy} → {args.out}", file=sys.stderr)
-            print_demo(
-                run_demo(policy, args.out, episodes=args.episodes, robots=args.robots), args.out
+            results = run_demo(
+                policy, args.out, episodes=args.episodes, robots=args.robots, record=args.record
             )
+            print_demo(results, args.out)
         elif args.command == "compare":
             out = write_comparison(args.runs, args.out)
             print(f"fl-swarm: comparison in {out}", file=sys.stderr)
