@@ -3,6 +3,7 @@ the demo of a package in the unseen arena."""
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -15,10 +16,14 @@ from fl_swarm_agent.policy_package import load_policy
 from fl_swarm_bringup import cli
 from fl_swarm_bringup.evaluation import final_policies
 from fl_swarm_bringup.policy import (
+    MAX_PACKAGE_BYTES,
     best_robot_on_validation,
     policy_function,
+    shipped_policy_dir,
 )
+from fl_swarm_bringup.recording import read_recording
 from fl_swarm_bringup.run_config import load_run_config
+from fl_swarm_msgs_py import topics
 
 torch.set_num_threads(1)
 TINY = [
@@ -74,14 +79,30 @@ def test_the_demo_runs_a_package_in_the_unseen_arena_with_every_robot(
 ) -> None:
     capsys.readouterr()
 
-    code = cli.main(["demo", "--policy", str(exported), "--episodes", "1", "--out", str(tmp_path)])
+    demo = ["demo", "--policy", str(exported), "--episodes", "1", "--out", str(tmp_path)]
+    code = cli.main([*demo, "--record"])
 
     printed = capsys.readouterr().out
     assert code == 0
     assert "episodes reached the goal" in printed and "2 robots at once" in printed
     assert (tmp_path / "eval_eval_real_4x3-swarm.gif").stat().st_size > 0
     assert (tmp_path / "eval_eval_real_4x3-swarm.png").stat().st_size > 0
-    assert json.loads((tmp_path / "demo.json").read_text())["episode_set"] == "test"
+    results = json.loads((tmp_path / "demo.json").read_text())
+    assert results["episode_set"] == "test"
+    # The recording reads back: both robots' scans and commands, their one episode each.
+    recording = read_recording(tmp_path / "eval_eval_real_4x3-swarm.mcap")
+    assert recording.metadata["mode"] == "swarm" and "recording" in printed
+    for robot, steps in enumerate(_steps(tmp_path / "eval_eval_real_4x3-swarm.csv")):
+        assert recording.counts[topics.robot_topic(robot, topics.SCAN)] > steps
+        assert recording.counts[topics.robot_topic(robot, topics.CMD_VEL)] >= steps
+    assert (tmp_path / results["layouts"]["eval_real_4x3-swarm"]["recording_picture"]).is_file()
+
+
+def _steps(path: Path) -> list[int]:
+    """Each robot's steps in its one logged episode."""
+    with path.open() as stream:
+        rows = sorted(csv.DictReader(stream), key=lambda row: int(row["robot_id"]))
+    return [int(row["steps"]) for row in rows]
 
 
 def test_best_chooses_on_validation_and_demo_refuses_what_is_not_a_package(
@@ -103,3 +124,18 @@ def test_best_chooses_on_validation_and_demo_refuses_what_is_not_a_package(
     (tiny_run / "evaluation-validation.json").unlink()
     assert cli.main(["demo", "--policy", str(tmp_path)]) == 1
     assert "is not a policy package" in capsys.readouterr().err
+
+
+def test_the_shipped_policy_is_a_small_package_the_demo_can_run() -> None:
+    shipped = shipped_policy_dir()
+    package = load_policy(shipped)
+    size = sum(p.stat().st_size for p in shipped.iterdir() if p.is_file())
+    assert size <= MAX_PACKAGE_BYTES
+    card = json.loads((shipped / "card.json").read_text())
+    assert card["test"] and card["training_command"] and card["export_command"]
+    evaluation = json.loads((shipped / "evaluation.json").read_text())
+    assert evaluation["episode_set"] == "test" and card["chosen_on"] == "validation"
+    for key, figures in card["test"].items():  # the card's numbers are its evaluation's
+        assert figures["success_rate"] == evaluation["layouts"][key]["success_rate"]
+    obs = np.zeros(package.learning.network.obs_dim, dtype=np.float32)
+    assert policy_function(package)(obs).shape == (2,)
