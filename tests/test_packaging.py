@@ -245,10 +245,11 @@ def test_submodules_that_need_another_distribution_are_declared(package):
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     closures = report.pop("_closures")
+    distributions = importlib.metadata.packages_distributions()  # a scan of every install
     key_of_dist = {
         canonicalize_name(dist): key
         for name, key in IMPORT_TO_DEPENDENCY.items()
-        for dist in importlib.metadata.packages_distributions().get(name, ())
+        for dist in distributions.get(name, ())
     }
     declared = declared_keys(package)
     undeclared = {}
