@@ -89,9 +89,9 @@ class ChainRun:
 
 
 class _Recorder:
-    def __init__(self, pose_topic: str) -> None:
+    def __init__(self, pose_topic: str, domain_id: int | None = None) -> None:
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node("camera_chain_recorder", context=self.context)
         self.goals: list[tuple[float, float]] = []
         self.truth: dict[int, tuple[float, float, float]] = {}
@@ -157,10 +157,14 @@ def chain_specs(
     camera_rate_hz: float,
     big_shm: bool = True,
     episode_set: str = "train",
+    domain_id: int | None = None,
 ) -> list[ProcessSpec]:
-    """sim_node, localiser_node and robot 0's agent_node (eval) of one run."""
+    """sim_node, localiser_node and robot 0's agent_node (eval) of one run, on ROS domain
+    ``domain_id`` (None: the environment's)."""
     logs = out_dir / "logs"
     env = dict(_ENV)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
     if big_shm:
         # The camera publisher's 512 kB SHM segment drops 2 MB frames (frame_transport).
         env.update(frames_environment())
@@ -217,18 +221,22 @@ def run_chain(
     camera_rate_hz: float = 5.0,
     big_shm: bool = True,
     episode_set: str = "train",
+    domain_id: int | None = None,
 ) -> ChainRun:
     """Run robot 0's policy for ``episodes`` episodes (``episode_set``: the sim node's, e.g.
-    ``test``); ``overrides`` must set the agent's ``training.episodes`` to ``episodes``."""
+    ``test``); ``overrides`` must set the agent's ``training.episodes`` to ``episodes``. The
+    run's nodes and recorder use ROS domain ``domain_id`` (None: the environment's), so two
+    runs on two domains can go at once."""
     out_dir.mkdir(parents=True, exist_ok=True)
     pose_topic = topics.robot_topic(ROBOT, topics.POSE if camera_poses else LOCALISED_POSE)
-    recorder = _Recorder(pose_topic)
+    recorder = _Recorder(pose_topic, domain_id)
     started = time.monotonic()
     try:
         with Supervisor() as supervisor:
             for spec in chain_specs(
                 policy, overrides, out_dir, camera_poses=camera_poses, seed=seed,
                 camera_rate_hz=camera_rate_hz, big_shm=big_shm, episode_set=episode_set,
+                domain_id=domain_id,
             ):  # fmt: skip
                 supervisor.start(spec)
 

@@ -1,12 +1,13 @@
 """The hardware chain in simulation: camera image → whycode_localiser → pose → agent → Twist.
 
-A policy trained for a few seconds drives through the unseen 4 × 3 m arena twice, once on the
-localiser's poses alone (the sim publishes no true pose) and once on true poses (see
-:mod:`camera_chain`). With 3 episodes a way, one episode that ends differently moves the success
-rate by 33 points, so the test asserts what few episodes can show: the chain closes with no
-true pose, both ways drive the same routes, the localised poses are millimetre-accurate along
-the trajectory, and the outcomes agree episode by episode but for at most one. The 5-point
-success criterion is measured over more episodes by ``benchmarks/bench_camera_chain.py``.
+A policy trained for a few seconds drives through the unseen 4 × 3 m arena twice at once, each
+way on a ROS domain of its own: once on the localiser's poses alone (the sim publishes no true
+pose) and once on true poses (see :mod:`camera_chain`). With 3 episodes a way, one episode that
+ends differently moves the success rate by 33 points, so the test asserts what few episodes can
+show: the chain closes with no true pose, both ways drive the same routes, the localised poses
+are millimetre-accurate along the trajectory, and the outcomes agree episode by episode but for
+at most one. The 5-point success criterion is measured over more episodes by
+``benchmarks/bench_camera_chain.py``.
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ import pytest
 
 from fl_swarm_bringup import cli, node_set, training
 from fl_swarm_bringup.run_config import prepare_run_dir, resolve_config
+from fl_swarm_msgs_py.isolation import claim_free_domain_id
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import together
 from camera_chain import ROBOT, run_chain
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -57,15 +60,22 @@ def policy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
 def test_trained_robot_drives_on_localiser_poses_like_on_true_poses(policy, tmp_path):
     # Prepare
     checkpoint, overrides = policy
-    # Execute: the same routes on the localiser's poses only, then on true poses.
-    camera = run_chain(
-        checkpoint, overrides, tmp_path / "camera", camera_poses=True, episodes=EPISODES,
-        seed=SEED, timeout_s=90.0,
+    # Execute: the same routes on the localiser's poses only and on true poses, at once, each
+    # on a ROS domain of its own (free-running, a run takes its episodes' wall time).
+    truth_domain = claim_free_domain_id()
+    truth_run = together.InThread(
+        run_chain, checkpoint, overrides, tmp_path / "truth", camera_poses=False,
+        episodes=EPISODES, seed=SEED, timeout_s=90.0, domain_id=truth_domain.domain_id,
     )  # fmt: skip
-    truth = run_chain(
-        checkpoint, overrides, tmp_path / "truth", camera_poses=False, episodes=EPISODES,
-        seed=SEED, timeout_s=90.0,
-    )  # fmt: skip
+    try:
+        camera = run_chain(
+            checkpoint, overrides, tmp_path / "camera", camera_poses=True, episodes=EPISODES,
+            seed=SEED, timeout_s=90.0,
+        )  # fmt: skip
+    finally:
+        truth_run.join(timeout_s=120.0)  # after a failure too: no run left going
+        truth_domain.release()
+    truth = truth_run.result(timeout_s=120.0)
     # Assert: the camera run finished every episode without a true pose to drive on.
     sim_log = (tmp_path / "camera" / "logs" / "sim_node.log").read_text()
     assert "no ground-truth pose" in sim_log
