@@ -9,13 +9,12 @@ import shutil
 import signal
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import pytest
-import together
 import yaml
 from PIL import Image
 
@@ -339,6 +338,51 @@ def kill_when(
 
 
 @pytest.mark.slow
+def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(tmp_path):
+    # Prepare: an experiment whose one run is killed (SIGKILL, the whole process group, as a
+    # machine shutdown would) once it has snapshotted itself and trained on after that.
+    out = tmp_path / "experiment"
+    command = [
+        str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
+        "--seeds", "1", "--only", "flddpg", "--episodes", "20", "--steps", "100",
+        "--snapshot-every", "1", "--out", str(out),
+    ]  # fmt: skip
+    run_dir = out / "runs" / "flddpg-s0"
+    pointer = run_dir / "snapshot" / "latest.json"
+    first_snapshot: list[str] = []
+
+    def second_snapshot_committed() -> bool:
+        if not pointer.is_file():
+            return False
+        first_snapshot[:1] = first_snapshot[:1] or [pointer.read_text()]
+        return pointer.read_text() != first_snapshot[0]
+
+    kill_when(command, second_snapshot_committed, "two snapshots", timeout_s=RUN_TIMEOUT_S)
+    assert run_state(run_dir) == "unfinished"
+
+    # Execute
+    result = fl_swarm(*command[1:])
+
+    # Assert
+    assert result.returncode == 0, result.stderr
+    assert "flddpg-s0: unfinished; resuming it from its snapshot step_" in result.stderr
+    assert not (out / "interrupted").exists()
+    assert run_state(run_dir) == "done" and not (run_dir / "snapshot").exists()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    (resume,) = summary["resumes"]
+    assert resume["step"] > 0 and summary["resumed_from_elapsed_s"] == resume["elapsed_s"]
+    for robot in (0, 1):
+        episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
+        assert [e.episode for e in episodes] == list(range(20))
+    log = (out / "logs" / "flddpg-s0.log").read_text()
+    first_command, second_command = [line for line in log.splitlines() if line.startswith("$ ")]
+    assert "--resume" not in first_command and second_command.endswith("--resume")
+    assert "resumed from snapshot step_" in log
+    timing = json.loads((run_dir / experiment.RUN_TIMING_JSON).read_text())
+    assert timing["wall_time_s"] > summary["resumed_from_elapsed_s"]
+
+
+@pytest.mark.slow
 @pytest.mark.ros
 def test_a_graph_run_killed_mid_training_resumes_from_its_nodes_checkpoints_on_rerun(tmp_path):
     # Prepare: a --graph experiment killed (SIGKILL, its whole process group) once every robot
@@ -634,47 +678,10 @@ def _processes() -> dict[int, tuple[int, str]]:
     return found
 
 
-def _descends_from(pid: int, ancestor: int, processes: dict[int, tuple[int, str]]) -> bool:
-    """Whether ``pid`` is ``ancestor`` or one of its descendants in ``processes``."""
-    while pid != ancestor and pid in processes:
-        pid = processes[pid][0]
-    return pid == ancestor
-
-
-# -- a run killed mid-training, on this machine and on a Ray worker ----------------------------
-# A smoke run is one process with one torch thread: each of the two keeps about one core busy,
-# so the module starts them together (tests/together.py) and on two cores the pair takes about
-# as long as the longer one.
-
-
-def kill_and_rerun(out: Path) -> tuple[Path, str, subprocess.CompletedProcess[str]]:
-    """An experiment whose one run is killed (SIGKILL, the whole process group, as a machine
-    shutdown would) once it has snapshotted itself and trained on after that, then the same
-    command again: ``out``, the run's state after the kill, the second command."""
-    command = [
-        str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
-        "--seeds", "1", "--only", "flddpg", "--episodes", "20", "--steps", "100",
-        "--snapshot-every", "1", "--out", str(out),
-    ]  # fmt: skip
-    run_dir = out / "runs" / "flddpg-s0"
-    pointer = run_dir / "snapshot" / "latest.json"
-    first_snapshot: list[str] = []
-
-    def second_snapshot_committed() -> bool:
-        if not pointer.is_file():
-            return False
-        first_snapshot[:1] = first_snapshot[:1] or [pointer.read_text()]
-        return pointer.read_text() != first_snapshot[0]
-
-    kill_when(command, second_snapshot_committed, "two snapshots", timeout_s=RUN_TIMEOUT_S)
-    killed_state = run_state(run_dir)
-    return out, killed_state, fl_swarm(*command[1:])
-
-
-def kill_a_ray_worker(out: Path) -> tuple[Path, int, str]:
-    """A Ray experiment of one run that snapshots itself every second, whose Ray worker process
-    running the task is SIGKILLed (its fl-swarm goes with it) once the head holds a snapshot
-    (sent back by the worker): ``out``, the experiment's exit code and stderr."""
+@pytest.mark.slow
+def test_a_ray_task_whose_worker_dies_is_retried_from_the_heads_snapshot(tmp_path):
+    # Prepare: a Ray experiment of one run that snapshots itself every second.
+    out = tmp_path / "experiment"
     command = [
         str(experiment.fl_swarm_executable()), "experiment", "paper", "--scale", "smoke",
         "--seeds", "1", "--only", "flddpg", "--episodes", "20", "--steps", "100",
@@ -683,81 +690,28 @@ def kill_a_ray_worker(out: Path) -> tuple[Path, int, str]:
     held = out / "runs" / "flddpg-s0" / "snapshot" / "latest.json"
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
     try:
+        # Execute: once the head holds a snapshot (sent back by the worker), SIGKILL the Ray
+        # worker process running the task (its fl-swarm goes with it).
         deadline = time.monotonic() + RUN_TIMEOUT_S
         while not held.is_file():
             assert process.poll() is None, process.stderr.read()
             assert time.monotonic() < deadline, "the head never received a snapshot"
             time.sleep(0.2)
         processes = _processes()
-        # The worker is the parent of this experiment's `fl-swarm train` (the pair's other
-        # experiment runs one of the same name, under the local pool).
         (worker,) = {
             ppid
-            for pid, (ppid, cmdline) in processes.items()
+            for ppid, cmdline in processes.values()
             if " train " in cmdline and "flddpg-s0" in cmdline and "--in-process" in cmdline
-            and _descends_from(pid, process.pid, processes)
-        }  # fmt: skip
+        }
         os.kill(worker, signal.SIGKILL)
         _, stderr = process.communicate(timeout=RUN_TIMEOUT_S)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
-    return out, process.returncode, stderr
-
-
-@pytest.fixture(scope="module")
-def killed_runs(
-    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[dict[str, together.InThread[Any]]]:
-    """The selected tests' kill-and-resume experiments, started together."""
-    scenarios = {"local": kill_and_rerun, "ray": kill_a_ray_worker}
-    started = {
-        name: together.InThread(scenarios[name], tmp_path_factory.mktemp(name) / "experiment")
-        for name in together.selected(request)
-    }
-    yield started
-    for scenario in started.values():  # a test that failed early leaves its pair's running
-        scenario.join(2 * RUN_TIMEOUT_S)
-
-
-@pytest.mark.slow
-@together.checks("local")
-def test_a_run_killed_mid_training_resumes_from_its_snapshot_on_rerun(killed_runs):
-    # Prepare: the experiment's one run killed (SIGKILL, its whole process group) once it had
-    # snapshotted itself and trained on after that. Execute: the same command again.
-    out, killed_state, result = killed_runs["local"].result(2 * RUN_TIMEOUT_S)
-    run_dir = out / "runs" / "flddpg-s0"
-
-    # Assert
-    assert killed_state == "unfinished"
-    assert result.returncode == 0, result.stderr
-    assert "flddpg-s0: unfinished; resuming it from its snapshot step_" in result.stderr
-    assert not (out / "interrupted").exists()
-    assert run_state(run_dir) == "done" and not (run_dir / "snapshot").exists()
-    summary = json.loads((run_dir / "summary.json").read_text())
-    (resume,) = summary["resumes"]
-    assert resume["step"] > 0 and summary["resumed_from_elapsed_s"] == resume["elapsed_s"]
-    for robot in (0, 1):
-        episodes = list(read_records(run_dir / f"robot_{robot}" / EPISODES_CSV, EpisodeRecord))
-        assert [e.episode for e in episodes] == list(range(20))
-    log = (out / "logs" / "flddpg-s0.log").read_text()
-    first_command, second_command = [line for line in log.splitlines() if line.startswith("$ ")]
-    assert "--resume" not in first_command and second_command.endswith("--resume")
-    assert "resumed from snapshot step_" in log
-    timing = json.loads((run_dir / experiment.RUN_TIMING_JSON).read_text())
-    assert timing["wall_time_s"] > summary["resumed_from_elapsed_s"]
-
-
-@pytest.mark.slow
-@together.checks("ray")
-def test_a_ray_task_whose_worker_dies_is_retried_from_the_heads_snapshot(killed_runs):
-    # Execute: a Ray experiment of one run that snapshots itself every second; once the head
-    # holds a snapshot (sent back by the worker), SIGKILL of the Ray worker running the task.
-    out, returncode, stderr = killed_runs["ray"].result(2 * RUN_TIMEOUT_S)
 
     # Assert: retried, resumed from the head's snapshot, every episode logged exactly once.
-    assert returncode == 0, stderr
+    assert process.returncode == 0, stderr
     assert "flddpg-s0: its worker was lost" in stderr
     assert "flddpg-s0: unfinished; resuming it from its snapshot step_" in stderr
     run_dir = out / "runs" / "flddpg-s0"
