@@ -3,7 +3,8 @@
 A test names the scenario it checks with :func:`checks`; the module's fixture starts the
 scenarios of the tests selected in this session (:func:`selected`) at once, and each test then
 waits for its own and asserts on what it left. Worth it only where a scenario spends its time
-on something other than the CPU (air time, a round timeout) or keeps one core of two busy.
+on something other than the CPU (air time, a round timeout, a free-running clock): CPU-bound
+runs side by side on two busy cores took as long as one after the other.
 """
 
 from __future__ import annotations
