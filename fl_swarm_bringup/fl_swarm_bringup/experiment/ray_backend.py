@@ -20,6 +20,7 @@ task running the very ``fl-swarm train ... --evaluate N`` the local pool runs.
 from __future__ import annotations
 
 import io
+import json
 import os
 import queue
 import shutil
@@ -35,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from fl_swarm_agent.durable import LATEST_FILE
 from fl_swarm_bringup.experiment.data import ExperimentError
 from fl_swarm_bringup.experiment.plan import (
     DONE,
@@ -53,7 +55,7 @@ from fl_swarm_bringup.experiment.runner import (
 )
 from fl_swarm_bringup.progress import ExperimentProgress, RunStatus
 from fl_swarm_bringup.run_lock import LOCK_FILE
-from fl_swarm_bringup.snapshot import SNAPSHOT_DIR
+from fl_swarm_bringup.snapshot import SNAPSHOT_DIR, SWARM_FILE
 
 WORKER_RUNS = Path("/fl-swarm-worker-runs")
 """Stands for the worker's own runs folder in a task's command (replaced on the worker)."""
@@ -75,8 +77,11 @@ def cpus_per_run(graph: bool) -> int:
 
 def pack_run(run_dir: Path) -> bytes:
     """``run_dir`` as a gzipped tar (without its lock file), read while the run may still
-    write: a file that vanishes mid-read (an old snapshot pruned) makes it try again."""
-    for attempt in range(5):
+    write: a file that vanishes mid-read (an old snapshot pruned) or a snapshot caught half
+    written (the archive's ``latest.json`` naming a snapshot whose ``swarm.json`` it lacks:
+    the walk listed the snapshot before it was complete and read ``latest.json`` after its
+    commit) makes it try again."""
+    for attempt in range(PACK_ATTEMPTS):
         buffer = io.BytesIO()
         try:
             with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
@@ -84,13 +89,38 @@ def pack_run(run_dir: Path) -> bytes:
                     if path.name == LOCK_FILE or not (path.is_file() or path.is_dir()):
                         continue
                     tar.add(path, arcname=str(path.relative_to(run_dir)), recursive=False)
+            archive = buffer.getvalue()
+            if _committed_snapshot_is_whole(archive):
+                return archive
         except (FileNotFoundError, tarfile.TarError, OSError):
-            if attempt == 4:
+            if attempt == PACK_ATTEMPTS - 1:
                 raise
-            time.sleep(0.2)
-            continue
-        return buffer.getvalue()
-    raise AssertionError("unreachable")
+        time.sleep(0.2)
+    raise ExperimentError(
+        f"{run_dir}: could not pack a consistent copy in {PACK_ATTEMPTS} attempts (its "
+        "latest snapshot stayed incomplete)"
+    )
+
+
+PACK_ATTEMPTS = 5
+
+
+def _committed_snapshot_is_whole(archive: bytes) -> bool:
+    """The snapshot ``snapshot/latest.json`` names, if any, is in ``archive`` with its
+    ``swarm.json`` (written last, before the commit)."""
+    with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+        names = set(tar.getnames())
+        latest = f"{SNAPSHOT_DIR}/{LATEST_FILE}"
+        if latest not in names:
+            return True
+        member = tar.extractfile(latest)
+        if member is None:
+            return False
+        try:
+            name = json.loads(member.read())["snapshot"]
+        except (ValueError, KeyError, TypeError):
+            return False
+    return f"{SNAPSHOT_DIR}/{name}/{SWARM_FILE}" in names
 
 
 def unpack_run(archive: bytes, run_dir: Path) -> None:
