@@ -68,9 +68,35 @@ def logged(run_dir, robot):
     return without_wall_time(read_records(path, EpisodeRecord))
 
 
-@pytest.mark.parametrize("strategy", ["iddpg", "flddpg", "seddpg", "snddpg"])
-def test_a_run_stopped_and_resumed_from_its_snapshot_ends_as_one_never_stopped(tmp_path, strategy):
-    config = tiny_config(strategy)
+LEARNER_OPTIONS = (
+    "ddpg.algorithm=td3",
+    "observation.history=2",
+    "observation.previous_action=true",
+    "network.obs_dim=52",
+    "training.curriculum=true",
+    "training.curriculum_start_m=1.2",
+    "training.curriculum_window=1",
+    "training.curriculum_success=0.0",
+)
+"""TD3 on a scan history and the previous command, goals widening every episode: the learner
+state a snapshot must carry beyond the paper's (the observation stack, the curriculum)."""
+
+
+@pytest.mark.parametrize(
+    ("strategy", "options"),
+    [
+        ("iddpg", ()),
+        ("flddpg", ()),
+        ("seddpg", ()),
+        ("snddpg", ()),
+        ("flddpg", LEARNER_OPTIONS),
+    ],
+    ids=["iddpg", "flddpg", "seddpg", "snddpg", "flddpg-td3-history-curriculum"],
+)
+def test_a_run_stopped_and_resumed_from_its_snapshot_ends_as_one_never_stopped(
+    tmp_path, strategy, options
+):
+    config = tiny_config(strategy, *options)
     whole = swarm(config, tmp_path / "whole").run()
 
     interrupted = tmp_path / "interrupted"
