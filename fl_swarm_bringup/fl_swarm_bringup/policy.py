@@ -171,14 +171,8 @@ def export_policy(
 
 def _bytes_per_robot(summary: dict[str, Any]) -> float | None:
     """The most any robot sent and received in training (what the per-robot budget bounds)."""
-    per_robot = summary.get("bytes_per_robot")
-    if not isinstance(per_robot, dict) or not per_robot:
-        return None
-    totals = [
-        float(v.get("total", v.get("up", 0) + v.get("down", 0))) if isinstance(v, dict) else v
-        for v in per_robot.values()
-    ]
-    return max(float(t) for t in totals)
+    per_robot = summary.get("bytes_per_robot")  # {robot id: bytes}, as summary.json writes it
+    return float(max(per_robot.values())) if isinstance(per_robot, dict) and per_robot else None
 
 
 def _training_command(run_dir: Path) -> str:
