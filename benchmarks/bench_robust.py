@@ -24,7 +24,6 @@ import os
 import platform
 import shlex
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -101,6 +100,19 @@ def result_of(runs: Path, scale: str, name: str, seed: int) -> dict[str, Any]:
     }
 
 
+def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
+    """Every run's result: from its run folder when it is here, else as the results file already
+    holds it (runs/ is scratch and may be gone; the file is the record)."""
+    recorded = json.loads(out.read_text())["results"] if out.is_file() else []
+    by_key = {(r["variant"], r["seed"]): r for r in recorded}
+    for path in sorted(runs.glob(f"*-s*/{VALIDATION_JSON}")):
+        name, _, seed = path.parent.name.rpartition("-s")
+        if name in VARIANTS and seed.isdigit():
+            by_key[(name, int(seed))] = result_of(runs, scale, name, int(seed))
+    order = list(VARIANTS)
+    return sorted(by_key.values(), key=lambda r: (order.index(r["variant"]), r["seed"]))
+
+
 def plot(results: list[dict[str, Any]], out: Path, scale: str) -> None:
     import matplotlib
 
@@ -169,12 +181,8 @@ def main() -> int:
                     failed.append(key)
                 verdict = "done" if ok else f"FAILED ({process.returncode})"
                 print(f"[{time.monotonic() - started:6.0f} s] {verdict} {key[0]}-s{key[1]}")
-    results = [
-        result_of(runs, args.scale, name, seed)
-        for name in VARIANTS
-        for seed in range(args.seeds)
-        if (run_dir(runs, name, seed) / VALIDATION_JSON).is_file()
-    ]
+    out = OUT / f"ablation-{args.scale}.json"
+    results = merged_results(out, runs, args.scale)
     print(f"\n{'variant':<28} {'rooms':>6} {'solo':>6} {'swarm':>6} {'coll.':>6} {'timeout':>8}")
     for r in results:
         v = r["validation"]
@@ -185,11 +193,13 @@ def main() -> int:
             + f" {100 * rooms['collision_rate']:5.0f}% {100 * rooms['timeout_rate']:7.0f}%"
         )
     OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / f"ablation-{args.scale}.json"
     out.write_text(
         json.dumps(
             {
-                "command": "python benchmarks/bench_robust.py " + " ".join(sys.argv[1:]),
+                # every run of the file, whichever invocations made them (each run's own
+                # command is beside its result)
+                "command": f"python benchmarks/bench_robust.py --scale {args.scale} "
+                f"--seeds {1 + max(r['seed'] for r in results)}",
                 "base": dict(zip(("arguments", "overrides"), scale_base(args.scale), strict=True)),
                 "episode_set": "validation",
                 "machine": f"{platform.machine()}, {os.cpu_count()} cores",
