@@ -6,7 +6,9 @@ packaged ``make_run.yaml`` at 50 × 250 with its fitted exploration, or ``120x25
 defaults at 120 × 250 with the random-action decay fitted to that length), the ``improved``
 recipe (``experiment/recipes.yaml``) and the variant's overrides, then ``fl-swarm evaluate RUN
 --set validation`` (50 episodes per robot in the training rooms and the unseen arena, solo and
-swarm). Nothing here is a reported result: the chosen recipe is reported once, on ``test``.
+swarm) under the training episodes' 25 s limit and under the paper's 102 s (``--steps 1024``,
+the limit issue 21's goal is stated at). Nothing here is a reported result: the chosen recipe is
+reported once, on ``test``.
 
 Runs go ``--jobs`` at a time with one torch thread each; a run whose validation file exists is
 kept (the script resumes). Writes ``benchmarks/results/robust/ablation-<scale>.json`` (per run:
@@ -38,6 +40,10 @@ from fl_swarm_bringup.experiment.plan import fitted_random_action_decay
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "robust"
 VALIDATION_JSON = "evaluation-validation.json"
+PAPER_LIMIT_STEPS = 1024
+VALIDATION_102S_JSON = f"evaluation-validation-steps{PAPER_LIMIT_STEPS}.json"
+EVALUATIONS = {"validation": VALIDATION_JSON, "validation_102s": VALIDATION_102S_JSON}
+"""Result key → the run's evaluation file (both on validation episodes)."""
 LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
 
 
@@ -70,34 +76,45 @@ def run_dir(runs: Path, name: str, seed: int) -> Path:
 
 
 def commands(fl: str, runs: Path, scale: str, name: str, seed: int) -> tuple[list[str], ...]:
-    """Train the variant, then evaluate it on the validation episodes."""
+    """Train the variant, then evaluate it on the validation episodes under 25 s and 102 s."""
     arguments, overrides = scale_base(scale)
     path = run_dir(runs, name, seed)
     train = [fl, "train", "--in-process", *arguments, "--seed", str(seed)]
     train += ["--runs-dir", str(runs), "--name", path.name]
     for override in (*overrides, *VARIANTS[name]):
         train += ["--set", override]
-    return train, [fl, "evaluate", str(path), "--set", "validation"]
+    evaluate = [fl, "evaluate", str(path), "--set", "validation"]
+    return train, evaluate, [*evaluate, "--steps", str(PAPER_LIMIT_STEPS)]
+
+
+def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
+    """Success / collision / timeout rate per layout and mode of an evaluation file."""
+    layouts = json.loads(path.read_text())["layouts"]
+    keys = ("success_rate", "collision_rate", "timeout_rate")
+    return {layout: {k: layouts[layout][k] for k in keys} for layout in LAYOUTS}
 
 
 def result_of(runs: Path, scale: str, name: str, seed: int) -> dict[str, Any]:
     path = run_dir(runs, name, seed)
-    layouts = json.loads((path / VALIDATION_JSON).read_text())["layouts"]
     summary = json.loads((path / "summary.json").read_text())
-    train, evaluate = commands("fl-swarm", runs.relative_to(ROOT), scale, name, seed)
+    train, *evaluations = commands("fl-swarm", runs.relative_to(ROOT), scale, name, seed)
     return {
         "variant": name,
         "seed": seed,
         "overrides": list(VARIANTS[name]),
-        "command": f"{shlex.join(train)} && {shlex.join(evaluate)}",
-        "validation": {
-            layout: {k: layouts[layout][k] for k in ("success_rate", "collision_rate")}
-            | {"timeout_rate": layouts[layout]["timeout_rate"]}
-            for layout in LAYOUTS
+        "command": " && ".join(shlex.join(c) for c in (train, *evaluations)),
+        **{
+            key: outcome_rates(path / file)
+            for key, file in EVALUATIONS.items()
+            if (path / file).is_file()
         },
         "training": training_tail(path),
         "training_wall_time_s": summary.get("wall_time_s"),
     }
+
+
+def evaluated(path: Path) -> bool:
+    return all((path / file).is_file() for file in EVALUATIONS.values())
 
 
 def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
@@ -113,27 +130,54 @@ def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
     return sorted(by_key.values(), key=lambda r: (order.index(r["variant"]), r["seed"]))
 
 
+LIMITS = {"validation": "25 s (training's limit)", "validation_102s": "102 s (the goal's limit)"}
+
+
 def plot(results: list[dict[str, Any]], out: Path, scale: str) -> None:
+    """Validation success per run, layout and mode: one panel per time limit."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 0.45 * len(results) + 1.8))
+    fig, axes = plt.subplots(
+        1, len(LIMITS), figsize=(13, 0.45 * len(results) + 1.8), sharey=True, squeeze=False
+    )
     y = np.arange(len(results))
-    for offset, layout in zip((-0.27, 0.0, 0.27), LAYOUTS, strict=True):
-        values = [100 * r["validation"][layout]["success_rate"] for r in results]
-        ax.barh(y + offset, values, height=0.27, label=layout)
-    ax.set_yticks(y, [f"{r['variant']} s{r['seed']}" for r in results])
-    ax.invert_yaxis()
-    ax.set_xlim(0, 100)
-    ax.axvline(90, color="grey", linestyle=":", label="issue 21's goal (90 %)")
-    ax.set_xlabel("validation success [%]")
-    ax.set_title(f"FLDDPG, improved recipe at {scale} scale: one change at a time (validation)")
-    ax.legend(fontsize=8, loc="lower right")
+    for ax, (key, limit) in zip(axes[0], LIMITS.items(), strict=True):
+        for offset, layout in zip((-0.27, 0.0, 0.27), LAYOUTS, strict=True):
+            values = [100 * r[key][layout]["success_rate"] if key in r else 0 for r in results]
+            ax.barh(y + offset, values, height=0.27, label=layout)
+        for row, r in enumerate(results):
+            if key not in r:
+                ax.text(2, row, "not evaluated", va="center", fontsize=8, color="grey")
+        ax.set_yticks(y, [f"{r['variant']} s{r['seed']}" for r in results])
+        ax.set_xlim(0, 100)
+        ax.axvline(90, color="grey", linestyle=":", label="issue 21's goal (90 %)")
+        ax.set_xlabel(f"validation success [%], {limit}")
+    axes[0][0].invert_yaxis()
+    axes[0][-1].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"FLDDPG, improved recipe at {scale} scale: one change at a time (validation)")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def print_table(results: list[dict[str, Any]]) -> None:
+    print(
+        f"\n{'variant':<24} {'limit':>6} {'rooms':>6} {'solo':>6} {'swarm':>6} {'coll.':>6}"
+        f" {'timeout':>8}"
+    )
+    for r in results:
+        for key, limit in (("validation", "25 s"), ("validation_102s", "102 s")):
+            if key not in r:
+                continue
+            v, rooms = r[key], r[key]["train_4x4"]
+            print(
+                f"{r['variant'] + ' s' + str(r['seed']):<24} {limit:>6} "
+                + " ".join(f"{100 * v[layout]['success_rate']:5.0f}%" for layout in LAYOUTS)
+                + f" {100 * rooms['collision_rate']:5.0f}% {100 * rooms['timeout_rate']:7.0f}%"
+            )
 
 
 def main() -> int:
@@ -151,7 +195,7 @@ def main() -> int:
         (name, seed)
         for seed in range(args.seeds)
         for name in names
-        if not args.report_only and not (run_dir(runs, name, seed) / VALIDATION_JSON).is_file()
+        if not args.report_only and not evaluated(run_dir(runs, name, seed))
     ]
     runs.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -161,12 +205,17 @@ def main() -> int:
         while todo and len(running) < args.jobs:
             name, seed = todo.pop(0)
             path = run_dir(runs, name, seed)
-            train, evaluate = commands(fl, runs, args.scale, name, seed)
-            if (path / "summary.json").is_file():
-                script = shlex.join(evaluate)  # trained already: only evaluate
-            else:
-                resume = ["--resume"] if (path / "config.yaml").is_file() else []
-                script = f"{shlex.join([*train, *resume])} && {shlex.join(evaluate)}"
+            train, *evaluations = commands(fl, runs, args.scale, name, seed)
+            steps = [
+                evaluate
+                for evaluate, file in zip(evaluations, EVALUATIONS.values(), strict=True)
+                if not (path / file).is_file()
+            ]
+            if not (path / "summary.json").is_file():  # else trained already: only evaluate
+                steps.insert(
+                    0, [*train, *(["--resume"] if (path / "config.yaml").is_file() else [])]
+                )
+            script = " && ".join(shlex.join(step) for step in steps)
             log = open(runs / f"{path.name}.log", "ab")  # noqa: SIM115
             running[(name, seed)] = subprocess.Popen(
                 ["sh", "-c", script], stdout=log, stderr=log, env=env
@@ -183,15 +232,7 @@ def main() -> int:
                 print(f"[{time.monotonic() - started:6.0f} s] {verdict} {key[0]}-s{key[1]}")
     out = OUT / f"ablation-{args.scale}.json"
     results = merged_results(out, runs, args.scale)
-    print(f"\n{'variant':<28} {'rooms':>6} {'solo':>6} {'swarm':>6} {'coll.':>6} {'timeout':>8}")
-    for r in results:
-        v = r["validation"]
-        rooms = v["train_4x4"]
-        print(
-            f"{r['variant'] + ' s' + str(r['seed']):<28} "
-            + " ".join(f"{100 * v[layout]['success_rate']:5.0f}%" for layout in LAYOUTS)
-            + f" {100 * rooms['collision_rate']:5.0f}% {100 * rooms['timeout_rate']:7.0f}%"
-        )
+    print_table(results)
     OUT.mkdir(parents=True, exist_ok=True)
     out.write_text(
         json.dumps(
