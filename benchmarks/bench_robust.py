@@ -10,12 +10,18 @@ swarm) under the training episodes' 25 s limit and under the paper's 102 s (``--
 the limit issue 21's goal is stated at). Nothing here is a reported result: the chosen recipe is
 reported once, on ``test``.
 
-Runs go ``--jobs`` at a time with one torch thread each; a run whose validation file exists is
-kept (the script resumes). Writes ``benchmarks/results/robust/ablation-<scale>.json`` (per run:
-overrides, validation success / collision / timeout rates, the last 10 training episodes,
-training wall time, the command) and ``ablation-<scale>.png``.
+A variant may combine others with ``+`` (``curriculum+step_cost_0.02``: both changes). Runs go
+``--jobs`` at a time with one torch thread each; a run whose evaluation files exist is kept (the
+script resumes). Writes ``benchmarks/results/robust/ablation-<scale>.json`` (per run: overrides,
+validation success / collision / timeout rates, the last 10 training episodes, training wall
+time, the command) and ``ablation-<scale>.png``.
+
+``--test`` is for the variant chosen on those files, once: it also evaluates its runs on the
+``test`` episodes under both limits and writes them apart, to ``test-<scale>.json``, the only
+file here that reports a result.
 
     python benchmarks/bench_robust.py [--scale make_run] [--seeds 1] [--only NAME ...] [--jobs 2]
+    python benchmarks/bench_robust.py --only CHOSEN --seeds 5 --test
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import os
 import platform
 import shlex
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -44,6 +51,11 @@ PAPER_LIMIT_STEPS = 1024
 VALIDATION_102S_JSON = f"evaluation-validation-steps{PAPER_LIMIT_STEPS}.json"
 EVALUATIONS = {"validation": VALIDATION_JSON, "validation_102s": VALIDATION_102S_JSON}
 """Result key → the run's evaluation file (both on validation episodes)."""
+TEST_EVALUATIONS = {
+    "test": "evaluation.json",
+    "test_102s": f"evaluation-steps{PAPER_LIMIT_STEPS}.json",
+}
+"""The same on the test episodes (``--test``)."""
 LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
 
 
@@ -71,20 +83,37 @@ VARIANTS: dict[str, tuple[str, ...]] = {
 """Variant name → overrides on top of the scale's base and the improved recipe."""
 
 
+def variant_overrides(name: str) -> tuple[str, ...]:
+    """A variant's overrides; ``a+b`` is both variants' changes."""
+    return tuple(o for part in name.split("+") for o in VARIANTS[part])
+
+
+def variant_name(text: str) -> str:
+    unknown = [part for part in text.split("+") if part not in VARIANTS]
+    if unknown:
+        known = ", ".join(VARIANTS)
+        raise argparse.ArgumentTypeError(f"unknown variant {', '.join(unknown)} (known: {known})")
+    return text
+
+
 def run_dir(runs: Path, name: str, seed: int) -> Path:
     return runs / f"{name}-s{seed}"
 
 
 def commands(fl: str, runs: Path, scale: str, name: str, seed: int) -> tuple[list[str], ...]:
-    """Train the variant, then evaluate it on the validation episodes under 25 s and 102 s."""
+    """Train the variant, then evaluate it on the validation (and test) episodes under 25 s and
+    102 s: the training command, then one evaluation command per key of ``EVALUATIONS`` and
+    ``TEST_EVALUATIONS``."""
     arguments, overrides = scale_base(scale)
     path = run_dir(runs, name, seed)
     train = [fl, "train", "--in-process", *arguments, "--seed", str(seed)]
     train += ["--runs-dir", str(runs), "--name", path.name]
-    for override in (*overrides, *VARIANTS[name]):
+    for override in (*overrides, *variant_overrides(name)):
         train += ["--set", override]
-    evaluate = [fl, "evaluate", str(path), "--set", "validation"]
-    return train, evaluate, [*evaluate, "--steps", str(PAPER_LIMIT_STEPS)]
+    limit = ["--steps", str(PAPER_LIMIT_STEPS)]
+    validate = [fl, "evaluate", str(path), "--set", "validation"]
+    test = [fl, "evaluate", str(path), "--set", "test"]
+    return train, validate, [*validate, *limit], test, [*test, *limit]
 
 
 def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
@@ -94,27 +123,32 @@ def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
     return {layout: {k: layouts[layout][k] for k in keys} for layout in LAYOUTS}
 
 
-def result_of(runs: Path, scale: str, name: str, seed: int) -> dict[str, Any]:
+def result_of(
+    runs: Path, scale: str, name: str, seed: int, *, test: bool = False
+) -> dict[str, Any]:
     path = run_dir(runs, name, seed)
     summary = json.loads((path / "summary.json").read_text())
     train, *evaluations = commands("fl-swarm", runs.relative_to(ROOT), scale, name, seed)
+    files = EVALUATIONS | TEST_EVALUATIONS if test else EVALUATIONS
+    done = [
+        (key, command)
+        for (key, file), command in zip(files.items(), evaluations, strict=False)
+        if (path / file).is_file()
+    ]
     return {
         "variant": name,
         "seed": seed,
-        "overrides": list(VARIANTS[name]),
-        "command": " && ".join(shlex.join(c) for c in (train, *evaluations)),
-        **{
-            key: outcome_rates(path / file)
-            for key, file in EVALUATIONS.items()
-            if (path / file).is_file()
-        },
+        "overrides": list(variant_overrides(name)),
+        "command": " && ".join(shlex.join(c) for c in (train, *(c for _, c in done))),
+        **{key: outcome_rates(path / files[key]) for key, _ in done},
+        "protocol": json.loads((path / VALIDATION_JSON).read_text())["protocol"],
         "training": training_tail(path),
         "training_wall_time_s": summary.get("wall_time_s"),
     }
 
 
-def evaluated(path: Path) -> bool:
-    return all((path / file).is_file() for file in EVALUATIONS.values())
+def evaluated(path: Path, files: dict[str, str]) -> bool:
+    return all((path / file).is_file() for file in files.values())
 
 
 def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
@@ -124,10 +158,15 @@ def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
     by_key = {(r["variant"], r["seed"]): r for r in recorded}
     for path in sorted(runs.glob(f"*-s*/{VALIDATION_JSON}")):
         name, _, seed = path.parent.name.rpartition("-s")
-        if name in VARIANTS and seed.isdigit():
+        if all(part in VARIANTS for part in name.split("+")) and seed.isdigit():
             by_key[(name, int(seed))] = result_of(runs, scale, name, int(seed))
-    order = list(VARIANTS)
-    return sorted(by_key.values(), key=lambda r: (order.index(r["variant"]), r["seed"]))
+    return sorted(by_key.values(), key=lambda r: (variant_order(r["variant"]), r["seed"]))
+
+
+def variant_order(name: str) -> tuple[int, ...]:
+    """Single changes in ``VARIANTS`` order, then combinations by their parts."""
+    parts = name.split("+")
+    return (len(parts), *(list(VARIANTS).index(part) for part in parts))
 
 
 LIMITS = {"validation": "25 s (training's limit)", "validation_102s": "102 s (the goal's limit)"}
@@ -185,17 +224,21 @@ def main() -> int:
     parser.add_argument("--scale", choices=("make_run", "120x250"), default="make_run")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--only", nargs="+", choices=sorted(VARIANTS))
+    parser.add_argument("--only", nargs="+", type=variant_name, metavar="VARIANT[+VARIANT]")
+    parser.add_argument("--test", action="store_true", help="also the test episodes (once)")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
+    if args.test and not args.only:
+        parser.error("--test reports the chosen variant: name it with --only")
     runs = ROOT / "runs" / f"robust-{args.scale}"
     fl = str(ROOT / "install" / "fl_swarm_bringup" / "lib" / "fl_swarm_bringup" / "fl-swarm")
     names = args.only or list(VARIANTS)
+    files = EVALUATIONS | TEST_EVALUATIONS if args.test else EVALUATIONS
     todo = [
         (name, seed)
         for seed in range(args.seeds)
         for name in names
-        if not args.report_only and not evaluated(run_dir(runs, name, seed))
+        if not args.report_only and not evaluated(run_dir(runs, name, seed), files)
     ]
     runs.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -208,7 +251,7 @@ def main() -> int:
             train, *evaluations = commands(fl, runs, args.scale, name, seed)
             steps = [
                 evaluate
-                for evaluate, file in zip(evaluations, EVALUATIONS.values(), strict=True)
+                for evaluate, file in zip(evaluations, files.values(), strict=False)
                 if not (path / file).is_file()
             ]
             if not (path / "summary.json").is_file():  # else trained already: only evaluate
@@ -230,28 +273,45 @@ def main() -> int:
                     failed.append(key)
                 verdict = "done" if ok else f"FAILED ({process.returncode})"
                 print(f"[{time.monotonic() - started:6.0f} s] {verdict} {key[0]}-s{key[1]}")
+    OUT.mkdir(parents=True, exist_ok=True)
     out = OUT / f"ablation-{args.scale}.json"
     results = merged_results(out, runs, args.scale)
     print_table(results)
-    OUT.mkdir(parents=True, exist_ok=True)
+    invocation = shlex.join(["python", "benchmarks/bench_robust.py", *sys.argv[1:]])
+    write_results(out, args.scale, "validation", results, invocation)
+    plot(results, OUT / f"ablation-{args.scale}.png", args.scale)
+    print(f"results: {out}")
+    if args.test:
+        tested = [
+            result_of(runs, args.scale, name, seed, test=True)
+            for name in names
+            for seed in range(args.seeds)
+            if evaluated(run_dir(runs, name, seed), files)
+        ]
+        test_out = OUT / f"test-{args.scale}.json"
+        write_results(test_out, args.scale, "validation and test", tested, invocation)
+        print(f"test results: {test_out}")
+    return 1 if failed else 0
+
+
+def write_results(
+    out: Path, scale: str, episode_sets: str, results: list[dict[str, Any]], invocation: str
+) -> None:
+    """The results file, with every invocation that made its runs (each run's own command is
+    beside its result)."""
+    previous = json.loads(out.read_text()).get("invocations", []) if out.is_file() else []
     out.write_text(
         json.dumps(
             {
-                # every run of the file, whichever invocations made them (each run's own
-                # command is beside its result)
-                "command": f"python benchmarks/bench_robust.py --scale {args.scale} "
-                f"--seeds {1 + max(r['seed'] for r in results)}",
-                "base": dict(zip(("arguments", "overrides"), scale_base(args.scale), strict=True)),
-                "episode_set": "validation",
+                "invocations": [*previous, *([invocation] if invocation not in previous else [])],
+                "base": dict(zip(("arguments", "overrides"), scale_base(scale), strict=True)),
+                "episode_sets": episode_sets,
                 "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                 "results": results,
             },
             indent=1,
         )
     )
-    plot(results, OUT / f"ablation-{args.scale}.png", args.scale)
-    print(f"results: {out}")
-    return 1 if failed else 0
 
 
 if __name__ == "__main__":

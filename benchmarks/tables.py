@@ -52,6 +52,7 @@ BEST_AFTER = "issue19-best-recipe-after"
 PAPER_RUN_ISSUE19 = "paper-flddpg-inproc-issue19"  # the paper recipe, one seed, issue 19's build
 PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper_flddpg.py)
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
+ROBUST_ABLATION = "robust/ablation-make_run.json"  # issue 21's search (bench_robust.py)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
     ("2 m of laser (`observation.clip_range=2.0`)", "experiment-improved-clip2-120x250", False),
@@ -1277,6 +1278,51 @@ def yardstick() -> str:
         f"`{PAPER_SEEDS}/s<N>` (`python benchmarks/bench_paper_flddpg.py`, two side by side, "
         "one thread each).",
         *([f"Not run yet: {'; '.join(missing)}."] if missing else []),
+    )
+
+
+ROBUST_LIMITS = (("validation", "25 s"), ("validation_102s", "102 s"))
+ROBUST_LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
+
+
+@table("robust-ablation", ROBUST_ABLATION)
+def robust_ablation() -> str:
+    data = read_json(ROBUST_ABLATION)
+    rows = []
+    for run in data["results"]:
+        change = ", ".join(f"`{o}`" for o in run["overrides"]) or "none (`improved`)"
+        cells = [f"{run['variant']}: {change}", str(run["seed"])]
+        for key, _ in ROBUST_LIMITS:
+            rates = run.get(key)
+            if rates is None:
+                cells += ["not evaluated", "–"]
+                continue
+            rooms = rates["train_4x4"]
+            cells.append(
+                " / ".join(points(rates[layout]["success_rate"]) for layout in ROBUST_LAYOUTS)
+                + " %"
+            )
+            cells.append(f"{points(rooms['collision_rate'])} / {points(rooms['timeout_rate'])} %")
+        cells.append(f"{run['training_wall_time_s'] / 60:.0f} min")
+        rows.append(cells)
+    protocols = sorted({run["protocol"] for run in data["results"]})
+    header = ["variant: change on `improved`", "seed"]
+    for _, limit in ROBUST_LIMITS:
+        header += [
+            f"success rooms / solo / swarm, {limit}",
+            f"collisions / timeouts, rooms, {limit}",
+        ]
+    header.append("training")
+    return markdown(
+        header,
+        rows,
+        f"Protocol {', '.join(map(str, protocols))}, **`validation` episodes** (50 per robot and "
+        "mode): these chose the recipe and are not its result. FLDDPG, 4 robots (8 for "
+        "robots_8), `make_run.yaml` (50 × 250) with the `improved` recipe's overrides "
+        f"({', '.join(f'`{o}`' for o in data['base']['overrides'])}). Commands: "
+        + "; ".join(f"`{c}`" for c in data["invocations"])
+        + f"; each run's own command is beside it in `benchmarks/results/{ROBUST_ABLATION}`. "
+        "Training times are with two runs side by side on the two cores.",
     )
 
 
