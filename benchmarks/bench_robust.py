@@ -155,7 +155,7 @@ def merged_results(out: Path, runs: Path, scale: str) -> list[dict[str, Any]]:
     """Every run's result: from its run folder when it is here, else as the results file already
     holds it (runs/ is scratch and may be gone; the file is the record)."""
     recorded = json.loads(out.read_text())["results"] if out.is_file() else []
-    by_key = {(r["variant"], r["seed"]): r for r in recorded}
+    by_key = {(r["variant"], r["seed"]): r for r in recorded}  # with any notes added by hand
     for path in sorted(runs.glob(f"*-s*/{VALIDATION_JSON}")):
         name, _, seed = path.parent.name.rpartition("-s")
         if all(part in VARIANTS for part in name.split("+")) and seed.isdigit():

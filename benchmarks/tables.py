@@ -1290,7 +1290,7 @@ def robust_ablation() -> str:
     data = read_json(ROBUST_ABLATION)
     rows = []
     for run in data["results"]:
-        change = ", ".join(f"`{o}`" for o in run["overrides"]) or "none (`improved`)"
+        change = ", ".join(f"`{o}`" for o in run["overrides"]) or "none"
         cells = [f"{run['variant']}: {change}", str(run["seed"])]
         for key, _ in ROBUST_LIMITS:
             rates = run.get(key)
@@ -1303,7 +1303,10 @@ def robust_ablation() -> str:
                 + " %"
             )
             cells.append(f"{points(rooms['collision_rate'])} / {points(rooms['timeout_rate'])} %")
-        cells.append(f"{run['training_wall_time_s'] / 60:.0f} min")
+        loaded = "machine_load" in run  # ran beside other work: an upper bound
+        cells.append(
+            f"{run['training_wall_time_s'] / 60:.0f} min" + (" (loaded)" if loaded else "")
+        )
         rows.append(cells)
     protocols = sorted({run["protocol"] for run in data["results"]})
     header = ["variant: change on `improved`", "seed"]
@@ -1322,7 +1325,8 @@ def robust_ablation() -> str:
         f"({', '.join(f'`{o}`' for o in data['base']['overrides'])}). Commands: "
         + "; ".join(f"`{c}`" for c in data["invocations"])
         + f"; each run's own command is beside it in `benchmarks/results/{ROBUST_ABLATION}`. "
-        "Training times are with two runs side by side on the two cores.",
+        "Training times are with two runs side by side on the two cores (three at times for "
+        "the finalists); *loaded*: beside more work, an upper bound (the run's `machine_load`).",
     )
 
 
