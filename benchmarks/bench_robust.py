@@ -77,7 +77,9 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "history_3": ("observation.history=3", "network.obs_dim=74"),
     "curriculum": ("training.curriculum=true",),
     "fl4sr_code_reward": ("reward.kind=fl4sr_code",),
-    "step_cost_0.02": ("reward.step_cost=0.02",),
+    "step_cost_0.02": tuple(  # the recipe this search chose: one place for its overrides
+        o for o in RECIPES["improved_step_cost"].overrides if o not in RECIPES["improved"].overrides
+    ),
     "robots_8": ("training.num_robots=8",),
 }
 """Variant name → overrides on top of the scale's base and the improved recipe."""

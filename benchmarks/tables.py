@@ -53,6 +53,7 @@ PAPER_RUN_ISSUE19 = "paper-flddpg-inproc-issue19"  # the paper recipe, one seed,
 PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper_flddpg.py)
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 ROBUST_ABLATION = "robust/ablation-make_run.json"  # issue 21's search (bench_robust.py)
+ROBUST_TEST = "robust/test-make_run.json"  # the variant chosen there, on test (--test)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
     ("2 m of laser (`observation.clip_range=2.0`)", "experiment-improved-clip2-120x250", False),
@@ -1327,6 +1328,108 @@ def robust_ablation() -> str:
         + f"; each run's own command is beside it in `benchmarks/results/{ROBUST_ABLATION}`. "
         "Training times are with two runs side by side on the two cores (three at times for "
         "the finalists); *loaded*: beside more work, an upper bound (the run's `machine_load`).",
+    )
+
+
+GOAL_ROOMS, GOAL_SOLO, GOAL_COLLISIONS = 0.90, 0.85, 0.05
+"""Issue 21's goal on every seed, at 102 s: success in the rooms and the unseen arena (solo),
+collisions in the rooms."""
+
+
+@table("robust-test", ROBUST_TEST)
+def robust_test() -> str:
+    data = read_json(ROBUST_TEST)
+    runs = sorted(data["results"], key=lambda r: r["seed"])
+    variants = sorted({r["variant"] for r in runs})
+    if len(variants) != 1:
+        raise TableError(f"{ROBUST_TEST} must hold one chosen variant, not {variants}")
+    rows = []
+    for key, limit in (("test", "25 s"), ("test_102s", "102 s")):
+        for run in runs:
+            rates = run[key]
+            rooms = rates["train_4x4"]
+            met = (
+                rooms["success_rate"] >= GOAL_ROOMS
+                and rates["eval_real_4x3-solo"]["success_rate"] >= GOAL_SOLO
+                and rooms["collision_rate"] <= GOAL_COLLISIONS
+            )
+            rows.append(
+                [
+                    limit,
+                    f"seed {run['seed']}",
+                    *(pct(rates[layout]["success_rate"]) for layout in ROBUST_LAYOUTS),
+                    " / ".join(points(rates[layout]["collision_rate"]) for layout in ROBUST_LAYOUTS)
+                    + " %",
+                    " / ".join(points(rates[layout]["timeout_rate"]) for layout in ROBUST_LAYOUTS)
+                    + " %",
+                    ("yes" if met else "no") if key == "test_102s" else "",
+                ]
+            )
+        rows.append(
+            [
+                limit,
+                f"**{len(runs)} seeds**",
+                *(
+                    _spread([r[key][layout]["success_rate"] for r in runs])
+                    for layout in ROBUST_LAYOUTS
+                ),
+                "",
+                "",
+                "",
+            ]
+        )
+    header = [
+        "limit",
+        "seed",
+        "success, rooms",
+        "success, solo",
+        "success, swarm",
+        "collisions r / so / sw",
+        "timeouts r / so / sw",
+        "goal met",
+    ]
+    return markdown(
+        header,
+        rows,
+        f"Protocol 2, **`test` episodes**, 50 per robot and mode; `{variants[0]}` "
+        f"({', '.join(f'`{o}`' for o in runs[0]['overrides'])} on `improved`) at `make_run` "
+        "scale, chosen on the validation rows above. Goal met: at 102 s, rooms "
+        f"≥ {points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions in the rooms "
+        f"≤ {points(GOAL_COLLISIONS)} %. Commands: "
+        + "; ".join(f"`{c}`" for c in data["invocations"])
+        + f" (each run's own in `benchmarks/results/{ROBUST_TEST}`).",
+    )
+
+
+@table("readme-robust", ROBUST_TEST)
+def readme_robust() -> str:
+    """One line for the README: issue 21's chosen recipe on test, against its goal."""
+    data = read_json(ROBUST_TEST)
+    runs = data["results"]
+    variant = runs[0]["variant"]
+
+    def figure(key: str, layout: str) -> str:
+        return _spread([r[key][layout]["success_rate"] for r in runs])
+
+    met = sum(
+        r["test_102s"]["train_4x4"]["success_rate"] >= GOAL_ROOMS
+        and r["test_102s"]["eval_real_4x3-solo"]["success_rate"] >= GOAL_SOLO
+        and r["test_102s"]["train_4x4"]["collision_rate"] <= GOAL_COLLISIONS
+        for r in runs
+    )
+    minutes = statistics.median(r["training_wall_time_s"] for r in runs) / 60
+    return (
+        f"**Issue 21's recipe** (`--recipe improved_step_cost`: `improved` and "
+        f"{', '.join(f'`{o}`' for o in runs[0]['overrides'])}, chosen on `validation` episodes "
+        f"as `{variant}`) at `make_run` scale (50 episodes ≤ 250 steps, {minutes:.0f} min of "
+        f"training per run, median), on `test` episodes under the paper's 102 s, over "
+        f"{len(runs)} seeds: rooms {figure('test_102s', 'train_4x4')}, unseen arena solo "
+        f"{figure('test_102s', 'eval_real_4x3-solo')}, swarm "
+        f"{figure('test_102s', 'eval_real_4x3-swarm')}. Its goal (rooms ≥ "
+        f"{points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions ≤ "
+        f"{points(GOAL_COLLISIONS)} % on every seed) is met on {met} of {len(runs)} seeds; "
+        "per seed and under 25 s: "
+        "[docs/benchmarks.md](docs/benchmarks.md#the-chosen-recipe-on-test).\n"
     )
 
 

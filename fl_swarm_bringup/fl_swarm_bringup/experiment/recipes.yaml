@@ -75,3 +75,13 @@ recipes:
     extends: improved
     overrides:
       - network.action_low=[0.05,-1.5707963267948966]
+  improved_step_cost:
+    description: the improved recipe, and a cost of 0.02 on every control step
+    why: >-
+      Issue 21's search (benchmarks/bench_robust.py, validation episodes): with `improved` alone
+      robots learn to stand still or creep (most failures are timeouts); a small cost on every
+      step makes standing worth less than driving to the goal. Chosen on five seeds' validation
+      episodes; its test results are in benchmarks/results/robust/test-make_run.json.
+    extends: improved
+    overrides:
+      - reward.step_cost=0.02
