@@ -1326,8 +1326,9 @@ def robust_ablation() -> str:
         f"({', '.join(f'`{o}`' for o in data['base']['overrides'])}). Commands: "
         + "; ".join(f"`{c}`" for c in data["invocations"])
         + f"; each run's own command is beside it in `benchmarks/results/{ROBUST_ABLATION}`. "
-        "Training times are with two runs side by side on the two cores (three at times for "
-        "the finalists); *loaded*: beside more work, an upper bound (the run's `machine_load`).",
+        "Training times are with two runs side by side on the two cores (three or four at "
+        "times for the finalists); *loaded*: beside more work, an upper bound (the run's "
+        "`machine_load`).",
     )
 
 
