@@ -26,6 +26,7 @@ from typing import Any
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 
@@ -46,6 +47,26 @@ from fl_swarm_sim.node_config import known_layout
 
 STAMPED = (LaserScan, PoseStamped, TwistStamped)
 """Types logged at their header's stamp."""
+
+
+RECORDER_QUEUE_DEPTH = 1000
+"""Samples each of the recorder's readers holds while its callback is busy (a chunk written, a
+first message of a type): the publishers' own depth (5 for lockstep scans) lost 17 steps of one
+robot's scans in a CI run when the recorder stalled while the lockstep sim ran on without it.
+The depth only sizes this reader's cache; matching with the publishers is unchanged."""
+
+
+def deep_queue(qos: QoSProfile) -> QoSProfile:
+    """``qos`` with a keep-last queue of :data:`RECORDER_QUEUE_DEPTH` samples (keep-all
+    profiles are deep already)."""
+    if qos.history == HistoryPolicy.KEEP_ALL:
+        return qos
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=max(qos.depth, RECORDER_QUEUE_DEPTH),
+        reliability=qos.reliability,
+        durability=qos.durability,
+    )
 
 
 class RecorderConfigError(ParameterError):
@@ -113,7 +134,7 @@ class RecorderNode(Node):
         wanted.append((status, UInt8MultiArray, FEDERATED_READER_QOS[status]))
         self._recorded = {
             topic: self.create_subscription(
-                msg_type, topic, self._on_message(topic, msg_type), qos, raw=True
+                msg_type, topic, self._on_message(topic, msg_type), deep_queue(qos), raw=True
             )
             for topic, msg_type, qos in wanted
         }
