@@ -1337,6 +1337,16 @@ GOAL_ROOMS, GOAL_SOLO, GOAL_COLLISIONS = 0.90, 0.85, 0.05
 collisions in the rooms."""
 
 
+def goal_met(rates: Mapping[str, Mapping[str, float]]) -> bool:
+    """Whether one seed's evaluation (rates per layout and mode) meets issue 21's goal."""
+    rooms = rates["train_4x4"]
+    return (
+        rooms["success_rate"] >= GOAL_ROOMS
+        and rates["eval_real_4x3-solo"]["success_rate"] >= GOAL_SOLO
+        and rooms["collision_rate"] <= GOAL_COLLISIONS
+    )
+
+
 @table("robust-test", ROBUST_TEST)
 def robust_test() -> str:
     data = read_json(ROBUST_TEST)
@@ -1348,12 +1358,6 @@ def robust_test() -> str:
     for key, limit in (("test", "25 s"), ("test_102s", "102 s")):
         for run in runs:
             rates = run[key]
-            rooms = rates["train_4x4"]
-            met = (
-                rooms["success_rate"] >= GOAL_ROOMS
-                and rates["eval_real_4x3-solo"]["success_rate"] >= GOAL_SOLO
-                and rooms["collision_rate"] <= GOAL_COLLISIONS
-            )
             rows.append(
                 [
                     limit,
@@ -1363,7 +1367,7 @@ def robust_test() -> str:
                     + " %",
                     " / ".join(points(rates[layout]["timeout_rate"]) for layout in ROBUST_LAYOUTS)
                     + " %",
-                    ("yes" if met else "no") if key == "test_102s" else "",
+                    ("yes" if goal_met(rates) else "no") if key == "test_102s" else "",
                 ]
             )
         rows.append(
@@ -1412,12 +1416,7 @@ def readme_robust() -> str:
     def figure(key: str, layout: str) -> str:
         return _spread([r[key][layout]["success_rate"] for r in runs])
 
-    met = sum(
-        r["test_102s"]["train_4x4"]["success_rate"] >= GOAL_ROOMS
-        and r["test_102s"]["eval_real_4x3-solo"]["success_rate"] >= GOAL_SOLO
-        and r["test_102s"]["train_4x4"]["collision_rate"] <= GOAL_COLLISIONS
-        for r in runs
-    )
+    met = sum(goal_met(r["test_102s"]) for r in runs)
     minutes = statistics.median(r["training_wall_time_s"] for r in runs) / 60
     return (
         f"**Issue 21's recipe** (`--recipe improved_step_cost`: `improved` and "

@@ -16,6 +16,7 @@ records nothing more; Ctrl-C or SIGTERM closes the file.
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 import time
@@ -50,10 +51,10 @@ STAMPED = (LaserScan, PoseStamped, TwistStamped)
 
 
 RECORDER_QUEUE_DEPTH = 1000
-"""Samples each of the recorder's readers holds while its callback is busy (a chunk written, a
-first message of a type): the publishers' own depth (5 for lockstep scans) lost 17 steps of one
-robot's scans in a CI run when the recorder stalled while the lockstep sim ran on without it.
-The depth only sizes this reader's cache; matching with the publishers is unchanged."""
+"""Samples each of the recorder's readers holds while its callback is busy: with the publishers'
+own depth (5 for lockstep scans) a CI run's recording lacked 17 consecutive steps of one robot's
+scans, as if the recorder had fallen behind the lockstep sim, which does not wait for it. The
+depth only sizes this reader's cache; matching with the publishers is unchanged."""
 
 
 def deep_queue(qos: QoSProfile) -> QoSProfile:
@@ -61,12 +62,9 @@ def deep_queue(qos: QoSProfile) -> QoSProfile:
     profiles are deep already)."""
     if qos.history == HistoryPolicy.KEEP_ALL:
         return qos
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=max(qos.depth, RECORDER_QUEUE_DEPTH),
-        reliability=qos.reliability,
-        durability=qos.durability,
-    )
+    deep = copy.copy(qos)  # every other policy as the publisher offers it
+    deep.depth = max(qos.depth, RECORDER_QUEUE_DEPTH)
+    return deep
 
 
 class RecorderConfigError(ParameterError):

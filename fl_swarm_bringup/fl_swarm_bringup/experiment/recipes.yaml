@@ -79,9 +79,10 @@ recipes:
     description: the improved recipe, and a cost of 0.02 on every control step
     why: >-
       Issue 21's search (benchmarks/bench_robust.py, validation episodes): with `improved` alone
-      robots learn to stand still or creep (most failures are timeouts); a small cost on every
-      step makes standing worth less than driving to the goal. Chosen on five seeds' validation
-      episodes; its test results are in benchmarks/results/robust/test-make_run.json.
+      robots learn to stand still or creep (most failures are timeouts), and a small cost on
+      every step was the best single change on seed 0. Not a cure: on five seeds' validation
+      episodes one seed still stands still; test results in
+      benchmarks/results/robust/test-make_run.json.
     extends: improved
     overrides:
       - reward.step_cost=0.02
