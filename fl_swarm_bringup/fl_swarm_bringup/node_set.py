@@ -58,12 +58,14 @@ class NodeSpec:
 
 @dataclass(frozen=True)
 class RecordingRequest:
-    """A recorder node for the graph: where its MCAP goes, its size cap, and the file it writes
-    once it hears every command writer (the launcher holds the sim back until then)."""
+    """A recorder node for the graph: where its MCAP goes, its size cap, the file it writes
+    once it hears every command writer (the launcher holds the sim back until then) and the one
+    it keeps its progress in (the launcher waits for the last step before stopping it)."""
 
     path: Path
     max_megabytes: float
     ready_file: Path
+    progress_file: Path
 
 
 def recorder_parameters(run: RunConfig, recording: RecordingRequest) -> dict[str, Any]:
@@ -90,6 +92,7 @@ def recorder_parameters(run: RunConfig, recording: RecordingRequest) -> dict[str
         "lockstep": run.sim.mode == "lockstep",
         "metadata": json.dumps(metadata),
         "ready_file": str(recording.ready_file),
+        "progress_file": str(recording.progress_file),
         "use_sim_time": True,
     }
 

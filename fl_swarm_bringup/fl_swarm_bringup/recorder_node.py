@@ -10,8 +10,11 @@ aggregator's round status, with the QoS their publishers offer, and hands each m
 ``ready_file``: written once the node hears every robot's command writer and the round-status
 writer, so a launcher can hold the sim back until then (``fl-swarm train --record`` does, and
 the sim waits for a second subscriber on every robot's scan and pose): no message of the run is
-missed for want of discovery. When the size cap is hit the node says so once, in its log, and
-records nothing more; Ctrl-C or SIGTERM closes the file.
+missed for want of discovery. ``progress_file``: rewritten five times a second with the
+latest time recorded per topic (``{"messages": n, "capped": bool, "latest_ns": {topic: ns}}``),
+so a launcher can wait for the last step to be in the file before it stops the recorder. When
+the size cap is hit the node says so once, in its log, and records nothing more; Ctrl-C or
+SIGTERM closes the file.
 """
 
 from __future__ import annotations
@@ -88,6 +91,9 @@ class RecorderParams(NodeParameters):
     ready_file: str = parameter(
         "", "Written once every robot's command writer and the round status are heard ('': none)."
     )
+    progress_file: str = parameter(
+        "", "Rewritten with the latest time recorded per topic, 5 times a second ('': none)."
+    )
 
     def validate(self) -> None:
         super().validate()
@@ -147,6 +153,12 @@ class RecorderNode(Node):
         self._ready_timer = (
             self.create_timer(0.05, self._check_ready, clock=steady) if p.ready_file else None
         )
+        self._progress_written = -1
+        self._progress_timer = (
+            self.create_timer(PROGRESS_PERIOD_S, self._write_progress, clock=steady)
+            if p.progress_file
+            else None
+        )
         self._cap_reported = False
         self.get_logger().info(
             f"recording {len(wanted)} topics to {path} (cap {p.max_megabytes:g} MB)"
@@ -173,10 +185,17 @@ class RecorderNode(Node):
         if all(sub.get_publisher_count() >= 1 for sub in self._awaited):
             assert self._ready_timer is not None
             self.destroy_timer(self._ready_timer)
-            ready = Path(self.params.ready_file)
-            partial = ready.with_suffix(ready.suffix + ".tmp")
-            partial.write_text("ready\n")
-            partial.replace(ready)  # atomic: a reader never sees half a file
+            _write_atomically(Path(self.params.ready_file), "ready\n")
+
+    def _write_progress(self) -> None:
+        if self.recorder.messages != self._progress_written:
+            self._progress_written = self.recorder.messages
+            progress = {
+                "messages": self.recorder.messages,
+                "capped": self.recorder.capped,
+                "latest_ns": self.recorder.latest_ns,
+            }
+            _write_atomically(Path(self.params.progress_file), json.dumps(progress) + "\n")
 
     def destroy_node(self) -> None:
         path = self.recorder.close()
@@ -185,6 +204,15 @@ class RecorderNode(Node):
             + (" (cut at the size cap)" if self.recorder.capped else "")
         )
         super().destroy_node()
+
+
+PROGRESS_PERIOD_S = 0.2
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    partial = path.with_suffix(path.suffix + ".tmp")
+    partial.write_text(text)
+    partial.replace(path)  # a reader never sees half a file
 
 
 def main(args: list[str] | None = None) -> int:

@@ -475,6 +475,8 @@ class TrafficRecorder:
         self.message_bytes = 0
         self.capped_at_ns: int | None = None
         """Time of the first message the cap kept out (None: nothing was kept out)."""
+        self.latest_ns: dict[str, int] = {}
+        """Topic → the latest time of a message recorded on it."""
         self._file = _McapFile(path)
         self._started = False
         self._closed = False
@@ -497,6 +499,7 @@ class TrafficRecorder:
             self._started = True
             _write_arenas(self._file, self.layout, ns)
         self._file.write_raw(topic, typename, data, ns)
+        self.latest_ns[topic] = max(ns, self.latest_ns.get(topic, ns))
         self.messages += 1
         self.message_bytes += len(data)
         return True
@@ -512,6 +515,19 @@ class TrafficRecorder:
             )
             self._file.close()
         return self.path
+
+
+def complete_step_ns(latest_ns: Mapping[str, int], num_robots: int) -> int | None:
+    """The step a recording ends on if it holds it whole, else None: every robot's scan and
+    pose recorded up to one same stamp (the sim publishes them all for each step, so a
+    recording stopped while one step's messages are still on the way ends unequal)."""
+    sensors = [
+        latest_ns.get(topics.robot_topic(robot, name))
+        for robot in range(num_robots)
+        for name in (topics.SCAN, topics.POSE)
+    ]
+    first = sensors[0]
+    return first if first is not None and all(ns == first for ns in sensors) else None
 
 
 # -- reading -----------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ components in one process (:mod:`fl_swarm_bringup.in_process`), for fast experim
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -243,11 +244,16 @@ def train_graph(
     started = time.monotonic()
     agent_params = {} if checkpoint_every is None else {"checkpoint_every": checkpoint_every}
     recording = None
+    recording_incomplete: str | None = None
     if record_max_mb is not None:
         recording = RecordingRequest(
-            run.run_dir / RECORDING_MCAP, record_max_mb, logs / "recorder.ready"
+            run.run_dir / RECORDING_MCAP,
+            record_max_mb,
+            logs / "recorder.ready",
+            logs / "recorder.progress.json",
         )
         recording.ready_file.unlink(missing_ok=True)
+        recording.progress_file.unlink(missing_ok=True)
     specs = graph_specs(
         run,
         resume=resume,
@@ -281,6 +287,10 @@ def train_graph(
                 ):
                     # The agents write their final checkpoint right after the last episode.
                     _wait_for_final_checkpoints(run, deadline_s=60.0)
+                    if recording is not None:
+                        recording_incomplete = _finish_recording(
+                            supervisor, recording, learning.training.num_robots
+                        )
                     break
                 time.sleep(0.5)
     except ChildFailedError as failure:
@@ -300,6 +310,8 @@ def train_graph(
     extra: dict[str, Any] = {}
     if recording is not None:
         extra = recording_summary(recording.path)
+        if recording_incomplete is not None:
+            extra["recording_note"] += f"; {recording_incomplete}"
         print(f"fl-swarm: recording {recording.path} ({extra['recording_note']})", file=sys.stderr)
     # A resumed graph run's wall time is this launch's only: the nodes' clocks restart with it.
     return finish_run(
@@ -330,6 +342,36 @@ def _wait_for_recorder(
                 f"(see {recording.ready_file.parent / (RECORDER_NODE + '.log')})"
             )
         time.sleep(0.1)
+
+
+RECORDER_DRAIN_TIMEOUT_S = 30.0
+"""How long the recorder may take to record the sim's last step once the sim has stopped."""
+
+
+def _finish_recording(
+    supervisor: Supervisor, recording: RecordingRequest, num_robots: int
+) -> str | None:
+    """Stop the sim, then wait for the recorder to hold its last step whole (every robot's scan
+    and pose at one stamp): stopped together, the recorder can lose messages still on their way
+    (a CI run's recording ended on a scan without its pose). None, or what is missing."""
+    from fl_swarm_bringup.recording import complete_step_ns
+
+    supervisor.stop(SIM_NODE)  # it stops between callbacks: its last step is published whole
+    deadline = time.monotonic() + RECORDER_DRAIN_TIMEOUT_S
+    progress: dict[str, Any] = {}
+    while time.monotonic() < deadline:
+        supervisor.check(allowed_to_exit=(SIM_NODE,))
+        with contextlib.suppress(FileNotFoundError, ValueError):
+            progress = json.loads(recording.progress_file.read_text())
+        latest = progress.get("latest_ns", {})
+        if progress.get("capped") or complete_step_ns(latest, num_robots) is not None:
+            return None
+        time.sleep(0.1)
+    latest = {t: ns / 1e9 for t, ns in progress.get("latest_ns", {}).items() if "/robot_" in t}
+    return (
+        f"the recorder did not record the sim's last step whole within "
+        f"{RECORDER_DRAIN_TIMEOUT_S:g} s (latest seconds per topic: {latest})"
+    )
 
 
 def recording_summary(path: Path) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from fl_swarm_bringup.recording import (
     EPISODE_EVENTS,
     RecordingError,
     TrafficRecorder,
+    complete_step_ns,
     first_frame,
     header_stamp_ns,
     read_recording,
@@ -320,6 +321,23 @@ def test_the_traffic_recorder_keeps_the_bytes_and_stops_at_its_cap(tmp_path: Pat
         assert [bytes(raw) for _, _, raw in reader.messages([connection])] == scans[:3]
     with pytest.raises(RuntimeError, match="closed"):
         recorder.write(topic, "sensor_msgs/msg/LaserScan", scans[0], 0)
+    assert recorder.latest_ns == {topic: 300_000_000}  # what was kept, not what was offered
+
+
+def test_a_recording_ends_on_a_complete_step_only_with_every_robot_s_scan_and_pose() -> None:
+    def latest(**stamps: int) -> dict[str, int]:
+        return {
+            topics.robot_topic(int(key[-1]), getattr(topics, key[:-1].upper())): ns
+            for key, ns in stamps.items()
+        }
+
+    whole = latest(scan0=500, pose0=500, scan1=500, pose1=500)
+    assert complete_step_ns(whole, num_robots=2) == 500
+    assert complete_step_ns({**whole, topics.ROUND_STATUS: 7}, num_robots=2) == 500
+    # The last step's pose of robot 1 not yet recorded; robot 1 not heard at all.
+    assert complete_step_ns(latest(scan0=500, pose0=500, scan1=500, pose1=400), 2) is None
+    assert complete_step_ns(latest(scan0=500, pose0=500), num_robots=2) is None
+    assert complete_step_ns({}, num_robots=1) is None
 
 
 @pytest.mark.parametrize(
