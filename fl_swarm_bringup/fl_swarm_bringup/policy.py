@@ -96,17 +96,9 @@ def best_robot_on_validation(run_dir: Path) -> int:
     return max(robots, key=lambda robot: (score[robot], -robot))
 
 
-def export_policy(
-    run_dir: Path,
-    robot: int | None,
-    out: Path,
-    *,
-    episodes: int = DEFAULT_EPISODES,
-    max_steps: int | None = None,
-    command: str = "",
-) -> dict[str, Any]:
-    """Write ``out`` (package, evaluation, model card) from ``robot``'s final actor (None: the
-    best on validation); returns the card's facts."""
+def package_actor(run_dir: Path, robot: int | None, out: Path) -> tuple[int, int]:
+    """Write the policy package ``out`` of ``robot``'s final actor (None: the best on
+    validation); (the robot, the package's bytes)."""
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     robots = learning.training.num_robots
     chosen = best_robot_on_validation(run_dir) if robot is None else robot
@@ -118,6 +110,23 @@ def export_policy(
     size = sum(p.stat().st_size for p in (out / WEIGHTS_FILE, out / CONFIG_FILE))
     if size > MAX_PACKAGE_BYTES:
         raise LaunchError(f"the package is {size:,} B, more than {MAX_PACKAGE_BYTES:,} B")
+    return chosen, size
+
+
+def export_policy(
+    run_dir: Path,
+    robot: int | None,
+    out: Path,
+    *,
+    episodes: int = DEFAULT_EPISODES,
+    max_steps: int | None = None,
+    command: str = "",
+) -> dict[str, Any]:
+    """Write ``out`` (package, evaluation, model card) from ``robot``'s final actor (None: the
+    best on validation); returns the card's facts."""
+    chosen, size = package_actor(run_dir, robot, out)
+    learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
+    robots = learning.training.num_robots
     act = policy_function(load_policy(out))
     layout = sim_values.get("layout", "train_4x4")
     results = evaluate_policies(
