@@ -18,7 +18,8 @@ time, the command) and ``ablation-<scale>.png``.
 
 ``--test`` is for the variant chosen on those files, once: it also evaluates its runs on the
 ``test`` episodes under both limits and writes them apart, to ``test-<scale>.json``, the only
-file here that reports a result.
+file here that reports a result. A later choice (``RECIPE_OF``) joins the earlier ones there;
+the file's ``chosen`` lists them in turn, the last one current.
 
     python benchmarks/bench_robust.py [--scale make_run] [--seeds 1] [--only NAME ...] [--jobs 2]
     python benchmarks/bench_robust.py --only CHOSEN --seeds 5 --test
@@ -76,13 +77,18 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "previous_action": ("observation.previous_action=true", "network.obs_dim=28"),
     "history_3": ("observation.history=3", "network.obs_dim=74"),
     "curriculum": ("training.curriculum=true",),
-    "fl4sr_code_reward": ("reward.kind=fl4sr_code",),
-    "step_cost_0.02": tuple(  # the recipe this search chose: one place for its overrides
-        o for o in RECIPES["improved_step_cost"].overrides if o not in RECIPES["improved"].overrides
-    ),
+    "fl4sr_code_reward": (),
+    "step_cost_0.02": (),
     "robots_8": ("training.num_robots=8",),
 }
 """Variant name → overrides on top of the scale's base and the improved recipe."""
+RECIPE_OF = {"step_cost_0.02": "improved_step_cost", "fl4sr_code_reward": "improved_fl4sr_reward"}
+"""The variants this search chose, in turn, and the recipes they became: their overrides are the
+recipes' (one place), less the improved recipe's."""
+for _variant, _recipe in RECIPE_OF.items():
+    VARIANTS[_variant] = tuple(
+        o for o in RECIPES[_recipe].overrides if o not in RECIPES["improved"].overrides
+    )
 
 
 def variant_overrides(name: str) -> tuple[str, ...]:
@@ -230,8 +236,8 @@ def main() -> int:
     parser.add_argument("--test", action="store_true", help="also the test episodes (once)")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
-    if args.test and not args.only:
-        parser.error("--test reports the chosen variant: name it with --only")
+    if args.test and (not args.only or len(args.only) != 1):
+        parser.error("--test reports the one chosen variant: name it with --only")
     runs = ROOT / "runs" / f"robust-{args.scale}"
     fl = str(ROOT / "install" / "fl_swarm_bringup" / "lib" / "fl_swarm_bringup" / "fl-swarm")
     names = args.only or list(VARIANTS)
@@ -291,20 +297,35 @@ def main() -> int:
             if evaluated(run_dir(runs, name, seed), files)
         ]
         test_out = OUT / f"test-{args.scale}.json"
-        write_results(test_out, args.scale, "validation and test", tested, invocation)
+        recorded = json.loads(test_out.read_text()) if test_out.is_file() else {}
+        by_key = {(r["variant"], r["seed"]): r for r in recorded.get("results", [])}
+        by_key.update({(r["variant"], r["seed"]): r for r in tested})  # earlier choices kept
+        chosen = [c for c in recorded.get("chosen", []) if c["variant"] != names[0]]
+        chosen.append({"variant": names[0], "recipe": RECIPE_OF.get(names[0])})
+        results = sorted(by_key.values(), key=lambda r: (variant_order(r["variant"]), r["seed"]))
+        write_results(
+            test_out, args.scale, "validation and test", results, invocation, chosen=chosen
+        )
         print(f"test results: {test_out}")
     return 1 if failed else 0
 
 
 def write_results(
-    out: Path, scale: str, episode_sets: str, results: list[dict[str, Any]], invocation: str
+    out: Path,
+    scale: str,
+    episode_sets: str,
+    results: list[dict[str, Any]],
+    invocation: str,
+    **extra: Any,
 ) -> None:
     """The results file, with every invocation that made its runs (each run's own command is
-    beside its result)."""
+    beside its result) and ``extra`` (the test file's ``chosen``: the variants chosen in turn,
+    the last one current)."""
     previous = json.loads(out.read_text()).get("invocations", []) if out.is_file() else []
     out.write_text(
         json.dumps(
             {
+                **extra,
                 "invocations": [*previous, *([invocation] if invocation not in previous else [])],
                 "base": dict(zip(("arguments", "overrides"), scale_base(scale), strict=True)),
                 "episode_sets": episode_sets,

@@ -1347,43 +1347,60 @@ def goal_met(rates: Mapping[str, Mapping[str, float]]) -> bool:
     )
 
 
+def robust_chosen(data: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The variants issue 21's search chose, in turn, with their recipes: the last is current."""
+    return list(data["chosen"])
+
+
 @table("robust-test", ROBUST_TEST)
 def robust_test() -> str:
     data = read_json(ROBUST_TEST)
-    runs = sorted(data["results"], key=lambda r: r["seed"])
-    variants = sorted({r["variant"] for r in runs})
-    if len(variants) != 1:
-        raise TableError(f"{ROBUST_TEST} must hold one chosen variant, not {variants}")
+    chosen = robust_chosen(data)
     rows = []
-    for key, limit in (("test", "25 s"), ("test_102s", "102 s")):
-        for run in runs:
-            rates = run[key]
+    for choice in reversed(chosen):  # the current choice first
+        runs = sorted(
+            (r for r in data["results"] if r["variant"] == choice["variant"]),
+            key=lambda r: r["seed"],
+        )
+        if not runs:
+            raise TableError(f"{ROBUST_TEST} holds no test result of {choice['variant']}")
+        name = f"`{choice['recipe']}`"
+        for key, limit in (("test", "25 s"), ("test_102s", "102 s")):
+            for run in runs:
+                rates = run[key]
+                rows.append(
+                    [
+                        name,
+                        limit,
+                        f"seed {run['seed']}",
+                        *(pct(rates[layout]["success_rate"]) for layout in ROBUST_LAYOUTS),
+                        " / ".join(
+                            points(rates[layout]["collision_rate"]) for layout in ROBUST_LAYOUTS
+                        )
+                        + " %",
+                        " / ".join(
+                            points(rates[layout]["timeout_rate"]) for layout in ROBUST_LAYOUTS
+                        )
+                        + " %",
+                        ("yes" if goal_met(rates) else "no") if key == "test_102s" else "",
+                    ]
+                )
             rows.append(
                 [
+                    name,
                     limit,
-                    f"seed {run['seed']}",
-                    *(pct(rates[layout]["success_rate"]) for layout in ROBUST_LAYOUTS),
-                    " / ".join(points(rates[layout]["collision_rate"]) for layout in ROBUST_LAYOUTS)
-                    + " %",
-                    " / ".join(points(rates[layout]["timeout_rate"]) for layout in ROBUST_LAYOUTS)
-                    + " %",
-                    ("yes" if goal_met(rates) else "no") if key == "test_102s" else "",
+                    f"**{len(runs)} seeds**",
+                    *(
+                        _spread([r[key][layout]["success_rate"] for r in runs])
+                        for layout in ROBUST_LAYOUTS
+                    ),
+                    "",
+                    "",
+                    "",
                 ]
             )
-        rows.append(
-            [
-                limit,
-                f"**{len(runs)} seeds**",
-                *(
-                    _spread([r[key][layout]["success_rate"] for r in runs])
-                    for layout in ROBUST_LAYOUTS
-                ),
-                "",
-                "",
-                "",
-            ]
-        )
     header = [
+        "recipe",
         "limit",
         "seed",
         "success, rooms",
@@ -1393,12 +1410,21 @@ def robust_test() -> str:
         "timeouts r / so / sw",
         "goal met",
     ]
+    recipes = "; ".join(
+        f"`{c['recipe']}` is `{c['variant']}` ("
+        + ", ".join(
+            f"`{o}`"
+            for o in next(r for r in data["results"] if r["variant"] == c["variant"])["overrides"]
+        )
+        + " on `improved`)"
+        for c in reversed(chosen)
+    )
     return markdown(
         header,
         rows,
-        f"Protocol 2, **`test` episodes**, 50 per robot and mode; `{variants[0]}` "
-        f"({', '.join(f'`{o}`' for o in runs[0]['overrides'])} on `improved`) at `make_run` "
-        "scale, chosen on the validation rows above. Goal met: at 102 s, rooms "
+        "Protocol 2, **`test` episodes**, 50 per robot and mode, at `make_run` scale; each "
+        "recipe chosen on the validation rows above, the first rows the current choice. "
+        f"{recipes}. Goal met: at 102 s, rooms "
         f"≥ {points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions in the rooms "
         f"≤ {points(GOAL_COLLISIONS)} %. Commands: "
         + "; ".join(f"`{c}`" for c in data["invocations"])
@@ -1410,8 +1436,9 @@ def robust_test() -> str:
 def readme_robust() -> str:
     """One line for the README: issue 21's chosen recipe on test, against its goal."""
     data = read_json(ROBUST_TEST)
-    runs = data["results"]
-    variant = runs[0]["variant"]
+    current = robust_chosen(data)[-1]
+    variant = current["variant"]
+    runs = [r for r in data["results"] if r["variant"] == variant]
 
     def figure(key: str, layout: str) -> str:
         return _spread([r[key][layout]["success_rate"] for r in runs])
@@ -1419,7 +1446,7 @@ def readme_robust() -> str:
     met = sum(goal_met(r["test_102s"]) for r in runs)
     minutes = statistics.median(r["training_wall_time_s"] for r in runs) / 60
     return (
-        f"**Issue 21's recipe** (`--recipe improved_step_cost`: `improved` and "
+        f"**Issue 21's recipe** (`--recipe {current['recipe']}`: `improved` and "
         f"{', '.join(f'`{o}`' for o in runs[0]['overrides'])}, chosen on `validation` episodes "
         f"as `{variant}`) at `make_run` scale (50 episodes ≤ 250 steps, {minutes:.0f} min of "
         f"training per run, median), on `test` episodes under the paper's 102 s, over "

@@ -86,3 +86,15 @@ recipes:
     extends: improved
     overrides:
       - reward.step_cost=0.02
+  improved_fl4sr_reward:
+    description: the improved recipe with the authors' code's reward (40·Δd, +100, -10)
+    why: >-
+      Issue 21's search (benchmarks/bench_robust.py, validation episodes): the step cost lifted
+      good seeds but one of five still stood still; the authors' code reward, the second best
+      single change on seed 0, pays progress ten times the paper's and a collision a tenth, so
+      standing still earns nothing against moving on. Chosen on five seeds' validation episodes
+      (docs/benchmarks.md, "Toward a recipe that learns on every seed"); test results in
+      benchmarks/results/robust/test-make_run.json.
+    extends: improved
+    overrides:
+      - reward.kind=fl4sr_code
