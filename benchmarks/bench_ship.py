@@ -14,12 +14,14 @@ card carries its `test` figures: those are never looked at here.
 
     python benchmarks/bench_ship.py runs/robust-make_run/fl4sr_code_reward-s1 ... [--jobs 2]
 
-Writes ``benchmarks/results/robust/ship-candidates.json`` and prints the ranking.
+Writes ``benchmarks/results/robust/ship-candidates.json`` and prints the ranking. A package's
+evaluations are kept beside it (``runs/ship-candidates/``) and reused while it is unchanged.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shlex
@@ -38,8 +40,23 @@ LIMITS = {"validation": None, "validation_102s": PAPER_LIMIT_STEPS}
 SHIPPED = "shipped"
 
 
+def package_digest(package: Path) -> str:
+    """SHA-256 of the package's weights and configuration: what its evaluations depend on."""
+    from fl_swarm_agent.policy_package import CONFIG_FILE, WEIGHTS_FILE
+
+    digest = hashlib.sha256()
+    for name in (WEIGHTS_FILE, CONFIG_FILE):
+        digest.update((package / name).read_bytes())
+    return digest.hexdigest()
+
+
 def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
-    """Validation success, collisions and timeouts of one package under both limits."""
+    """Validation success, collisions and timeouts of one package under both limits; kept in
+    ``out`` and reused while the package and the episode count are the same."""
+    cache = out / "results.json"
+    key = {"digest": package_digest(package), "episodes": episodes}
+    if cache.is_file() and (cached := json.loads(cache.read_text()))["key"] == key:
+        return dict(cached["results"])
     import torch
 
     from fl_swarm_agent.policy_package import load_policy
@@ -70,6 +87,7 @@ def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
             name: {k: entry[k] for k in ("success_rate", "collision_rate", "timeout_rate")}
             for name, entry in evaluation["layouts"].items()
         }
+    cache.write_text(json.dumps({"key": key, "results": results}, indent=1))
     return results
 
 
