@@ -1332,6 +1332,48 @@ def robust_ablation() -> str:
     )
 
 
+@table("robust-seeds", ROBUST_ABLATION)
+def robust_seeds() -> str:
+    """The variants run on more than one seed: their spread over seeds, per limit and mode."""
+    data = read_json(ROBUST_ABLATION)
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for run in data["results"]:
+        by_variant.setdefault(run["variant"], []).append(run)
+    rows = []
+    for variant, runs in by_variant.items():
+        if len(runs) < 2:
+            continue
+        for key, limit in ROBUST_LIMITS:
+            evaluated = [r for r in runs if key in r]
+            rows.append(
+                [
+                    variant,
+                    limit,
+                    ", ".join(str(r["seed"]) for r in evaluated),
+                    *(
+                        _spread([r[key][layout]["success_rate"] for r in evaluated])
+                        for layout in ROBUST_LAYOUTS
+                    ),
+                    points(max(r[key]["train_4x4"]["collision_rate"] for r in evaluated)) + " %",
+                ]
+            )
+    header = [
+        "variant",
+        "limit",
+        "seeds",
+        "success, rooms",
+        "success, solo",
+        "success, swarm",
+        "collisions, rooms, worst seed",
+    ]
+    return markdown(
+        header,
+        rows,
+        "The per-seed rows of the table above, over seeds: mean ± std (median, worst seed); "
+        "**`validation` episodes**, so these chose a recipe and are not its result.",
+    )
+
+
 GOAL_ROOMS, GOAL_SOLO, GOAL_COLLISIONS = 0.90, 0.85, 0.05
 """Issue 21's goal on every seed, at 102 s: success in the rooms and the unseen arena (solo),
 collisions in the rooms."""
