@@ -44,6 +44,7 @@ from bench_ablation import training_tail
 from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_bringup.experiment import RECIPES
 from fl_swarm_bringup.experiment.plan import fitted_random_action_decay
+from fl_swarm_bringup.run_lock import run_holder
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "robust"
@@ -57,7 +58,8 @@ TEST_EVALUATIONS = {
     "test_102s": f"evaluation-steps{PAPER_LIMIT_STEPS}.json",
 }
 """The same on the test episodes (``--test``)."""
-LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
+ROOMS = "train_4x4"
+LAYOUTS = (ROOMS, "eval_real_4x3-solo", "eval_real_4x3-swarm")
 
 
 def scale_base(scale: str) -> tuple[list[str], list[str]]:
@@ -128,7 +130,12 @@ def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
     """Success / collision / timeout rate per layout and mode of an evaluation file."""
     layouts = json.loads(path.read_text())["layouts"]
     keys = ("success_rate", "collision_rate", "timeout_rate")
-    return {layout: {k: layouts[layout][k] for k in keys} for layout in LAYOUTS}
+    rates: dict[str, dict[str, Any]] = {
+        layout: {k: layouts[layout][k] for k in keys} for layout in LAYOUTS
+    }
+    # Robot i trains in room i: its success there is the room's (sparse, divider, ...).
+    rates[ROOMS]["per_room_success"] = layouts[ROOMS]["per_robot_success"]
+    return rates
 
 
 def result_of(
@@ -248,6 +255,10 @@ def main() -> int:
         for name in names
         if not args.report_only and not evaluated(run_dir(runs, name, seed), files)
     ]
+    for name, seed in list(todo):  # another invocation's run: training it twice would wreck it
+        if (holder := run_holder(run_dir(runs, name, seed))) is not None:
+            todo.remove((name, seed))
+            print(f"left alone: {name}-s{seed}, being written by process {holder}", flush=True)
     runs.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     running: dict[tuple[str, int], subprocess.Popen[bytes]] = {}
@@ -285,7 +296,12 @@ def main() -> int:
     out = OUT / f"ablation-{args.scale}.json"
     results = merged_results(out, runs, args.scale)
     print_table(results)
-    invocation = shlex.join(["python", "benchmarks/bench_robust.py", *sys.argv[1:]])
+    # A report made no run: its command is not one that made these results.
+    invocation = (
+        ""
+        if args.report_only
+        else shlex.join(["python", "benchmarks/bench_robust.py", *sys.argv[1:]])
+    )
     write_results(out, args.scale, "validation", results, invocation)
     plot(results, OUT / f"ablation-{args.scale}.png", args.scale)
     print(f"results: {out}")
@@ -326,7 +342,9 @@ def write_results(
         json.dumps(
             {
                 **extra,
-                "invocations": [*previous, *([invocation] if invocation not in previous else [])],
+                "invocations": [*previous, *([invocation] if invocation not in previous else [])]
+                if invocation
+                else previous,
                 "base": dict(zip(("arguments", "overrides"), scale_base(scale), strict=True)),
                 "episode_sets": episode_sets,
                 "machine": f"{platform.machine()}, {os.cpu_count()} cores",

@@ -53,6 +53,7 @@ PAPER_RUN_ISSUE19 = "paper-flddpg-inproc-issue19"  # the paper recipe, one seed,
 PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper_flddpg.py)
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 ROBUST_ABLATION = "robust/ablation-make_run.json"  # issue 21's search (bench_robust.py)
+ROBUST_ABLATION_120 = "robust/ablation-120x250.json"  # its choice at 120 × 250
 ROBUST_TEST = "robust/test-make_run.json"  # the variant chosen there, on test (--test)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
@@ -1288,7 +1289,11 @@ ROBUST_LAYOUTS = ("train_4x4", "eval_real_4x3-solo", "eval_real_4x3-swarm")
 
 @table("robust-ablation", ROBUST_ABLATION)
 def robust_ablation() -> str:
-    data = read_json(ROBUST_ABLATION)
+    return _robust_ablation(ROBUST_ABLATION, "`make_run.yaml` (50 × 250)")
+
+
+def _robust_ablation(source: str, scale: str) -> str:
+    data = read_json(source)
     rows = []
     for run in data["results"]:
         change = ", ".join(f"`{o}`" for o in run["overrides"]) or "none"
@@ -1322,10 +1327,10 @@ def robust_ablation() -> str:
         rows,
         f"Protocol {', '.join(map(str, protocols))}, **`validation` episodes** (50 per robot and "
         "mode): these chose the recipe and are not its result. FLDDPG, 4 robots (8 for "
-        "robots_8), `make_run.yaml` (50 × 250) with the `improved` recipe's overrides "
+        f"robots_8), {scale} with the `improved` recipe's overrides "
         f"({', '.join(f'`{o}`' for o in data['base']['overrides'])}). Commands: "
         + "; ".join(f"`{c}`" for c in data["invocations"])
-        + f"; each run's own command is beside it in `benchmarks/results/{ROBUST_ABLATION}`. "
+        + f"; each run's own command is beside it in `benchmarks/results/{source}`. "
         "Training times are with two runs side by side on the two cores (three or four at "
         "times for the finalists); *loaded*: beside more work, an upper bound (the run's "
         "`machine_load`).",
@@ -1334,8 +1339,34 @@ def robust_ablation() -> str:
 
 @table("robust-seeds", ROBUST_ABLATION)
 def robust_seeds() -> str:
+    return _robust_seeds(ROBUST_ABLATION)
+
+
+@table("robust-ablation-120x250", ROBUST_ABLATION_120)
+def robust_ablation_120() -> str:
+    return _robust_ablation(ROBUST_ABLATION_120, "120 episodes × 250 steps, exploration fitted")
+
+
+@table("robust-seeds-120x250", ROBUST_ABLATION_120)
+def robust_seeds_120() -> str:
+    return _robust_seeds(ROBUST_ABLATION_120)
+
+
+def _per_room_mean(rooms: Sequence[Mapping[str, Any]]) -> str:
+    """Mean success per training room over seeds (robot i trains in room i), or – when a seed's
+    record predates the per-room figures."""
+    if not all("per_room_success" in r for r in rooms):
+        return "–"
+    means = [
+        statistics.mean(r["per_room_success"][str(i)] for r in rooms)
+        for i in range(len(room_names()))
+    ]
+    return " / ".join(points(m) for m in means) + " %"
+
+
+def _robust_seeds(source: str) -> str:
     """The variants run on more than one seed: their spread over seeds, per limit and mode."""
-    data = read_json(ROBUST_ABLATION)
+    data = read_json(source)
     by_variant: dict[str, list[dict[str, Any]]] = {}
     for run in data["results"]:
         by_variant.setdefault(run["variant"], []).append(run)
@@ -1355,6 +1386,7 @@ def robust_seeds() -> str:
                         for layout in ROBUST_LAYOUTS
                     ),
                     points(max(r[key]["train_4x4"]["collision_rate"] for r in evaluated)) + " %",
+                    _per_room_mean([r[key]["train_4x4"] for r in evaluated]),
                 ]
             )
     header = [
@@ -1365,6 +1397,7 @@ def robust_seeds() -> str:
         "success, solo",
         "success, swarm",
         "collisions, rooms, worst seed",
+        "success per room: " + " / ".join(room_names()),
     ]
     return markdown(
         header,
