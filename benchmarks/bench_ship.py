@@ -109,10 +109,15 @@ def main(argv: list[str] | None = None) -> int:
     packages: dict[str, tuple[Path, dict[str, Any]]] = {
         SHIPPED: (shipped_policy_dir(), {"package": "the shipped policy"})
     }
-    for run in args.runs:
+    runs = [run.resolve() for run in args.runs]
+    names = [run.name for run in runs]
+    if len(set(names)) < len(names) or SHIPPED in names:
+        parser.error(f"candidate runs need distinct folder names other than {SHIPPED!r}: {names}")
+    shown = [str(run.relative_to(ROOT)) if run.is_relative_to(ROOT) else str(run) for run in runs]
+    for run, name in zip(runs, shown, strict=True):
         out = WORK / run.name / "package"
         robot, size = package_actor(run, None, out)
-        packages[run.name] = (out, {"run": str(run), "robot": robot, "package_bytes": size})
+        packages[run.name] = (out, {"run": name, "robot": robot, "package_bytes": size})
         print(f"bench_ship: {run.name}: robot {robot} (best on its validation)", file=sys.stderr)
     started = time.monotonic()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -126,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ranking = sorted(packages, key=lambda n: (-score(packages[n][1]), n != SHIPPED))
     record = {
         "benchmark": "bench_ship",
-        "command": shlex.join(["python", "benchmarks/bench_ship.py", *(argv or sys.argv[1:])]),
+        "command": shlex.join(
+            ["python", "benchmarks/bench_ship.py", *shown, "--episodes", str(args.episodes)]
+        ),
         "episode_set": "validation",
         "episodes_per_robot": args.episodes,
         "score": "mean success over rooms, solo and swarm at 102 s",

@@ -54,6 +54,7 @@ PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 ROBUST_ABLATION = "robust/ablation-make_run.json"  # issue 21's search (bench_robust.py)
 ROBUST_ABLATION_120 = "robust/ablation-120x250.json"  # its choice at 120 × 250
+ROBUST_SHIP = "robust/ship-candidates.json"  # which policy ships (bench_ship.py)
 ROBUST_TEST = "robust/test-make_run.json"  # the variant chosen there, on test (--test)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
@@ -1404,6 +1405,49 @@ def _robust_seeds(source: str) -> str:
         rows,
         "The per-seed rows of the table above, over seeds: mean ± std (median, worst seed); "
         "**`validation` episodes**, so these chose a recipe and are not its result.",
+    )
+
+
+@table("robust-ship", ROBUST_SHIP)
+def robust_ship() -> str:
+    """The shipped policy against the candidates, one actor on every robot, on validation."""
+    data = read_json(ROBUST_SHIP)
+    rows = []
+    for name, entry in data["candidates"].items():
+        what = (
+            "the policy shipped before"
+            if "run" not in entry
+            else (f"`{entry['run']}`, robot {entry['robot']}")
+        )
+        cells = [f"**{name}**" if name == data["winner"] else name, what]
+        for key in ("validation", "validation_102s"):
+            rates = entry[key]
+            cells.append(
+                " / ".join(points(rates[layout]["success_rate"]) for layout in ROBUST_LAYOUTS)
+                + " %"
+            )
+            cells.append(
+                " / ".join(points(rates[layout]["collision_rate"]) for layout in ROBUST_LAYOUTS)
+                + " %"
+            )
+        cells.append(pct(entry["score"]))
+        rows.append(cells)
+    header = [
+        "package",
+        "actor",
+        "success r / so / sw, 25 s",
+        "collisions, 25 s",
+        "success r / so / sw, 102 s",
+        "collisions, 102 s",
+        "score",
+    ]
+    return markdown(
+        header,
+        rows,
+        f"**`validation` episodes**, {data['episodes_per_robot']} per robot and evaluation, every "
+        "robot driving the one actor (as `fl-swarm demo` does); a candidate run's actor is its "
+        "best robot on the run's own validation evaluation (`fl-swarm export --robot best`). "
+        f"Score: {data['score']}; the winner (bold) ships. Command: `{data['command']}`.",
     )
 
 
