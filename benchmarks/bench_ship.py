@@ -54,8 +54,8 @@ def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
     """Validation success, collisions and timeouts of one package under both limits; kept in
     ``out`` and reused while the package and the episode count are the same."""
     cache = out / "results.json"
-    key = {"digest": package_digest(package), "episodes": episodes}
-    if cache.is_file() and (cached := json.loads(cache.read_text()))["key"] == key:
+    identity = {"digest": package_digest(package), "episodes": episodes}
+    if cache.is_file() and (cached := json.loads(cache.read_text())).get("package") == identity:
         return dict(cached["results"])
     import torch
 
@@ -87,7 +87,7 @@ def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
             name: {k: entry[k] for k in ("success_rate", "collision_rate", "timeout_rate")}
             for name, entry in evaluation["layouts"].items()
         }
-    cache.write_text(json.dumps({"key": key, "results": results}, indent=1))
+    cache.write_text(json.dumps({"package": identity, "results": results}, indent=1))
     return results
 
 
