@@ -54,6 +54,7 @@ PAPER_SEEDS = "paper-flddpg"  # its further seeds, s<N>/ (benchmarks/bench_paper
 SB3 = "sb3"  # the yardstick runs (benchmarks/bench_sb3.py)
 ROBUST_ABLATION = "robust/ablation-make_run.json"  # issue 21's search (bench_robust.py)
 ROBUST_ABLATION_120 = "robust/ablation-120x250.json"  # its choice at 120 × 250
+ROBUST_TEST_120 = "robust/test-120x250.json"  # the chosen recipe at 120 × 250, on test
 ROBUST_SHIP = "robust/ship-candidates.json"  # which policy ships (bench_ship.py)
 ROBUST_TEST = "robust/test-make_run.json"  # the variant chosen there, on test (--test)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
@@ -1473,7 +1474,16 @@ def robust_chosen(data: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 @table("robust-test", ROBUST_TEST)
 def robust_test() -> str:
-    data = read_json(ROBUST_TEST)
+    return _robust_test(ROBUST_TEST, "`make_run`")
+
+
+@table("robust-test-120x250", ROBUST_TEST_120)
+def robust_test_120() -> str:
+    return _robust_test(ROBUST_TEST_120, "120 × 250")
+
+
+def _robust_test(source: str, scale: str) -> str:
+    data = read_json(source)
     chosen = robust_chosen(data)
     rows = []
     for choice in reversed(chosen):  # the current choice first
@@ -1482,7 +1492,7 @@ def robust_test() -> str:
             key=lambda r: r["seed"],
         )
         if not runs:
-            raise TableError(f"{ROBUST_TEST} holds no test result of {choice['variant']}")
+            raise TableError(f"{source} holds no test result of {choice['variant']}")
         name = f"`{choice['recipe']}`"
         for key, limit in (("test", "25 s"), ("test_102s", "102 s")):
             for run in runs:
@@ -1541,17 +1551,17 @@ def robust_test() -> str:
     return markdown(
         header,
         rows,
-        "Protocol 2, **`test` episodes**, 50 per robot and mode, at `make_run` scale; each "
+        f"Protocol 2, **`test` episodes**, 50 per robot and mode, at {scale} scale; each "
         "recipe chosen on the validation rows above, the first rows the current choice. "
         f"{recipes}. Goal met: at 102 s, rooms "
         f"≥ {points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions in the rooms "
         f"≤ {points(GOAL_COLLISIONS)} %. Commands: "
         + "; ".join(f"`{c}`" for c in data["invocations"])
-        + f" (each run's own in `benchmarks/results/{ROBUST_TEST}`).",
+        + f" (each run's own in `benchmarks/results/{source}`).",
     )
 
 
-@table("readme-robust", ROBUST_TEST)
+@table("readme-robust", ROBUST_TEST, ROBUST_TEST_120)
 def readme_robust() -> str:
     """One line for the README: issue 21's chosen recipe on test, against its goal."""
     data = read_json(ROBUST_TEST)
@@ -1575,7 +1585,26 @@ def readme_robust() -> str:
         f"{points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions ≤ "
         f"{points(GOAL_COLLISIONS)} % on every seed) is met on {met} of {len(runs)} seeds; "
         "per seed and under 25 s: "
-        "[docs/benchmarks.md](docs/benchmarks.md#the-chosen-recipe-on-test).\n"
+        "[docs/benchmarks.md](docs/benchmarks.md#the-chosen-recipe-on-test). "
+        + _readme_robust_120(variant)
+    )
+
+
+def _readme_robust_120(variant: str) -> str:
+    """The same recipe at 120 × 250 on test, one sentence."""
+    runs = [r for r in read_json(ROBUST_TEST_120)["results"] if r["variant"] == variant]
+    met = sum(goal_met(r["test_102s"]) for r in runs)
+    minutes = [r["training_wall_time_s"] / 60 for r in runs]
+
+    def figure(layout: str) -> str:
+        return _spread([r["test_102s"][layout]["success_rate"] for r in runs])
+
+    return (
+        f"With 120 episodes ≤ 250 steps ({min(minutes):.0f}–{max(minutes):.0f} min per run), "
+        f"over {len(runs)} seeds: rooms {figure('train_4x4')}, solo "
+        f"{figure('eval_real_4x3-solo')}, swarm {figure('eval_real_4x3-swarm')}; the goal met on "
+        f"{met} of {len(runs)} seeds "
+        "([docs/benchmarks.md](docs/benchmarks.md#the-chosen-recipe-at-120--250)).\n"
     )
 
 

@@ -228,6 +228,11 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument(
         "--steps", type=int, help="time limit in control steps (default: the run's)"
     )
+    export.add_argument(
+        "--training-command",
+        help="the command that trained the run, for the card (default: the experiment's, or "
+        "one that trains it again from the run's own config.yaml)",
+    )
 
     demo = commands.add_parser(
         "demo", help="the shipped policy in the unseen arena, every robot at once: GIF + picture"
@@ -416,6 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 episodes=args.episodes,
                 max_steps=args.steps,
                 command="fl-swarm " + shlex.join(sys.argv[1:] if argv is None else argv),
+                training_command=args.training_command,
             )
             print(model_card(card), file=sys.stderr)
             print(f"fl-swarm: policy package {args.out}", file=sys.stderr)

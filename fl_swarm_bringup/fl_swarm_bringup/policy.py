@@ -121,9 +121,11 @@ def export_policy(
     episodes: int = DEFAULT_EPISODES,
     max_steps: int | None = None,
     command: str = "",
+    training_command: str | None = None,
 ) -> dict[str, Any]:
     """Write ``out`` (package, evaluation, model card) from ``robot``'s final actor (None: the
-    best on validation); returns the card's facts."""
+    best on validation); returns the card's facts. ``training_command``: what trained the run
+    (None: :func:`_training_command` finds it)."""
     chosen, size = package_actor(run_dir, robot, out)
     learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
     robots = learning.training.num_robots
@@ -170,7 +172,7 @@ def export_policy(
         },
         "episodes_per_robot": episodes,
         "time_limit_s": results["time_limit_s"],
-        "training_command": _training_command(run_dir),
+        "training_command": training_command or _training_command(run_dir),
         "export_command": command,
     }
     (out / CARD_JSON).write_text(json.dumps(card, indent=2))

@@ -55,7 +55,7 @@ learning:
     history: 1
     previous_action: false
   reward:
-    kind: paper
+    kind: fl4sr_code
     goal_reward: 100.0
     collision_penalty: -100.0
     progress_factor: 4.0
@@ -100,6 +100,7 @@ sim:
   physics_rate_hz: 50.0
   step_timeout_s: 1.0
   start_timeout_s: 30.0
+  start_subscribers: 1
   command_timeout_s: 0.5
   num_beams: 360
   range_min: 0.12
