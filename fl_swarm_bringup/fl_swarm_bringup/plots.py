@@ -335,8 +335,13 @@ def plot_trajectories(
                 label="its goal, missed",
             )
         )
-        figure.legend(handles=key, loc="lower center", ncol=4, fontsize="small", frameon=False)
-    return _save(figure, path, reserve_bottom=0.08 if outcomes is not None else 0.0)
+        # One row under several panels; under one 4.5-inch panel the four keys need two rows.
+        columns = 4 if len(arenas) > 1 else 2
+        figure.legend(
+            handles=key, loc="lower center", ncol=columns, fontsize="small", frameon=False
+        )
+    reserve = (0.08 if len(arenas) > 1 else 0.13) if outcomes is not None else 0.0
+    return _save(figure, path, reserve_bottom=reserve)
 
 
 END_MARKERS = {
