@@ -73,24 +73,26 @@ def scale_base(scale: str) -> tuple[list[str], list[str]]:
     return [], [*length, *improved, f"exploration.random_action_decay={decay:.6f}"]
 
 
+RECIPE_OF = {"step_cost_0.02": "improved_step_cost", "fl4sr_code_reward": "improved_fl4sr_reward"}
+"""The variants this search chose, in turn, and the recipes they became."""
+
+
+def recipe_change(recipe: str) -> tuple[str, ...]:
+    """A chosen recipe's overrides beyond the improved recipe's: its variant's (one place)."""
+    return tuple(o for o in RECIPES[recipe].overrides if o not in RECIPES["improved"].overrides)
+
+
 VARIANTS: dict[str, tuple[str, ...]] = {
     "improved": (),
     "td3": ("ddpg.algorithm=td3",),
     "previous_action": ("observation.previous_action=true", "network.obs_dim=28"),
     "history_3": ("observation.history=3", "network.obs_dim=74"),
     "curriculum": ("training.curriculum=true",),
-    "fl4sr_code_reward": (),
-    "step_cost_0.02": (),
+    "fl4sr_code_reward": recipe_change(RECIPE_OF["fl4sr_code_reward"]),
+    "step_cost_0.02": recipe_change(RECIPE_OF["step_cost_0.02"]),
     "robots_8": ("training.num_robots=8",),
 }
 """Variant name → overrides on top of the scale's base and the improved recipe."""
-RECIPE_OF = {"step_cost_0.02": "improved_step_cost", "fl4sr_code_reward": "improved_fl4sr_reward"}
-"""The variants this search chose, in turn, and the recipes they became: their overrides are the
-recipes' (one place), less the improved recipe's."""
-for _variant, _recipe in RECIPE_OF.items():
-    VARIANTS[_variant] = tuple(
-        o for o in RECIPES[_recipe].overrides if o not in RECIPES["improved"].overrides
-    )
 
 
 def variant_overrides(name: str) -> tuple[str, ...]:

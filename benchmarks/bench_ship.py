@@ -50,7 +50,7 @@ def package_digest(package: Path) -> str:
     return digest.hexdigest()
 
 
-def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
+def validation_results(package: Path, out: Path, episodes: int) -> dict[str, Any]:
     """Validation success, collisions and timeouts of one package under both limits; kept in
     ``out`` and reused while the package and the episode count are the same."""
     cache = out / "results.json"
@@ -59,29 +59,15 @@ def evaluate_package(package: Path, out: Path, episodes: int) -> dict[str, Any]:
         return dict(cached["results"])
     import torch
 
-    from fl_swarm_agent.policy_package import load_policy
-    from fl_swarm_bringup.evaluation import evaluate_policies
-    from fl_swarm_bringup.policy import EVALUATION_MODES, policy_function
-    from fl_swarm_sim.layouts import UNSEEN_LAYOUT
+    from fl_swarm_bringup.policy import evaluate_package
 
     torch.set_num_threads(1)  # two evaluations share the two cores
-    loaded = load_policy(package)
-    learning, sim = loaded.learning, loaded.sim
-    act = policy_function(loaded)
     results: dict[str, Any] = {}
     for key, steps in LIMITS.items():
         where = out / key
         where.mkdir(parents=True, exist_ok=True)
-        evaluation = evaluate_policies(
-            where,
-            learning,
-            sim,
-            layouts=[sim.get("layout", "train_4x4"), UNSEEN_LAYOUT],
-            episodes=episodes,
-            episode_set="validation",
-            modes=EVALUATION_MODES,
-            max_steps=steps,
-            actors=[act] * learning.training.num_robots,
+        evaluation = evaluate_package(
+            package, where, episodes=episodes, episode_set="validation", max_steps=steps
         )
         results[key] = {
             name: {k: entry[k] for k in ("success_rate", "collision_rate", "timeout_rate")}
@@ -122,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = {
-            name: pool.submit(evaluate_package, path, WORK / name, args.episodes)
+            name: pool.submit(validation_results, path, WORK / name, args.episodes)
             for name, (path, _) in packages.items()
         }
         for name, future in futures.items():
@@ -137,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
         "episode_set": "validation",
         "episodes_per_robot": args.episodes,
         "score": "mean success over rooms, solo and swarm at 102 s",
-        "wall_time_s": time.monotonic() - started,
         "cpu_count": os.cpu_count(),
         "candidates": {
             name: {**packages[name][1], "score": score(packages[name][1])} for name in ranking

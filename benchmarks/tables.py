@@ -1474,15 +1474,15 @@ def robust_chosen(data: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 @table("robust-test", ROBUST_TEST)
 def robust_test() -> str:
-    return _robust_test(ROBUST_TEST, "`make_run`")
+    return _robust_test(ROBUST_TEST, "`make_run`", "the validation rows above")
 
 
 @table("robust-test-120x250", ROBUST_TEST_120)
 def robust_test_120() -> str:
-    return _robust_test(ROBUST_TEST_120, "120 × 250")
+    return _robust_test(ROBUST_TEST_120, "120 × 250", "`make_run` scale's validation rows")
 
 
-def _robust_test(source: str, scale: str) -> str:
+def _robust_test(source: str, scale: str, chosen_on: str) -> str:
     data = read_json(source)
     chosen = robust_chosen(data)
     rows = []
@@ -1552,7 +1552,7 @@ def _robust_test(source: str, scale: str) -> str:
         header,
         rows,
         f"Protocol 2, **`test` episodes**, 50 per robot and mode, at {scale} scale; each "
-        "recipe chosen on the validation rows above, the first rows the current choice. "
+        f"recipe chosen on {chosen_on}, the first rows the current choice. "
         f"{recipes}. Goal met: at 102 s, rooms "
         f"≥ {points(GOAL_ROOMS)} %, solo ≥ {points(GOAL_SOLO)} %, collisions in the rooms "
         f"≤ {points(GOAL_COLLISIONS)} %. Commands: "

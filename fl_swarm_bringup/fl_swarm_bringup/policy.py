@@ -40,6 +40,7 @@ from fl_swarm_agent.policy_package import (
     save_policy,
 )
 from fl_swarm_bringup.evaluation import (
+    DEFAULT_EPISODE_SET,
     DEFAULT_EPISODES,
     Mode,
     evaluate_policies,
@@ -47,6 +48,7 @@ from fl_swarm_bringup.evaluation import (
     final_policies,
 )
 from fl_swarm_bringup.run_config import CONFIG_YAML, LaunchError, load_run_config
+from fl_swarm_sim.episode_sets import EpisodeSet
 from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
 MODEL_CARD = "MODEL_CARD.md"
@@ -113,6 +115,31 @@ def package_actor(run_dir: Path, robot: int | None, out: Path) -> tuple[int, int
     return chosen, size
 
 
+def evaluate_package(
+    package_dir: Path,
+    out: Path,
+    *,
+    episodes: int,
+    episode_set: EpisodeSet = DEFAULT_EPISODE_SET,
+    max_steps: int | None = None,
+) -> dict[str, Any]:
+    """The package's actor driven by every robot, in its training layout and the unseen arena
+    (solo and swarm): :func:`evaluate_policies`' results, its files written into ``out``."""
+    package = load_policy(package_dir)
+    learning = package.learning
+    return evaluate_policies(
+        out,
+        learning,
+        package.sim,
+        layouts=[package.sim.get("layout", "train_4x4"), UNSEEN_LAYOUT],
+        episodes=episodes,
+        episode_set=episode_set,
+        modes=EVALUATION_MODES,
+        max_steps=max_steps,
+        actors=[policy_function(package)] * learning.training.num_robots,
+    )
+
+
 def export_policy(
     run_dir: Path,
     robot: int | None,
@@ -127,20 +154,9 @@ def export_policy(
     best on validation); returns the card's facts. ``training_command``: what trained the run
     (None: :func:`_training_command` finds it)."""
     chosen, size = package_actor(run_dir, robot, out)
-    learning, sim_values = load_run_config(run_dir / CONFIG_YAML)
+    learning, _ = load_run_config(run_dir / CONFIG_YAML)
     robots = learning.training.num_robots
-    act = policy_function(load_policy(out))
-    layout = sim_values.get("layout", "train_4x4")
-    results = evaluate_policies(
-        out,
-        learning,
-        sim_values,
-        layouts=[layout, UNSEEN_LAYOUT],
-        episodes=episodes,
-        modes=EVALUATION_MODES,
-        max_steps=max_steps,
-        actors=[act] * robots,
-    )
+    results = evaluate_package(out, out, episodes=episodes, max_steps=max_steps)
     (out / "evaluation.json").write_text(json.dumps(results, indent=2))
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}

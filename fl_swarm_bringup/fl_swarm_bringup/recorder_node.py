@@ -210,6 +210,8 @@ PROGRESS_PERIOD_S = 0.2
 
 
 def _write_atomically(path: Path, text: str) -> None:
+    """Replace ``path`` whole. Without durable.write_atomic's fsyncs on purpose: these are status
+    files, rewritten five times a second on the thread that records the traffic."""
     partial = path.with_suffix(path.suffix + ".tmp")
     partial.write_text(text)
     partial.replace(path)  # a reader never sees half a file

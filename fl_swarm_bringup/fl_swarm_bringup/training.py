@@ -367,7 +367,7 @@ def _finish_recording(
         if progress.get("capped") or complete_step_ns(latest, num_robots) is not None:
             return None
         time.sleep(0.1)
-    latest = {t: ns / 1e9 for t, ns in progress.get("latest_ns", {}).items() if "/robot_" in t}
+    latest = {topic: ns / 1e9 for topic, ns in progress.get("latest_ns", {}).items()}
     return (
         f"the recorder did not record the sim's last step whole within "
         f"{RECORDER_DRAIN_TIMEOUT_S:g} s (latest seconds per topic: {latest})"
