@@ -28,6 +28,7 @@ the file's ``chosen`` lists them in turn, the last one current.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import platform
@@ -45,6 +46,7 @@ from fl_swarm_agent.config import AgentConfig, apply_overrides
 from fl_swarm_bringup.experiment import RECIPES
 from fl_swarm_bringup.experiment.plan import fitted_random_action_decay
 from fl_swarm_bringup.run_lock import run_holder
+from fl_swarm_sim.layouts import load_layout
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "robust"
@@ -112,13 +114,25 @@ def run_dir(runs: Path, name: str, seed: int) -> Path:
     return runs / f"{name}-s{seed}"
 
 
-def commands(fl: str, runs: Path, scale: str, name: str, seed: int) -> tuple[list[str], ...]:
+def commands(
+    fl: str,
+    runs: Path,
+    scale: str,
+    name: str,
+    seed: int,
+    *,
+    strategy: str = "flddpg",
+    folder: str | None = None,
+) -> tuple[list[str], ...]:
     """Train the variant, then evaluate it on the validation (and test) episodes under 25 s and
     102 s: the training command, then one evaluation command per key of ``EVALUATIONS`` and
-    ``TEST_EVALUATIONS``."""
+    ``TEST_EVALUATIONS``. ``strategy``: another of the paper's four (the ranking,
+    ``bench_ranking.py``), in ``runs / folder``."""
     arguments, overrides = scale_base(scale)
-    path = run_dir(runs, name, seed)
-    train = [fl, "train", "--in-process", *arguments, "--seed", str(seed)]
+    path = runs / folder if folder else run_dir(runs, name, seed)
+    train = [fl, "train", "--in-process", *arguments]
+    train += ["--strategy", strategy] if strategy != "flddpg" else []
+    train += ["--seed", str(seed)]
     train += ["--runs-dir", str(runs), "--name", path.name]
     for override in (*overrides, *variant_overrides(name)):
         train += ["--set", override]
@@ -137,14 +151,36 @@ def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
     }
     # Robot i trains in room i: its success there is the room's (sparse, divider, ...).
     rates[ROOMS]["per_room_success"] = layouts[ROOMS]["per_robot_success"]
+    paths = path.parent / f"eval_{ROOMS}{path.stem.removeprefix('evaluation')}_paths.csv"
+    if paths.is_file():
+        rates[ROOMS]["per_route_success"] = route_success(paths)
     return rates
+
+
+def route_success(paths: Path) -> dict[str, dict[str, list[int]]]:
+    """Per room with a wall inside: [goals, episodes] of the episodes whose straight line from
+    start to goal crosses the wall (``across_wall``: a detour) and of the others (``clear``)."""
+    layout = load_layout(ROOMS)
+    counts: dict[str, dict[str, list[int]]] = {}
+    with paths.open() as f:
+        for episode in csv.DictReader(f):
+            room = layout.arena_of_robot(int(episode["robot_id"]))
+            arena = layout.arenas[room]
+            if not any(o.label == "wall" for o in arena.obstacles):
+                continue
+            start = (float(episode["start_x"]), float(episode["start_y"]))
+            goal = (float(episode["goal_x"]), float(episode["goal_y"]))
+            route = "across_wall" if arena.wall_between(start, goal) else "clear"
+            tally = counts.setdefault(str(room), {"across_wall": [0, 0], "clear": [0, 0]})[route]
+            tally[0] += episode["outcome"] == "goal"
+            tally[1] += 1
+    return counts
 
 
 def result_of(
     runs: Path, scale: str, name: str, seed: int, *, test: bool = False
 ) -> dict[str, Any]:
     path = run_dir(runs, name, seed)
-    summary = json.loads((path / "summary.json").read_text())
     train, *evaluations = commands("fl-swarm", runs.relative_to(ROOT), scale, name, seed)
     files = EVALUATIONS | TEST_EVALUATIONS if test else EVALUATIONS
     done = [
@@ -159,9 +195,26 @@ def result_of(
         "command": " && ".join(shlex.join(c) for c in (train, *(c for _, c in done))),
         **{key: outcome_rates(path / files[key]) for key, _ in done},
         "protocol": json.loads((path / VALIDATION_JSON).read_text())["protocol"],
+        **training_facts(path),
+    }
+
+
+def training_facts(path: Path) -> dict[str, Any]:
+    """What a run's training was: its last episodes, wall time, steps and bytes per robot."""
+    summary = json.loads((path / "summary.json").read_text())
+    return {
         "training": training_tail(path),
         "training_wall_time_s": summary.get("wall_time_s"),
+        "steps_per_robot": steps_per_robot(path),
+        "bytes_per_robot_max": max(summary.get("bytes_per_robot", {}).values(), default=0),
     }
+
+
+def steps_per_robot(path: Path) -> float:
+    """A run's environment steps per robot (its episode log): the step budget a yardstick gets."""
+    with (path / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    return sum(int(row["steps"]) for row in rows) / len({row["robot_id"] for row in rows})
 
 
 def evaluated(path: Path, files: dict[str, str]) -> bool:
@@ -236,6 +289,44 @@ def print_table(results: list[dict[str, Any]]) -> None:
             )
 
 
+def run_queue(
+    queue: list[tuple[Path, tuple[list[str], ...], dict[str, str]]], jobs: int
+) -> list[str]:
+    """Run each (run folder, its commands from :func:`commands`, the evaluation files they make)
+    ``jobs`` at a time, one torch thread each, logging to ``<folder>.log`` beside it: training
+    (resumed from its snapshot if one was started) unless it finished, then the evaluations whose
+    files are missing. The folders that failed."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    running: dict[Path, subprocess.Popen[bytes]] = {}
+    started, failed, queue = time.monotonic(), [], list(queue)
+    while queue or running:
+        while queue and len(running) < jobs:
+            path, (train, *evaluations), files = queue.pop(0)
+            steps = [
+                evaluate
+                for evaluate, file in zip(evaluations, files.values(), strict=False)
+                if not (path / file).is_file()
+            ]
+            if not (path / "summary.json").is_file():  # else trained already: only evaluate
+                steps.insert(
+                    0, [*train, *(["--resume"] if (path / "config.yaml").is_file() else [])]
+                )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            log = open(path.parent / f"{path.name}.log", "ab")  # noqa: SIM115
+            script = " && ".join(shlex.join(step) for step in steps)
+            running[path] = subprocess.Popen(["sh", "-c", script], stdout=log, stderr=log, env=env)
+            print(f"[{time.monotonic() - started:6.0f} s] started {path.name}", flush=True)
+        time.sleep(5)
+        for path, process in list(running.items()):
+            if process.poll() is not None:
+                del running[path]
+                if process.returncode != 0:
+                    failed.append(path.name)
+                verdict = "done" if process.returncode == 0 else f"FAILED ({process.returncode})"
+                print(f"[{time.monotonic() - started:6.0f} s] {verdict} {path.name}", flush=True)
+    return failed
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scale", choices=("make_run", "120x250"), default="make_run")
@@ -261,39 +352,13 @@ def main() -> int:
         if (holder := run_holder(run_dir(runs, name, seed))) is not None:
             todo.remove((name, seed))
             print(f"left alone: {name}-s{seed}, being written by process {holder}", flush=True)
-    runs.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    running: dict[tuple[str, int], subprocess.Popen[bytes]] = {}
-    started, failed = time.monotonic(), []
-    while todo or running:
-        while todo and len(running) < args.jobs:
-            name, seed = todo.pop(0)
-            path = run_dir(runs, name, seed)
-            train, *evaluations = commands(fl, runs, args.scale, name, seed)
-            steps = [
-                evaluate
-                for evaluate, file in zip(evaluations, files.values(), strict=False)
-                if not (path / file).is_file()
-            ]
-            if not (path / "summary.json").is_file():  # else trained already: only evaluate
-                steps.insert(
-                    0, [*train, *(["--resume"] if (path / "config.yaml").is_file() else [])]
-                )
-            script = " && ".join(shlex.join(step) for step in steps)
-            log = open(runs / f"{path.name}.log", "ab")  # noqa: SIM115
-            running[(name, seed)] = subprocess.Popen(
-                ["sh", "-c", script], stdout=log, stderr=log, env=env
-            )
-            print(f"[{time.monotonic() - started:6.0f} s] started {path.name}", flush=True)
-        time.sleep(5)
-        for key, process in list(running.items()):
-            if process.poll() is not None:
-                del running[key]
-                ok = process.returncode == 0
-                if not ok:
-                    failed.append(key)
-                verdict = "done" if ok else f"FAILED ({process.returncode})"
-                print(f"[{time.monotonic() - started:6.0f} s] {verdict} {key[0]}-s{key[1]}")
+    failed = run_queue(
+        [
+            (run_dir(runs, name, seed), commands(fl, runs, args.scale, name, seed), files)
+            for name, seed in todo
+        ],
+        args.jobs,
+    )
     OUT.mkdir(parents=True, exist_ok=True)
     out = OUT / f"ablation-{args.scale}.json"
     results = merged_results(out, runs, args.scale)

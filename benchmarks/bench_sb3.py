@@ -13,13 +13,16 @@ only the episode limit and the number of steps are set:
   (deterministic) as every robot's actor: the protocol in force, on its ``test`` episodes, in the
   training rooms and the unseen arena (``solo`` and ``swarm``), the very code our runs go through.
 
-Scales: ``best`` (120 × 250, against our best recipe, ``issue19-best-recipe-after``) and ``paper``
-(120 × 1024, against the paper recipe, ``experiment-paper-scale``). One JSON per run under
+Scales: ``best`` (120 × 250, against our best recipe, ``issue19-best-recipe-after``), ``paper``
+(120 × 1024, against the paper recipe, ``experiment-paper-scale``) and ``robust`` (50 × 250 with
+the reward of issue 21's chosen recipe, evaluated under the goal's 102 s, against
+``robust/test-make_run.json``). One JSON per run under
 ``benchmarks/results/sb3/`` (a finished run is not redone unless ``--force``); each run's model,
 config and evaluation pictures under ``--runs-dir``. ``--jobs`` runs go side by side, one torch
 thread each.
 
-    python benchmarks/bench_sb3.py [--algos td3 sac] [--scales best paper] [--seeds 5] [--jobs 2]
+    python benchmarks/bench_sb3.py [--algos td3 sac] [--scales best paper robust] [--seeds 5]
+        [--jobs 2]
 """
 
 from __future__ import annotations
@@ -38,17 +41,53 @@ from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
 OUT = RESULTS / "sb3"
-SCALES = {  # scale -> (our experiment it is compared with, episode limit)
-    "best": ("issue19-best-recipe-after", 250),
-    "paper": ("experiment-paper-scale", 1024),
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    compared_with: str
+    """Our results it is compared with: an experiment folder, or issue 21's test file."""
+    episode_limit: int
+    """Steps of a training episode."""
+    evaluation_limit: int | None = None
+    """Steps of an evaluation episode (None: the training episodes')."""
+
+
+SCALES = {
+    "best": Scale("issue19-best-recipe-after", 250),
+    "paper": Scale("experiment-paper-scale", 1024),
+    # Issue 21's chosen recipe at make_run scale, held at the goal's 102 s; its environment
+    # (reward) is the recipe's, so the learners differ and nothing else does.
+    "robust": Scale("robust/test-make_run.json", 250, 1024),
 }
 ALGOS = ("td3", "sac")
 
 
-def steps_per_robot(folder: str) -> int:
-    """Median over the experiment's FLDDPG seeds of one robot's environment steps."""
+def environment_overrides(scale: str) -> list[str]:
+    """What our runs' environment had beyond the defaults: the chosen recipe's reward."""
+    if scale != "robust":
+        return []
+    from bench_robust import RECIPE_OF
+
+    from fl_swarm_bringup.experiment import RECIPES
+
+    recipe = RECIPES[list(RECIPE_OF.values())[-1]]
+    return [o for o in recipe.overrides if o.startswith("reward.")]
+
+
+def steps_per_robot(scale: str) -> int:
+    """Median over the compared runs' FLDDPG seeds of one robot's environment steps."""
     from fl_swarm_agent.config import AgentConfig, apply_overrides
 
+    folder = SCALES[scale].compared_with
+    if folder.endswith(".json"):  # issue 21's test file: each run's steps are recorded
+        from bench_robust import RECIPE_OF
+
+        variant = list(RECIPE_OF)[-1]
+        recorded = json.loads((RESULTS / folder).read_text())["results"]
+        return round(
+            statistics.median(r["steps_per_robot"] for r in recorded if r["variant"] == variant)
+        )
     results = json.loads((RESULTS / folder / "results.json").read_text())
     ddpg = apply_overrides(AgentConfig(), results["plan"]["overrides"]).ddpg
     runs = results["configurations"]["flddpg"]["runs"]
@@ -91,9 +130,11 @@ def train_and_evaluate(
     from fl_swarm_sim.layouts import UNSEEN_LAYOUT
 
     torch.set_num_threads(1)
-    limit = SCALES[scale][1]
+    limit = SCALES[scale].episode_limit
     learning, sim = configure(
-        AgentConfig(), {}, [f"training.steps_per_episode={limit}", f"seed={seed}"]
+        AgentConfig(),
+        {},
+        [f"training.steps_per_episode={limit}", f"seed={seed}", *environment_overrides(scale)],
     )
     name = f"{algo}-{scale}-s{seed}"
     run_dir = runs_dir / name
@@ -129,6 +170,7 @@ def train_and_evaluate(
         layouts=[sim.layout, UNSEEN_LAYOUT],
         episodes=episodes,
         actors=[actor] * learning.training.num_robots,
+        max_steps=SCALES[scale].evaluation_limit,
     )
     (run_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=2))
     tail = outcomes[-max(1, len(outcomes) // 10) :]
@@ -136,9 +178,11 @@ def train_and_evaluate(
         "algo": algo,
         "scale": scale,
         "seed": seed,
-        "compared_with": SCALES[scale][0],
+        "compared_with": SCALES[scale].compared_with,
         "steps": steps,
         "episode_limit": limit,
+        "evaluation_limit": SCALES[scale].evaluation_limit or limit,
+        "environment_overrides": environment_overrides(scale),
         "stable_baselines3": stable_baselines3.__version__,
         "hyper_parameters": "library defaults",
         "training_episodes": len(outcomes),
@@ -169,7 +213,7 @@ def main(argv: Sequence[str]) -> int:
         log.write("python benchmarks/bench_sb3.py " + " ".join(argv) + "\n")
     plan = []
     for scale in args.scales:
-        steps = args.steps or steps_per_robot(SCALES[scale][0])
+        steps = args.steps or steps_per_robot(scale)
         # Seeds outermost: a run cut short leaves every learner with as many seeds.
         for seed in range(args.seeds):
             for algo in args.algos:

@@ -1409,6 +1409,44 @@ def _robust_seeds(source: str) -> str:
     )
 
 
+ROUTES = (("across_wall", "across the wall"), ("clear", "no wall on the straight line"))
+
+
+@table("robust-routes", ROBUST_TEST, ROBUST_TEST_120)
+def robust_routes() -> str:
+    """The chosen recipe's test episodes in the rooms with a wall, by route."""
+    rows = []
+    for source, scale in ((ROBUST_TEST, "`make_run`"), (ROBUST_TEST_120, "120 × 250")):
+        data = read_json(source)
+        variant = robust_chosen(data)[-1]["variant"]
+        runs = sorted(
+            (r for r in data["results"] if r["variant"] == variant), key=lambda r: r["seed"]
+        )
+        per_seed = [r["test_102s"]["train_4x4"]["per_route_success"] for r in runs]
+        for room in sorted(per_seed[0], key=int):
+            for route, label in ROUTES:
+                tallies = [seed[room][route] for seed in per_seed]
+                goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
+                rows.append(
+                    [
+                        scale,
+                        room_names()[int(room)],
+                        label,
+                        f"{goals} of {total} ({pct(goals / total)})",
+                        ", ".join(f"{g}/{n}" for g, n in tallies),
+                    ]
+                )
+    header = ["scale", "room", "start to goal", "reached the goal", "per seed"]
+    return markdown(
+        header,
+        rows,
+        "The chosen recipe's **`test` episodes** at 102 s in the two rooms with a wall inside, "
+        "split by whether the straight line from start to goal crosses the wall "
+        "(`ArenaSpec.wall_between`), from each run's `eval_train_4x4-steps1024_paths.csv` "
+        "(recorded by `bench_robust.py --test` as `per_route_success`); seeds in order.",
+    )
+
+
 @table("robust-ship", ROBUST_SHIP)
 def robust_ship() -> str:
     """The shipped policy against the candidates, one actor on every robot, on validation."""

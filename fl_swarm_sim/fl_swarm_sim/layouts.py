@@ -68,6 +68,30 @@ class Box:
         corners: npt.NDArray[np.float64] = local @ rot.T + np.asarray(self.center)
         return corners
 
+    def crosses(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """Whether the segment from ``a`` to ``b`` (arena frame [m]) touches the box: clipped
+        against its two slabs in the box's own frame (Liang–Barsky)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+
+        def local(p: tuple[float, float]) -> tuple[float, float]:
+            dx, dy = p[0] - self.center[0], p[1] - self.center[1]
+            return c * dx + s * dy, -s * dx + c * dy
+
+        start, end = local(a), local(b)
+        enter, leave = 0.0, 1.0
+        for axis in (0, 1):
+            half, origin = self.size[axis] / 2.0, start[axis]
+            step = end[axis] - origin
+            if abs(step) < 1e-12:  # parallel to this slab: inside it or never
+                if abs(origin) > half:
+                    return False
+                continue
+            t_a, t_b = (-half - origin) / step, (half - origin) / step
+            enter, leave = max(enter, min(t_a, t_b)), min(leave, max(t_a, t_b))
+            if enter > leave:
+                return False
+        return True
+
 
 @dataclass(frozen=True)
 class ArenaSpec:
@@ -89,6 +113,11 @@ class ArenaSpec:
             Box((-t / 2.0, d / 2.0), (t, d + 2 * t), 0.0, "wall"),
             Box((w + t / 2.0, d / 2.0), (t, d + 2 * t), 0.0, "wall"),
         )
+
+    def wall_between(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """Whether a wall inside the room (an obstacle labelled ``wall``) crosses the straight
+        line from ``a`` to ``b``: a route that needs a detour around it."""
+        return any(o.label == "wall" and o.crosses(a, b) for o in self.obstacles)
 
     @property
     def solids(self) -> tuple[Box, ...]:

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 
-from fl_swarm_sim.layouts import LayoutError, available_layouts, load_layout, parse_layout
+from fl_swarm_sim.layouts import (
+    Box,
+    LayoutError,
+    available_layouts,
+    load_layout,
+    parse_layout,
+)
 
 
 def test_packaged_layouts_load_and_describe_the_paper_setup() -> None:
@@ -104,3 +111,39 @@ def test_unknown_name_and_broken_yaml_are_reported(tmp_path: Path) -> None:
         load_layout(broken)
     with pytest.raises(LayoutError, match="does not exist"):
         load_layout(tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "crosses"),
+    [
+        ((-1.0, 0.0), (1.0, 0.0), True),  # straight through
+        ((-1.0, 0.6), (1.0, 0.6), False),  # passes above (half height 0.5)
+        ((0.0, 0.0), (0.1, 0.1), True),  # wholly inside
+        ((-2.0, -1.0), (-1.5, 1.0), False),  # wholly left of the box
+        ((1.5, -1.0), (1.5, 1.0), False),  # parallel to y beside it
+        ((0.9, -2.0), (0.9, 2.0), True),  # parallel to y through its edge strip
+    ],
+)
+def test_a_segment_crosses_a_box_only_where_it_touches_it(
+    a: tuple[float, float], b: tuple[float, float], crosses: bool
+) -> None:
+    box = Box(center=(0.0, 0.0), size=(2.0, 1.0))
+    assert box.crosses(a, b) is crosses
+    assert box.crosses(b, a) is crosses  # direction does not matter
+
+
+def test_a_rotated_box_is_crossed_in_its_own_frame() -> None:
+    # A thin 2 m bar turned 90°: it now spans y, so a horizontal line at y = 0.9 hits it and a
+    # vertical one beside it at x = 0.3 does not (unrotated it would be the other way round).
+    bar = Box(center=(0.0, 0.0), size=(2.0, 0.2), yaw=math.pi / 2)
+    assert bar.crosses((-1.0, 0.9), (1.0, 0.9))
+    assert not bar.crosses((0.3, -2.0), (0.3, 2.0))
+
+
+def test_the_divider_rooms_wall_separates_its_two_halves() -> None:
+    divider = next(a for a in load_layout("train_4x4").arenas if a.name == "room_divider")
+    # The wall runs along y = 2 from x = 0 to 2.6: across it on the left is blocked; the gap on
+    # the right (x > 2.6) and routes on one side are clear.
+    assert divider.wall_between((0.5, 1.0), (0.5, 3.0))
+    assert not divider.wall_between((3.4, 1.0), (3.4, 3.0))
+    assert not divider.wall_between((0.5, 1.0), (2.5, 1.5))
