@@ -57,6 +57,7 @@ ROBUST_ABLATION_120 = "robust/ablation-120x250.json"  # its choice at 120 × 250
 ROBUST_TEST_120 = "robust/test-120x250.json"  # the chosen recipe at 120 × 250, on test
 ROBUST_SHIP = "robust/ship-candidates.json"  # which policy ships (bench_ship.py)
 ROBUST_TEST = "robust/test-make_run.json"  # the variant chosen there, on test (--test)
+ROBUST_RANKING = "robust/ranking-make_run.json"  # its four strategies on test (bench_ranking.py)
 IMPROVED_120 = (  # (variant, folder, per-room success shown per seed rather than as the mean)
     ("the paper's ε schedule", "experiment-improved-120x250", False),
     ("2 m of laser (`observation.clip_range=2.0`)", "experiment-improved-clip2-120x250", False),
@@ -1444,6 +1445,120 @@ def robust_routes() -> str:
         "split by whether the straight line from start to goal crosses the wall "
         "(`ArenaSpec.wall_between`), from each run's `eval_train_4x4-steps1024_paths.csv` "
         "(recorded by `bench_robust.py --test` as `per_route_success`); seeds in order.",
+    )
+
+
+RANKING_LABELS = {
+    "iddpg": "IDDPG (independent)",
+    "snddpg": "SNDDPG (one shared network)",
+    "seddpg": "SEDDPG (one shared replay)",
+    "flddpg": "FLDDPG (federated, soft update)",
+}
+
+
+def _rates_row(
+    label: str,
+    runs: Sequence[Mapping[str, Mapping[str, Mapping[str, float]]]],
+    steps: Sequence[float],
+    megabytes: str,
+    walls: Sequence[float],
+) -> list[str]:
+    """One learner's seeds: success per layout over seeds, mean collision and timeout rates."""
+
+    def means(key: str) -> str:
+        return (
+            " / ".join(
+                points(statistics.mean(r[layout][key] for r in runs)) for layout in ROBUST_LAYOUTS
+            )
+            + " %"
+        )
+
+    return [
+        label,
+        str(len(runs)),
+        f"{statistics.median(steps):,.0f}",
+        *(_spread([r[layout]["success_rate"] for r in runs]) for layout in ROBUST_LAYOUTS),
+        means("collision_rate"),
+        means("timeout_rate"),
+        megabytes,
+        f"{statistics.median(walls) / 60:.1f} min",
+    ]
+
+
+@table("robust-ranking", ROBUST_RANKING, ROBUST_TEST, SB3)
+def robust_ranking() -> str:
+    """The paper's four strategies with the chosen recipe, and the SB3 yardstick, on test."""
+    data = read_json(ROBUST_RANKING)
+    key = "test_102s"
+    rows = []
+    for strategy, label in RANKING_LABELS.items():
+        runs = [r for r in data["results"] if r["strategy"] == strategy]
+        if not runs:
+            raise TableError(f"{ROBUST_RANKING} holds no run of {strategy}")
+        rows.append(
+            _rates_row(
+                label,
+                [r[key] for r in runs],
+                [r["steps_per_robot"] for r in runs],
+                mb(max(r["bytes_per_robot_max"] for r in runs)),
+                [r["training_wall_time_s"] for r in runs],
+            )
+        )
+    ours = [r for r in read_json(ROBUST_TEST)["results"] if r["variant"] == data["variant"]]
+    if len(ours) > len([r for r in data["results"] if r["strategy"] == "flddpg"]):
+        rows.append(
+            _rates_row(
+                f"FLDDPG, all {len(ours)} seeds of `{ROBUST_TEST}`",
+                [r[key] for r in ours],
+                [r["steps_per_robot"] for r in ours],
+                mb(max(r["bytes_per_robot_max"] for r in ours)),
+                [r["training_wall_time_s"] for r in ours],
+            )
+        )
+    missing = []
+    for algo, label in SB3_LABELS.items():
+        mine = [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == "robust"]
+        if not mine:
+            missing.append(label)
+            continue
+        if any(r["evaluation"]["max_steps"] != 1024 for r in mine):
+            raise TableError(f"an SB3 {algo} robust run was not evaluated at 1024 steps")
+        rows.append(
+            _rates_row(
+                label + ", the recipe's reward",
+                [r["evaluation"]["layouts"] for r in mine],
+                [r["steps"] for r in mine],
+                "–",
+                [r["training_wall_time_s"] for r in mine],
+            )
+        )
+    header = [
+        "learner",
+        "seeds",
+        "steps per robot",
+        "success, rooms",
+        "success, solo",
+        "success, swarm",
+        "collisions r / so / sw",
+        "timeouts r / so / sw",
+        "sent per robot, most",
+        "training, median",
+    ]
+    return markdown(
+        header,
+        rows,
+        f"Protocol 2, **`test` episodes** under the paper's 102 s, 50 per robot and mode, "
+        f"`make_run` scale (4 robots, 50 episodes ≤ 250 steps); recipe `{data['recipe']}` "
+        "(" + ", ".join(f"`{o}`" for o in data["overrides"]) + " on `improved`) for every "
+        "strategy. Success: mean ± std over seeds (median, worst seed). FLDDPG's seeds are "
+        f"the chosen recipe's test runs (`{ROBUST_TEST}`, the same command); the others: "
+        + "; ".join(f"`{c}`" for c in data["invocations"])
+        + f" (each run's own command in `benchmarks/results/{ROBUST_RANKING}`). SB3: "
+        "`python benchmarks/bench_sb3.py --scales robust` (`benchmarks/results/sb3/*-robust-*`), "
+        "library defaults, one agent playing the four training robots in turn on the same "
+        "environment and reward, as many steps as our median robot had; evaluated by our code "
+        "with its policy as every robot's actor.",
+        *([f"Not run yet: {'; '.join(missing)}."] if missing else []),
     )
 
 
