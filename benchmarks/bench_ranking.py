@@ -119,21 +119,22 @@ def plot(results: list[dict[str, Any]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4.6))
     x = np.arange(len(STRATEGIES))
-    for offset, layout in zip((-0.27, 0.0, 0.27), LAYOUTS, strict=True):
+    names = ("rooms (training)", "unseen arena, solo", "unseen arena, swarm")
+    for offset, layout, name in zip((-0.27, 0.0, 0.27), LAYOUTS, names, strict=True):
         per = [
             [100 * r[EVALUATION][layout]["success_rate"] for r in results if r["strategy"] == s]
             for s in STRATEGIES
         ]
-        ax.bar(x + offset, [np.mean(v) if v else 0 for v in per], 0.27, label=layout)
+        ax.bar(x + offset, [np.mean(v) if v else 0 for v in per], 0.27, label=name)
         for i, values in enumerate(per):
             ax.scatter([x[i] + offset] * len(values), values, s=12, color="black", zorder=3)
     ax.set_xticks(x, [s.upper() for s in STRATEGIES])
     ax.set_ylim(0, 100)
     ax.set_ylabel("test success at 102 s [%] (dots: seeds)")
     ax.axhline(90, color="grey", linestyle=":", label="issue 21's goal, rooms (90 %)")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=4)
     ax.set_title(f"The paper's four strategies with the chosen recipe ({SCALE} scale, test)")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
