@@ -1517,7 +1517,7 @@ def robust_ranking() -> str:
         )
     missing = []
     for algo, label in SB3_LABELS.items():
-        mine = [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == "robust"]
+        mine = _sb3_robust(algo)
         if not mine:
             missing.append(label)
             continue
@@ -1559,6 +1559,44 @@ def robust_ranking() -> str:
         "environment and reward, as many steps as our median robot had; evaluated by our code "
         "with its policy as every robot's actor.",
         *([f"Not run yet: {'; '.join(missing)}."] if missing else []),
+    )
+
+
+def _sb3_robust(algo: str) -> list[dict[str, Any]]:
+    """The SB3 yardstick's runs at issue 21's budget (``bench_sb3.py --scales robust``)."""
+    return [r for r in _sb3_runs() if r["algo"] == algo and r["scale"] == "robust"]
+
+
+@table("readme-ranking", ROBUST_RANKING, SB3)
+def readme_ranking() -> str:
+    """One sentence for the README: the four strategies and the yardstick with the recipe."""
+    data = read_json(ROBUST_RANKING)
+
+    def rooms(runs: Sequence[Mapping[str, Any]]) -> str:
+        return _spread([r["train_4x4"]["success_rate"] for r in runs])
+
+    strategies = [
+        f"{strategy.upper()} "
+        + rooms([r["test_102s"] for r in data["results"] if r["strategy"] == strategy])
+        for strategy in RANKING_LABELS
+    ]
+    yardstick = [
+        f"{label} {rooms([r['evaluation']['layouts'] for r in runs])} ({len(runs)} seeds)"
+        for algo, label in SB3_LABELS.items()
+        if (runs := _sb3_robust(algo))
+    ]
+    return (
+        f"**The paper's ranking with issue 21's recipe** (`{data['recipe']}` for every strategy, "
+        "`make_run` scale, 3 seeds, `test` episodes under 102 s), success in the training rooms: "
+        + "; ".join(strategies)
+        + (
+            ". Stable-Baselines3 with its defaults on the same environment, reward, episodes "
+            "and steps: " + "; ".join(yardstick)
+            if yardstick
+            else ""
+        )
+        + ". All modes: [docs/benchmarks.md]"
+        "(docs/benchmarks.md#the-papers-ranking-revisited-and-the-yardstick).\n"
     )
 
 
