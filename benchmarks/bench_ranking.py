@@ -2,7 +2,7 @@
 chosen by ``bench_robust.py`` once learning itself is reliable.
 
 IDDPG (independent), SNDDPG (one shared network), SEDDPG (one shared replay) and FLDDPG (soft
-federated averaging) with the current chosen recipe (``bench_robust.RECIPE_OF``'s last choice)
+federated averaging) with the current chosen recipe (``bench_robust.chosen_variant``)
 at ``make_run`` scale (4 robots, 50 episodes ≤ 250 steps), each evaluated on the ``test``
 episodes under the paper's 102 s, the limit issue 21's goal is stated at. FLDDPG's seeds are
 those already reported in ``robust/test-make_run.json`` (the same command; flddpg is the
@@ -40,6 +40,8 @@ from bench_robust import (
     RECIPE_OF,
     ROOT,
     TEST_EVALUATIONS,
+    TRAINING_FACTS,
+    chosen_variant,
     commands,
     outcome_rates,
     run_queue,
@@ -54,13 +56,6 @@ EVALUATION = "test_102s"
 """The one evaluation: test episodes, 102 s."""
 FLDDPG_SOURCE = OUT / f"test-{SCALE}.json"
 RESULTS_FILE = OUT / f"ranking-{SCALE}.json"
-TRAINING_FACTS = ("training", "training_wall_time_s", "steps_per_robot", "bytes_per_robot_max")
-"""The keys of ``bench_robust.training_facts``, as the test file holds them for FLDDPG."""
-
-
-def chosen_variant() -> str:
-    """The variant ``bench_robust.py`` chose last (its recipe is the current one)."""
-    return list(RECIPE_OF)[-1]
 
 
 def run_commands(fl: str, runs: Path, strategy: str, seed: int) -> tuple[list[str], ...]:
@@ -178,11 +173,13 @@ def main() -> int:
     ] + flddpg
     print_table(results)
     previous = json.loads(RESULTS_FILE.read_text()) if RESULTS_FILE.is_file() else {}
-    invocation = shlex.join(["python", "benchmarks/bench_ranking.py", *sys.argv[1:]])
+    invocations = set(previous.get("invocations", []))
+    if queue:  # an invocation that trained nothing made none of these results
+        invocations.add(shlex.join(["python", "benchmarks/bench_ranking.py", *sys.argv[1:]]))
     RESULTS_FILE.write_text(
         json.dumps(
             {
-                "invocations": sorted({*previous.get("invocations", []), invocation}),
+                "invocations": sorted(invocations),
                 "scale": SCALE,
                 "variant": chosen_variant(),
                 "recipe": RECIPE_OF[chosen_variant()],

@@ -79,6 +79,11 @@ RECIPE_OF = {"step_cost_0.02": "improved_step_cost", "fl4sr_code_reward": "impro
 """The variants this search chose, in turn, and the recipes they became."""
 
 
+def chosen_variant() -> str:
+    """The variant chosen last: its recipe is the current one."""
+    return list(RECIPE_OF)[-1]
+
+
 def recipe_change(recipe: str) -> tuple[str, ...]:
     """A chosen recipe's overrides beyond the improved recipe's: its variant's (one place)."""
     return tuple(o for o in RECIPES[recipe].overrides if o not in RECIPES["improved"].overrides)
@@ -166,7 +171,7 @@ def route_success(paths: Path) -> dict[str, dict[str, list[int]]]:
         for episode in csv.DictReader(f):
             room = layout.arena_of_robot(int(episode["robot_id"]))
             arena = layout.arenas[room]
-            if not any(o.label == "wall" for o in arena.obstacles):
+            if not arena.inner_walls:
                 continue
             start = (float(episode["start_x"]), float(episode["start_y"]))
             goal = (float(episode["goal_x"]), float(episode["goal_y"]))
@@ -199,8 +204,13 @@ def result_of(
     }
 
 
+TRAINING_FACTS = ("training", "training_wall_time_s", "steps_per_robot", "bytes_per_robot_max")
+"""The keys :func:`training_facts` gives each result."""
+
+
 def training_facts(path: Path) -> dict[str, Any]:
-    """What a run's training was: its last episodes, wall time, steps and bytes per robot."""
+    """What a run's training was (``TRAINING_FACTS``): its last episodes, wall time, steps and
+    bytes per robot."""
     summary = json.loads((path / "summary.json").read_text())
     return {
         "training": training_tail(path),

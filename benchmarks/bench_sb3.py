@@ -67,11 +67,11 @@ def environment_overrides(scale: str) -> list[str]:
     """What our runs' environment had beyond the defaults: the chosen recipe's reward."""
     if scale != "robust":
         return []
-    from bench_robust import RECIPE_OF
+    from bench_robust import RECIPE_OF, chosen_variant
 
     from fl_swarm_bringup.experiment import RECIPES
 
-    recipe = RECIPES[list(RECIPE_OF.values())[-1]]
+    recipe = RECIPES[RECIPE_OF[chosen_variant()]]
     return [o for o in recipe.overrides if o.startswith("reward.")]
 
 
@@ -81,12 +81,13 @@ def steps_per_robot(scale: str) -> int:
 
     folder = SCALES[scale].compared_with
     if folder.endswith(".json"):  # issue 21's test file: each run's steps are recorded
-        from bench_robust import RECIPE_OF
+        from bench_robust import chosen_variant
 
-        variant = list(RECIPE_OF)[-1]
         recorded = json.loads((RESULTS / folder).read_text())["results"]
         return round(
-            statistics.median(r["steps_per_robot"] for r in recorded if r["variant"] == variant)
+            statistics.median(
+                r["steps_per_robot"] for r in recorded if r["variant"] == chosen_variant()
+            )
         )
     results = json.loads((RESULTS / folder / "results.json").read_text())
     ddpg = apply_overrides(AgentConfig(), results["plan"]["overrides"]).ddpg

@@ -1109,6 +1109,14 @@ def snapshots() -> str:
 
 YARDSTICK_MODES = ("rooms", "solo", "swarm")
 SB3_LABELS = {"td3": "SB3 TD3 (defaults)", "sac": "SB3 SAC (defaults)"}
+OUTCOME_COLUMNS = (
+    "success, rooms",
+    "success, solo",
+    "success, swarm",
+    "collisions r / so / sw",
+    "timeouts r / so / sw",
+)
+"""The outcome columns of the yardstick, ranking and test tables: rooms / solo / swarm."""
 
 
 def _mode_figures(evaluation: Mapping[str, Any]) -> dict[str, dict[str, float]]:
@@ -1262,11 +1270,7 @@ def yardstick() -> str:
         "scale",
         "seeds",
         "steps per robot",
-        "success, rooms",
-        "success, solo",
-        "success, swarm",
-        "collisions r / so / sw",
-        "timeouts r / so / sw",
+        *OUTCOME_COLUMNS,
         "completion [s] r / so / sw",
         "training, median",
     ]
@@ -1536,11 +1540,7 @@ def robust_ranking() -> str:
         "learner",
         "seeds",
         "steps per robot",
-        "success, rooms",
-        "success, solo",
-        "success, swarm",
-        "collisions r / so / sw",
-        "timeouts r / so / sw",
+        *OUTCOME_COLUMNS,
         "sent per robot, most",
         "training, median",
     ]
@@ -1723,11 +1723,7 @@ def _robust_test(source: str, scale: str, chosen_on: str) -> str:
         "recipe",
         "limit",
         "seed",
-        "success, rooms",
-        "success, solo",
-        "success, swarm",
-        "collisions r / so / sw",
-        "timeouts r / so / sw",
+        *OUTCOME_COLUMNS,
         "goal met",
     ]
     recipes = "; ".join(

@@ -114,10 +114,15 @@ class ArenaSpec:
             Box((w + t / 2.0, d / 2.0), (t, d + 2 * t), 0.0, "wall"),
         )
 
+    @property
+    def inner_walls(self) -> tuple[Box, ...]:
+        """The walls inside the room: its obstacles labelled ``wall``."""
+        return tuple(o for o in self.obstacles if o.label == "wall")
+
     def wall_between(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        """Whether a wall inside the room (an obstacle labelled ``wall``) crosses the straight
-        line from ``a`` to ``b``: a route that needs a detour around it."""
-        return any(o.label == "wall" and o.crosses(a, b) for o in self.obstacles)
+        """Whether a wall inside the room crosses the straight line from ``a`` to ``b``: a
+        route that needs a detour around it."""
+        return any(wall.crosses(a, b) for wall in self.inner_walls)
 
     @property
     def solids(self) -> tuple[Box, ...]:
