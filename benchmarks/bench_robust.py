@@ -98,6 +98,11 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "fl4sr_code_reward": recipe_change(RECIPE_OF["fl4sr_code_reward"]),
     "step_cost_0.02": recipe_change(RECIPE_OF["step_cost_0.02"]),
     "robots_8": ("training.num_robots=8",),
+    # A detour round a wall gives up progress for ~10 s before it pays: at γ = 0.99 (a horizon
+    # of ~10 s) the goal behind the wall is worth little more than standing still.
+    "gamma_0.995": ("ddpg.gamma=0.995",),
+    # The same steps in half as many episodes: 50 s to finish a detour in training, not 25 s.
+    "episodes_500": ("training.episodes=60", "training.steps_per_episode=500"),
 }
 """Variant name → overrides on top of the scale's base and the improved recipe."""
 

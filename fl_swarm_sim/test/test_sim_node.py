@@ -67,9 +67,12 @@ class Agents:
     """Per-robot scan/pose/goal subscriptions and stamped command publishers in one test node.
 
     The lockstep sim starts once every robot's scan has a subscriber and its cmd_vel_stamped a
-    publisher: the command publishers are created only after every subscription here has
-    matched the sim's publisher, so the sim cannot step before this recorder hears it. (A
-    pose subscription matched after step 1 lost pose 1 and shifted the compared trace.)
+    publisher, each as the sim sees it. The sim's matches only prove delivery from the sim, so
+    the command publishers come first and are waited on from this side (a reliable volatile
+    writer drops what it publishes before it has matched the sim's reader: an answer to step 1
+    lost so). The subscriptions come only then, and the sim cannot step before they match,
+    so this recorder hears step 1. (A pose subscription matched after step 1 lost pose 1 and
+    shifted the compared trace.)
     """
 
     def __init__(self, make_node: Any, rclpy_context: Any, num_robots: int) -> None:
@@ -89,7 +92,17 @@ class Agents:
         self.scans: list[list[Any]] = [[] for _ in range(num_robots)]
         self.poses: list[list[Any]] = [[] for _ in range(num_robots)]
         self.goals: list[list[Any]] = [[] for _ in range(num_robots)]
-        self.cmd_pubs = []
+        self.cmd_pubs = [
+            self.node.create_publisher(
+                TwistStamped, topics.robot_topic(i, topics.CMD_VEL_STAMPED), COMMAND_QOS
+            )
+            for i in range(num_robots)
+        ]
+        wait_until(
+            lambda: all(p.get_subscription_count() >= 1 for p in self.cmd_pubs),
+            60.0,
+            "the test agents' command publishers matched to the sim's subscriptions",
+        )
         self.reset_clients = []
         self.scan_subs = []
         subscriptions = []
@@ -118,12 +131,6 @@ class Agents:
             60.0,
             "the test agents' subscriptions matched to the sim's publishers",
         )
-        for i in range(num_robots):
-            self.cmd_pubs.append(
-                self.node.create_publisher(
-                    TwistStamped, topics.robot_topic(i, topics.CMD_VEL_STAMPED), COMMAND_QOS
-                )
-            )
         self._twist_type = TwistStamped
         self._trigger = Trigger
 
@@ -206,9 +213,9 @@ def test_lockstep_prompt_slow_and_missing_robots(
     }
     # Robot 0 answered its 6 steps in time (it may miss step 7, which nobody answers, if the
     # SIGINT comes after that step's timeout); robot 1's answers were all late.
-    assert counts[0][0] == steps and counts[0][2] == 0
-    assert counts[1][0] == 0 and counts[1][2] >= steps - 1
-    assert counts[2][0] == 0 and counts[2][1] >= steps
+    assert counts[0][0] == steps and counts[0][2] == 0, text
+    assert counts[1][0] == 0 and counts[1][2] >= steps - 1, text
+    assert counts[2][0] == 0 and counts[2][1] >= steps, text
 
 
 def run_prompt_episode(
