@@ -1452,6 +1452,44 @@ def robust_routes() -> str:
     )
 
 
+@table("robust-routes-ablation", ROBUST_ABLATION, ROBUST_ABLATION_120)
+def robust_routes_ablation() -> str:
+    """Every variant's validation episodes in the rooms with a wall, by route: what each change
+    did to the detours."""
+    rows = []
+    for source, scale in ((ROBUST_ABLATION, "`make_run`"), (ROBUST_ABLATION_120, "120 × 250")):
+        by_variant: dict[str, list[dict[str, Any]]] = {}
+        for run in read_json(source)["results"]:
+            rooms = run.get("validation_102s", {}).get("train_4x4", {})
+            if "per_route_success" in rooms:
+                by_variant.setdefault(run["variant"], []).append(run)
+        for variant, runs in by_variant.items():
+            runs.sort(key=lambda r: r["seed"])
+            per_seed = [r["validation_102s"]["train_4x4"]["per_route_success"] for r in runs]
+            cells = []
+            for room in sorted(per_seed[0], key=int):
+                for route, _ in ROUTES:
+                    tallies = [seed[room][route] for seed in per_seed]
+                    goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
+                    cells.append(f"{goals} of {total} ({pct(goals / total)})")
+            steps = statistics.median(r["steps_per_robot"] for r in runs)
+            seeds = ", ".join(str(r["seed"]) for r in runs)
+            rows.append([scale, f"`{variant}`", seeds, f"{steps:,.0f}", *cells])
+    walled = [room_names()[int(room)] for room in sorted(per_seed[0], key=int)]
+    header = ["scale", "variant", "seeds", "steps per robot (median)"] + [
+        f"{room}, {label}" for room in walled for _, label in ROUTES
+    ]
+    return markdown(
+        header,
+        rows,
+        "Every variant's **`validation` episodes** at 102 s in the two rooms with a wall inside "
+        "(these chose recipes and are not results), split as in the table above, summed over "
+        "the seeds; steps per robot: control steps each robot trained on (an episode ends at "
+        "its goal, so fewer, longer episodes give fewer steps). Variants run before routes "
+        "were recorded are not here.",
+    )
+
+
 RANKING_LABELS = {
     "iddpg": "IDDPG (independent)",
     "snddpg": "SNDDPG (one shared network)",
