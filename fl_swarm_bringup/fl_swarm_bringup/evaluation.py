@@ -7,8 +7,11 @@ and the benchmarks):
   default, the one results are reported on; ``validation`` for anything that chooses (recipes,
   checkpoints, hyper-parameters), whose files carry ``-validation`` so the two never mix. Neither
   depends on the run's seed: every run is measured on the same episodes, none of them trained on.
-- A layout with an arena per robot (the training layout) is run in mode ``rooms``: the robots
-  together, each in its own room with its own episodes.
+- A layout with several arenas (the training rooms) is run in mode ``rooms``: each robot in its
+  own room with its own episodes, the robots together. With more robots than rooms (8 robots
+  trained two to a room) they run in worlds of one robot per room, robots 0-3 then 4-7, each
+  robot with the room and the episodes it has in the whole swarm's world: robots 0-3 meet
+  exactly the episodes a 4-robot run's do.
 - A layout they would have to share (the unseen 4 × 3 m arena) is run in two modes:
   ``solo``, one robot at a time (the paper's real-robot test), each robot with its own distinct
   episodes; and ``swarm``, every robot in the arena at once, each with its own goal, where a
@@ -174,6 +177,11 @@ class Evaluation:
     def together(self) -> bool:
         return self.mode != "solo"
 
+    def first_robot_id(self, group: tuple[int, ...]) -> int:
+        """The swarm id of a world's robot 0: in ``rooms`` it decides the robots' rooms and
+        episodes (the whole swarm's world's); a solo world is its robot's own (id 0, its seed)."""
+        return group[0] if self.mode == "rooms" else 0
+
 
 def evaluation_entry(results: Mapping[str, Any], mode: Mode) -> tuple[str, dict[str, Any]] | None:
     """The (key, entry) of ``results`` (an ``evaluation.json``) evaluated in ``mode``; None if it
@@ -186,9 +194,10 @@ def evaluation_entry(results: Mapping[str, Any], mode: Mode) -> tuple[str, dict[
 
 
 def room_per_robot(layout: Layout, num_robots: int) -> bool:
-    """The layout gives each of ``num_robots`` robots a room of its own (evaluated in mode
-    ``rooms``); else they would share an arena (``solo`` and ``swarm``)."""
-    return len(layout.arenas) >= num_robots
+    """Each of ``num_robots`` robots is evaluated in a room of its own (mode ``rooms``): the
+    layout has an arena per robot, or several arenas, given out one robot per room in each
+    world; else the robots would share its arena (``solo`` and ``swarm``)."""
+    return len(layout.arenas) >= num_robots or len(layout.arenas) > 1
 
 
 def plan_evaluations(
@@ -206,9 +215,10 @@ def plan_evaluations(
     for name in layout_names:
         layout = load_layout(name)
         if room_per_robot(layout, num_robots):
-            plans.append(
-                Evaluation(layout.name, "rooms", (everyone,), (held_out_seed(episode_set, name),))
-            )
+            rooms = len(layout.arenas)
+            worlds = tuple(everyone[first : first + rooms] for first in range(0, num_robots, rooms))
+            seed = held_out_seed(episode_set, name)  # the whole swarm's world: one seed
+            plans.append(Evaluation(layout.name, "rooms", worlds, (seed,) * len(worlds)))
             continue
         for mode in modes:
             groups: tuple[tuple[int, ...], ...]
@@ -420,7 +430,9 @@ def evaluate_policies(
             )
             swarm = InProcessSwarm(
                 config,
-                dataclasses.replace(sim.to_arena_config(), seed=seed),
+                dataclasses.replace(
+                    sim.to_arena_config(), seed=seed, first_robot_id=plan.first_robot_id(group)
+                ),
                 mode="eval",
                 policies=None if policies is None else [policies[robot] for robot in group],
                 actors=None if actors is None else [actors[robot] for robot in group],

@@ -180,3 +180,44 @@ def test_evaluation_reports_held_out_test_episodes_in_rooms_solo_and_swarm(
     for key, entry in validation["layouts"].items():
         assert entry["picture"] == f"eval_{key}-validation.png"
         assert not set(_episodes_of(first, entry)) & set(_episodes_of(first, test["layouts"][key]))
+
+
+@pytest.mark.slow
+def test_more_robots_than_rooms_are_evaluated_each_in_its_own_room_on_the_swarms_episodes(
+    tmp_path: Path,
+) -> None:
+    # Prepare: six robots trained in the four rooms (two rooms hold two), and four.
+    from fl_swarm_sim.arena import Arena, ArenaConfig
+    from fl_swarm_sim.episode_sets import held_out_seed
+
+    six, four = (tmp_path / "six", tmp_path / "four")
+    for run, robots in ((six, 6), (four, 4)):
+        argv = ["train", "--in-process", "--robots", str(robots), "--episodes", "1"]
+        argv += ["--steps", "40", "--runs-dir", str(tmp_path), "--name", run.name]
+        assert cli.main(argv + [a for o in TINY for a in ("--set", o)]) == 0
+
+    # Execute
+    for run in (six, four):
+        evaluate = ["evaluate", str(run), "--episodes", "2", "--layouts", "train_4x4"]
+        assert cli.main(evaluate) == 0
+
+    # Assert: one `rooms` evaluation of all six, robots 0-3 on exactly the four robots' episodes,
+    # robots 4 and 5 in rooms 0 and 1 with what they have in the whole six-robot world (not
+    # robots 0 and 1's again, nor all six alone in room 0).
+    result = json.loads((six / "evaluation.json").read_text())["layouts"]
+    assert list(result) == ["train_4x4"] and result["train_4x4"]["mode"] == "rooms"
+    episodes = _episodes_of(six, result["train_4x4"])
+    assert len(episodes) == 12
+    by_four = _episodes_of(
+        four, json.loads((four / "evaluation.json").read_text())["layouts"]["train_4x4"]
+    )
+    assert [e for e in episodes if int(e[0]) < 4] == by_four
+    whole = Arena(ArenaConfig(num_robots=6, seed=held_out_seed("test", "train_4x4")))
+    assert list(whole.arena_index) == [0, 1, 2, 3, 0, 1]
+    whole.reset()  # every robot's first episode
+    for robot in (4, 5):
+        first = next(e for e in episodes if int(e[0]) == robot)
+        start = [float(v) for v in first[1:3]]
+        goal = [float(v) for v in first[3:5]]
+        assert start == pytest.approx(whole.poses[robot][:2].tolist(), abs=1e-3)
+        assert goal == pytest.approx(whole.goals[robot].tolist(), abs=1e-3)
