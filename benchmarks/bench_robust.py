@@ -159,8 +159,15 @@ def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
     rates: dict[str, dict[str, Any]] = {
         layout: {k: layouts[layout][k] for k in keys} for layout in LAYOUTS
     }
-    # Robot i trains in room i: its success there is the room's (sparse, divider, ...).
-    rates[ROOMS]["per_room_success"] = layouts[ROOMS]["per_robot_success"]
+    # Robot i trains in room i % 4: its robots' success there is the room's (sparse, ...), each
+    # robot on as many episodes.
+    rooms = load_layout(ROOMS)
+    by_room: dict[str, list[float]] = {}
+    for robot, success in layouts[ROOMS]["per_robot_success"].items():
+        by_room.setdefault(str(rooms.arena_of_robot(int(robot))), []).append(success)
+    rates[ROOMS]["per_room_success"] = {
+        room: float(np.mean(values)) for room, values in sorted(by_room.items())
+    }
     paths = path.parent / f"eval_{ROOMS}{path.stem.removeprefix('evaluation')}_paths.csv"
     if paths.is_file():
         rates[ROOMS]["per_route_success"] = route_success(paths)
