@@ -176,7 +176,9 @@ def outcome_rates(path: Path) -> dict[str, dict[str, float]]:
 
 def route_success(paths: Path) -> dict[str, dict[str, list[int]]]:
     """Per room with a wall inside: [goals, episodes] of the episodes whose straight line from
-    start to goal crosses the wall (``across_wall``: a detour) and of the others (``clear``)."""
+    start to goal crosses the wall (``across_wall``: a detour) and of the others (``clear``);
+    ``failed_behind_wall``: [ended with the wall still between robot and goal, failed] of the
+    detours that failed."""
     layout = load_layout(ROOMS)
     counts: dict[str, dict[str, list[int]]] = {}
     with paths.open() as f:
@@ -188,9 +190,15 @@ def route_success(paths: Path) -> dict[str, dict[str, list[int]]]:
             start = (float(episode["start_x"]), float(episode["start_y"]))
             goal = (float(episode["goal_x"]), float(episode["goal_y"]))
             route = "across_wall" if arena.wall_between(start, goal) else "clear"
-            tally = counts.setdefault(str(room), {"across_wall": [0, 0], "clear": [0, 0]})[route]
-            tally[0] += episode["outcome"] == "goal"
-            tally[1] += 1
+            empty = {"across_wall": [0, 0], "clear": [0, 0], "failed_behind_wall": [0, 0]}
+            room_counts = counts.setdefault(str(room), empty)
+            reached = episode["outcome"] == "goal"
+            room_counts[route][0] += reached
+            room_counts[route][1] += 1
+            if route == "across_wall" and not reached:
+                end = (float(episode["end_x"]), float(episode["end_y"]))
+                room_counts["failed_behind_wall"][0] += arena.wall_between(end, goal)
+                room_counts["failed_behind_wall"][1] += 1
     return counts
 
 

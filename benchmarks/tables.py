@@ -1472,6 +1472,9 @@ def robust_routes_ablation() -> str:
                     tallies = [seed[room][route] for seed in per_seed]
                     goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
                     cells.append(f"{goals} of {total} ({pct(goals / total)})")
+            behind = [seed[room]["failed_behind_wall"] for seed in per_seed for room in seed]
+            stuck, failed = sum(t[0] for t in behind), sum(t[1] for t in behind)
+            cells.append(f"{stuck} of {failed}")
             steps = statistics.median(r["steps_per_robot"] for r in runs)
             seeds = ", ".join(str(r["seed"]) for r in runs)
             rows.append([scale, f"`{variant}`", seeds, f"{steps:,.0f}", *cells])
@@ -1479,14 +1482,16 @@ def robust_routes_ablation() -> str:
     header = ["scale", "variant", "seeds", "steps per robot (median)"] + [
         f"{room}, {label}" for room in walled for _, label in ROUTES
     ]
+    header.append("failed detours that ended behind the wall")
     return markdown(
         header,
         rows,
         "Every variant's **`validation` episodes** at 102 s in the two rooms with a wall inside "
         "(these chose recipes and are not results), split as in the table above, summed over "
         "the seeds; steps per robot: control steps each robot trained on (an episode ends at "
-        "its goal, so fewer, longer episodes give fewer steps). Variants run before routes "
-        "were recorded are not here.",
+        "its goal, so fewer, longer episodes give fewer steps); the last column: of the "
+        "detours that failed in both rooms, those whose robot ended with the wall still "
+        "between it and its goal. Variants run before routes were recorded are not here.",
     )
 
 
