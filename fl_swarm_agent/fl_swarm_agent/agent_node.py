@@ -99,6 +99,8 @@ from fl_swarm_msgs_py.transfer_ros import ReliableReceiver, ReliableSender
 from fl_swarm_msgs_py.transport import CHUNKED
 
 _WARN_PERIOD_S = 5.0
+_HELD_ANSWER_PERIOD_S = 0.01
+"""How often a held lockstep answer checks whether it can go out (wall clock) [s]."""
 _UPLOAD_TOPIC = {
     wire.ModelUpload: topics.MODEL_UPLOAD,
     wire.ExperienceUpload: topics.EXPERIENCE_UPLOAD,
@@ -173,6 +175,9 @@ class AgentNode(Node):
         """Faulty sensor samples (and non-finite commands) per kind."""
         self.skipped_decisions = 0
         """Decisions not taken (zero command instead) because a sensor fault held."""
+        self.answers_held = 0
+        """Lockstep answers held until this side had matched the sim's command subscription."""
+        self._held_answer: TwistStamped | None = None
         self.transfers: Counter[str] = Counter()
         """Chunked uploads by outcome (``delivered``, ``failed``); empty with transport dds."""
         self._scan_fault: str | None = None
@@ -244,6 +249,8 @@ class AgentNode(Node):
             self.create_timer(
                 self.config.federated.resend_period_s / 4, self._resend_due, clock=self._steady
             )
+        if self._stamped_pub is not None:
+            self.create_timer(_HELD_ANSWER_PERIOD_S, self._send_held_answer, clock=self._steady)
         self.get_logger().info(
             f"robot {self.params.robot_id}: {self.params.mode} with "
             f"{self.config.federated.strategy}, "
@@ -406,7 +413,22 @@ class AgentNode(Node):
         stamped = TwistStamped()
         stamped.header.stamp = stamp
         stamped.twist = twist
+        if self._stamped_pub.get_subscription_count() == 0:
+            # The sim starts stepping once it has matched this publisher, which may be before
+            # this side has matched its subscription; a reliable volatile writer drops what it
+            # publishes before that, so step 1 would be missed. Hold the answer until then.
+            self._held_answer = stamped
+            self.answers_held += 1
+            return
+        self._held_answer = None
         self._stamped_pub.publish(stamped)
+
+    def _send_held_answer(self) -> None:
+        if self._held_answer is None or self._stamped_pub is None:
+            return
+        if self._stamped_pub.get_subscription_count() > 0:
+            self._stamped_pub.publish(self._held_answer)
+            self._held_answer = None
 
     def _request_reset(self, scan: LaserScan) -> None:
         # The new episode's goal is stamped after this scan.

@@ -164,3 +164,46 @@ def test_the_agent_leaves_the_robot_stopped_when_it_shuts_down(rclpy_context, ma
     assert len(feeder.commands) > received
     feeder.run(0.5, scan=False, pose=False)
     assert feeder.commands[-1][1:] == (0.0, 0.0)
+
+
+def test_a_lockstep_answer_waits_for_the_sims_subscription_instead_of_being_lost(
+    rclpy_context, make_node
+):
+    # Prepare: a lockstep agent, and a fake sim whose command subscription is not there yet
+    # (discovery can show the sim the agent's publisher before the agent sees the sim's reader).
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from sensor_msgs.msg import LaserScan
+
+    from fl_swarm_msgs_py.qos import COMMAND_QOS, LATEST_STATE_QOS, sensor_qos
+
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    node = agent(rclpy_context, lockstep=True)
+    executor.add_node(node)
+    sim = make_node("fake_sim", namespace="/robot_0")
+    executor.add_node(sim)
+    scan_pub = sim.create_publisher(LaserScan, topics.SCAN, sensor_qos(True))
+    pose_pub = sim.create_publisher(PoseStamped, topics.POSE, sensor_qos(True))
+    goal_pub = sim.create_publisher(PoseStamped, topics.GOAL, LATEST_STATE_QOS)
+    for publisher in (scan_pub, pose_pub, goal_pub):
+        wait_for_subscribers(publisher)
+    spin = lambda t: executor.spin_once(timeout_sec=t)  # noqa: E731
+
+    # Execute: step 1 (goal, pose and scan at 0.1 s of simulated time) before the sim listens.
+    goal, pose, scan = PoseStamped(), PoseStamped(), LaserScan()
+    goal.pose.position.x = 2.0
+    pose.pose.orientation.w = 1.0
+    for msg in (goal, pose, scan):
+        msg.header.stamp.nanosec = 100_000_000
+    scan.angle_increment, scan.range_min, scan.range_max = 2 * math.pi / 360, 0.12, 3.5
+    scan.ranges = [math.inf] * 360
+    goal_pub.publish(goal)
+    pose_pub.publish(pose)
+    scan_pub.publish(scan)
+    wait_until(lambda: node.answers_held == 1, 20, "the answer to step 1, held", spin)
+    answers = []
+    sim.create_subscription(TwistStamped, topics.CMD_VEL_STAMPED, answers.append, COMMAND_QOS)
+
+    # Assert: the held answer arrives once the sim's reader is matched, stamped for step 1.
+    wait_until(lambda: answers, 20, "the answer to step 1", spin)
+    assert [a.header.stamp.nanosec for a in answers] == [100_000_000]
+    node.destroy_node()
