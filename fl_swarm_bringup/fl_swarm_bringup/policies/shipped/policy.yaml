@@ -1,7 +1,7 @@
 format: fl-swarm-policy
 version: 1
 learning:
-  seed: 0
+  seed: 4
   network:
     obs_dim: 26
     action_dim: 2
@@ -93,7 +93,7 @@ learning:
 sim:
   num_robots: 4
   layout: train_4x4
-  seed: 0
+  seed: 4
   episode_set: train
   mode: lockstep
   control_rate_hz: 10.0
