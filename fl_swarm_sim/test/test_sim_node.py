@@ -290,8 +290,15 @@ def test_lockstep_publishes_clock_first_on_every_step_with_its_stamp(
     from graph_wait import wait_until
 
     # Prepare: two robots; record each message's stamp and when its writer sent it. The sim
-    # waits for its agents' subscriptions only, so the recorder is matched before they exist.
-    start_sim(num_robots=2, layout="train_4x4", step_timeout_s=5.0, start_timeout_s=20.0)
+    # waits for two subscriptions to each scan and pose, the recorder's and the agents': the
+    # recorder alone (with the agents' command publishers, made first) must not start it.
+    start_sim(
+        num_robots=2,
+        layout="train_4x4",
+        step_timeout_s=5.0,
+        start_timeout_s=20.0,
+        start_subscribers=2,
+    )
     recorder = make_node("recorder")
     sent: dict[str, list[tuple[int, int]]] = {"clock": []}
 
