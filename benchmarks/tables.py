@@ -1417,6 +1417,12 @@ def _robust_seeds(source: str) -> str:
 ROUTES = (("across_wall", "across the wall"), ("clear", "no wall on the straight line"))
 
 
+def route_tally(tallies: Sequence[Sequence[int]]) -> str:
+    """[goals, episodes] tallies summed: "g of n (p %)"."""
+    goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
+    return f"{goals} of {total} ({pct(goals / total)})"
+
+
 @table("robust-routes", ROBUST_TEST, ROBUST_TEST_120)
 def robust_routes() -> str:
     """The chosen recipe's test episodes in the rooms with a wall, by route."""
@@ -1431,13 +1437,12 @@ def robust_routes() -> str:
         for room in sorted(per_seed[0], key=int):
             for route, label in ROUTES:
                 tallies = [seed[room][route] for seed in per_seed]
-                goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
                 rows.append(
                     [
                         scale,
                         room_names()[int(room)],
                         label,
-                        f"{goals} of {total} ({pct(goals / total)})",
+                        route_tally(tallies),
                         ", ".join(f"{g}/{n}" for g, n in tallies),
                     ]
                 )
@@ -1456,31 +1461,30 @@ def robust_routes() -> str:
 def robust_routes_ablation() -> str:
     """Every variant's validation episodes in the rooms with a wall, by route: what each change
     did to the detours."""
-    rows = []
+    groups: list[tuple[str, str, list[dict[str, Any]]]] = []
     for source, scale in ((ROBUST_ABLATION, "`make_run`"), (ROBUST_ABLATION_120, "120 × 250")):
         by_variant: dict[str, list[dict[str, Any]]] = {}
-        for run in read_json(source)["results"]:
-            rooms = run.get("validation_102s", {}).get("train_4x4", {})
-            if "per_route_success" in rooms:
+        for run in sorted(read_json(source)["results"], key=lambda r: r["seed"]):
+            routes = run.get("validation_102s", {}).get("train_4x4", {}).get("per_route_success")
+            if routes is not None:
                 by_variant.setdefault(run["variant"], []).append(run)
-        for variant, runs in by_variant.items():
-            runs.sort(key=lambda r: r["seed"])
-            per_seed = [r["validation_102s"]["train_4x4"]["per_route_success"] for r in runs]
-            cells = []
-            for room in sorted(per_seed[0], key=int):
-                for route, _ in ROUTES:
-                    tallies = [seed[room][route] for seed in per_seed]
-                    goals, total = sum(t[0] for t in tallies), sum(t[1] for t in tallies)
-                    cells.append(f"{goals} of {total} ({pct(goals / total)})")
-            behind = [seed[room]["failed_behind_wall"] for seed in per_seed for room in seed]
-            stuck, failed = sum(t[0] for t in behind), sum(t[1] for t in behind)
-            cells.append(f"{stuck} of {failed}")
-            steps = statistics.median(r["steps_per_robot"] for r in runs)
-            seeds = ", ".join(str(r["seed"]) for r in runs)
-            rows.append([scale, f"`{variant}`", seeds, f"{steps:,.0f}", *cells])
-    walled = [room_names()[int(room)] for room in sorted(per_seed[0], key=int)]
+        groups += [(scale, variant, runs) for variant, runs in by_variant.items()]
+    walled = sorted(groups[0][2][0]["validation_102s"]["train_4x4"]["per_route_success"], key=int)
+    rows = []
+    for scale, variant, runs in groups:
+        per_seed = [r["validation_102s"]["train_4x4"]["per_route_success"] for r in runs]
+        cells = [
+            route_tally([seed[room][route] for seed in per_seed])
+            for room in walled
+            for route, _ in ROUTES
+        ]
+        behind = [seed[room]["failed_behind_wall"] for seed in per_seed for room in walled]
+        cells.append(f"{sum(t[0] for t in behind)} of {sum(t[1] for t in behind)}")
+        steps = statistics.median(r["steps_per_robot"] for r in runs)
+        seeds = ", ".join(str(r["seed"]) for r in runs)
+        rows.append([scale, f"`{variant}`", seeds, f"{steps:,.0f}", *cells])
     header = ["scale", "variant", "seeds", "steps per robot (median)"] + [
-        f"{room}, {label}" for room in walled for _, label in ROUTES
+        f"{room_names()[int(room)]}, {label}" for room in walled for _, label in ROUTES
     ]
     header.append("failed detours that ended behind the wall")
     return markdown(

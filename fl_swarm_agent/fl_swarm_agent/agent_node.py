@@ -68,6 +68,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.timer import Timer
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8MultiArray
 from std_srvs.srv import Trigger
@@ -178,6 +179,8 @@ class AgentNode(Node):
         self.answers_held = 0
         """Lockstep answers held until this side had matched the sim's command subscription."""
         self._held_answer: TwistStamped | None = None
+        self._held_timer: Timer | None = None
+        """Polls for the match while an answer is held; none otherwise."""
         self.transfers: Counter[str] = Counter()
         """Chunked uploads by outcome (``delivered``, ``failed``); empty with transport dds."""
         self._scan_fault: str | None = None
@@ -249,8 +252,6 @@ class AgentNode(Node):
             self.create_timer(
                 self.config.federated.resend_period_s / 4, self._resend_due, clock=self._steady
             )
-        if self._stamped_pub is not None:
-            self.create_timer(_HELD_ANSWER_PERIOD_S, self._send_held_answer, clock=self._steady)
         self.get_logger().info(
             f"robot {self.params.robot_id}: {self.params.mode} with "
             f"{self.config.federated.strategy}, "
@@ -419,16 +420,23 @@ class AgentNode(Node):
             # publishes before that, so step 1 would be missed. Hold the answer until then.
             self._held_answer = stamped
             self.answers_held += 1
+            if self._held_timer is None:
+                self._held_timer = self.create_timer(
+                    _HELD_ANSWER_PERIOD_S, self._send_held_answer, clock=self._steady
+                )
             return
         self._held_answer = None
         self._stamped_pub.publish(stamped)
 
     def _send_held_answer(self) -> None:
-        if self._held_answer is None or self._stamped_pub is None:
+        assert self._stamped_pub is not None  # only lockstep holds answers
+        if self._stamped_pub.get_subscription_count() == 0:
             return
-        if self._stamped_pub.get_subscription_count() > 0:
+        if self._held_answer is not None:  # not superseded by an answer sent since
             self._stamped_pub.publish(self._held_answer)
             self._held_answer = None
+        self.destroy_timer(self._held_timer)
+        self._held_timer = None
 
     def _request_reset(self, scan: LaserScan) -> None:
         # The new episode's goal is stamped after this scan.

@@ -197,7 +197,7 @@ def room_per_robot(layout: Layout, num_robots: int) -> bool:
     """Each of ``num_robots`` robots is evaluated in a room of its own (mode ``rooms``): the
     layout has an arena per robot, or several arenas, given out one robot per room in each
     world; else the robots would share its arena (``solo`` and ``swarm``)."""
-    return len(layout.arenas) >= num_robots or len(layout.arenas) > 1
+    return len(layout.arenas) > 1 or num_robots <= 1
 
 
 def plan_evaluations(
